@@ -1,0 +1,6 @@
+# Benchmarks (Google Benchmark). Speed targets are checked here, not in tests.
+foreach(module learn map query)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
+endforeach()
