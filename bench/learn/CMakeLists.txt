@@ -1,0 +1,1 @@
+flatvpr_optional_bench(NAME bench_learn SOURCES learn_bench.cc LIBS flatvpr::learn)

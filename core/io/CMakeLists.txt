@@ -1,0 +1,2 @@
+flatvpr_library(NAME io
+  SOURCES npy.cc csv.cc nclt.cc world_folder.cc binary_file.cc)

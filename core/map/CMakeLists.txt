@@ -1,0 +1,2 @@
+flatvpr_library(NAME map
+  SOURCES route.cc anchors.cc sparse_map.cc)

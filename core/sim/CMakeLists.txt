@@ -1,0 +1,2 @@
+flatvpr_library(NAME sim
+  SOURCES world.cc)

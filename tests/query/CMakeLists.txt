@@ -1,0 +1,6 @@
+flatvpr_optional_test(NAME query_exact_index_test SOURCES exact_index_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_hnsw_index_test SOURCES hnsw_index_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_flann_index_test SOURCES flann_index_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_spatial_index_test SOURCES spatial_index_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_evaluation_test SOURCES evaluation_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_place_search_test SOURCES place_search_test.cc LIBS flatvpr::query)
