@@ -4,6 +4,12 @@
 add_library(flatvpr_warnings INTERFACE)
 add_library(flatvpr::warnings ALIAS flatvpr_warnings)
 target_compile_options(flatvpr_warnings INTERFACE -Wall -Wextra -Werror)
+# GCC 12 reports -Wmaybe-uninitialized inside its own avx512fintrin.h when
+# Eigen's AVX-512 packets are inlined (GCC bug 105593): a false positive in a
+# system header that -Werror would turn into a build failure.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_compile_options(flatvpr_warnings INTERFACE -Wno-maybe-uninitialized)
+endif()
 target_compile_features(flatvpr_warnings INTERFACE cxx_std_20)
 if(FLATVPR_NATIVE)
   target_compile_options(flatvpr_warnings INTERFACE -march=native)
