@@ -1,0 +1,212 @@
+#include "core/query/place_search.h"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+
+namespace flatvpr::query {
+
+absl::Status PlaceSearchOptions::Validate() const {
+  if (!std::isfinite(step_m) || step_m <= 0.0) {
+    return absl::InvalidArgumentError(absl::StrCat("step_m must be finite and > 0, got ", step_m));
+  }
+  if (ann_min_size < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ann_min_size must be >= 1, got ", ann_min_size));
+  }
+  FLATVPR_RETURN_IF_ERROR(hnsw.Validate());
+  return exact.Validate();
+}
+
+PlaceSearcher::PlaceSearcher(map::SparseMap map, const PlaceSearchOptions& options)
+    : map_(std::move(map)), options_(options) {}
+PlaceSearcher::PlaceSearcher(PlaceSearcher&&) noexcept = default;
+PlaceSearcher& PlaceSearcher::operator=(PlaceSearcher&&) noexcept = default;
+PlaceSearcher::~PlaceSearcher() = default;
+
+absl::StatusOr<PlaceSearcher> PlaceSearcher::Create(
+    map::SparseMap map, const PlaceSearchOptions& options,
+    std::optional<std::vector<double>> dense_arc_lengths_m) {
+  FLATVPR_RETURN_IF_ERROR(options.Validate());
+  PlaceSearcher searcher(std::move(map), options);
+  const map::SparseMap& m = searcher.map_;
+  switch (options.mode) {
+    case SearchMode::kDense: {
+      if (dense_arc_lengths_m.has_value()) {
+        for (size_t i = 0; i < dense_arc_lengths_m->size(); ++i) {
+          const double s = (*dense_arc_lengths_m)[i];
+          // A small tolerance: arc lengths recomputed from the same poses may
+          // differ in the last bits.
+          const double slack = 1e-6 * std::max(1.0, m.end_arc_length_m());
+          if (!std::isfinite(s) || s < m.start_arc_length_m() - slack ||
+              s > m.end_arc_length_m() + slack) {
+            return absl::InvalidArgumentError(absl::StrCat(
+                "dense arc length [", i, "] = ", s, " m is outside the map's [",
+                m.start_arc_length_m(), ", ", m.end_arc_length_m(), "] m"));
+          }
+        }
+        if (dense_arc_lengths_m->empty()) {
+          return absl::InvalidArgumentError("dense arc lengths are empty");
+        }
+        searcher.entry_arc_length_m_ = std::move(*dense_arc_lengths_m);
+        searcher.pseudo_descriptors_ = m.ReconstructAt(searcher.entry_arc_length_m_);
+      } else {
+        FLATVPR_ASSIGN_OR_RETURN(searcher.pseudo_descriptors_,
+                                 m.ReconstructEvery(options.step_m, &searcher.entry_arc_length_m_));
+      }
+      if (searcher.pseudo_descriptors_.rows() >= options.ann_min_size) {
+        FLATVPR_ASSIGN_OR_RETURN(HnswIndex hnsw,
+                                 HnswIndex::Build(searcher.pseudo_descriptors_, options.hnsw));
+        searcher.hnsw_ = std::make_unique<HnswIndex>(std::move(hnsw));
+      } else {
+        FLATVPR_ASSIGN_OR_RETURN(ExactIndex exact,
+                                 ExactIndex::BuildView(searcher.pseudo_descriptors_, options.exact));
+        searcher.exact_ = std::make_unique<ExactIndex>(std::move(exact));
+      }
+      break;
+    }
+    case SearchMode::kAnchors: {
+      for (const map::Anchor& anchor : m.anchors()) {
+        searcher.entry_arc_length_m_.push_back(anchor.arc_length_m);
+      }
+      FLATVPR_ASSIGN_OR_RETURN(ExactIndex exact,
+                               ExactIndex::BuildView(m.anchor_descriptors(), options.exact));
+      searcher.exact_ = std::make_unique<ExactIndex>(std::move(exact));
+      break;
+    }
+    case SearchMode::kSegment:
+      break;  // searched in closed form, no index
+  }
+  return searcher;
+}
+
+int PlaceSearcher::num_entries() const {
+  if (options_.mode == SearchMode::kSegment) return map_.num_segments();
+  return static_cast<int>(entry_arc_length_m_.size());
+}
+
+Place PlaceSearcher::PlaceAtArcLength(double s_m, float distance_sq) const {
+  const map::SegmentCoordinate coordinate = map_.SegmentAt(s_m);
+  Place place;
+  place.pose = map_.PoseAt(s_m);
+  place.arc_length_m = s_m;
+  place.segment = coordinate.segment;
+  place.t = coordinate.t;
+  place.distance_sq = distance_sq;
+  return place;
+}
+
+std::vector<Place> PlaceSearcher::ToPlaces(const std::vector<Neighbor>& neighbors) const {
+  std::vector<Place> places;
+  places.reserve(neighbors.size());
+  for (const Neighbor& n : neighbors) {
+    places.push_back(PlaceAtArcLength(entry_arc_length_m_[n.id], n.distance_sq));
+  }
+  return places;
+}
+
+// Segment mode for a batch, with the distances expanded so that the work is
+// two GEMMs (Q·Z_Aᵀ and Q·Dᵀ):
+//   ‖q − z_A − t d‖² = ‖q‖² − 2 q·z_A + ‖z_A‖² − 2t (q·d − z_A·d) + t² ‖d‖².
+std::vector<std::vector<Place>> PlaceSearcher::SearchSegments(const DescriptorMatrix& queries,
+                                                              int k) const {
+  const int num_segments = map_.num_segments();
+  const DescriptorMatrix& anchors = map_.anchor_descriptors();
+  const DescriptorMatrix z_a = anchors.topRows(num_segments);
+  const DescriptorMatrix delta = anchors.bottomRows(num_segments) - z_a;
+  const Eigen::VectorXf z_a_sq = z_a.rowwise().squaredNorm();
+  const Eigen::VectorXf delta_sq = delta.rowwise().squaredNorm();
+  const Eigen::VectorXf z_a_dot_delta = z_a.cwiseProduct(delta).rowwise().sum();
+  const RowMatrix<float> q_dot_za = queries * z_a.transpose();
+  const RowMatrix<float> q_dot_delta = queries * delta.transpose();
+  const Eigen::VectorXf q_sq = queries.rowwise().squaredNorm();
+
+  const int keep = std::min(k, num_segments);
+  std::vector<std::vector<Place>> results(queries.rows());
+  std::vector<std::pair<float, int>> scored(num_segments);
+  std::vector<double> t_of(num_segments);
+  for (Eigen::Index m = 0; m < queries.rows(); ++m) {
+    for (int j = 0; j < num_segments; ++j) {
+      const float projection = q_dot_delta(m, j) - z_a_dot_delta[j];
+      const float t = delta_sq[j] > 0.0f ? std::clamp(projection / delta_sq[j], 0.0f, 1.0f) : 0.0f;
+      const float dist = q_sq[m] - 2.0f * q_dot_za(m, j) + z_a_sq[j] - 2.0f * t * projection +
+                         t * t * delta_sq[j];
+      scored[j] = {std::max(dist, 0.0f), j};
+      t_of[j] = t;
+    }
+    std::partial_sort(scored.begin(), scored.begin() + keep, scored.end());
+    std::vector<Place>& places = results[m];
+    places.reserve(keep);
+    for (int r = 0; r < keep; ++r) {
+      const int j = scored[r].second;
+      const map::Anchor& a = map_.anchors()[j];
+      const map::Anchor& b = map_.anchors()[j + 1];
+      Place place;
+      place.arc_length_m = a.arc_length_m + t_of[j] * (b.arc_length_m - a.arc_length_m);
+      place.pose = map_.PoseAt(place.arc_length_m);
+      place.segment = j;
+      place.t = t_of[j];
+      place.distance_sq = scored[r].first;
+      places.push_back(place);
+    }
+  }
+  return results;
+}
+
+absl::StatusOr<std::vector<Place>> PlaceSearcher::Search(absl::Span<const float> query,
+                                                         int k) const {
+  FLATVPR_RETURN_IF_ERROR(internal::CheckQuery(query, map_.descriptor_dim(), k));
+  if (options_.mode == SearchMode::kSegment) {
+    const DescriptorMatrix q = Eigen::Map<const DescriptorMatrix>(query.data(), 1, query.size());
+    return std::move(SearchSegments(q, k).front());
+  }
+  if (hnsw_ != nullptr) {
+    FLATVPR_ASSIGN_OR_RETURN(std::vector<Neighbor> neighbors, hnsw_->Search(query, k));
+    return ToPlaces(neighbors);
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::vector<Neighbor> neighbors, exact_->Search(query, k));
+  return ToPlaces(neighbors);
+}
+
+absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatch(
+    const DescriptorMatrix& queries, int k) const {
+  FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));
+  if (options_.mode == SearchMode::kSegment) return SearchSegments(queries, k);
+  std::vector<std::vector<Neighbor>> neighbors;
+  if (hnsw_ != nullptr) {
+    FLATVPR_ASSIGN_OR_RETURN(neighbors, hnsw_->SearchBatch(queries, k));
+  } else {
+    FLATVPR_ASSIGN_OR_RETURN(neighbors, exact_->SearchBatch(queries, k));
+  }
+  std::vector<std::vector<Place>> results;
+  results.reserve(neighbors.size());
+  for (const std::vector<Neighbor>& row : neighbors) results.push_back(ToPlaces(row));
+  return results;
+}
+
+absl::StatusOr<RetrievalMetrics> EvaluateSearcher(const PlaceSearcher& searcher,
+                                                  const DescriptorMatrix& rectified_queries,
+                                                  const std::vector<Eigen::Vector2d>& query_truth,
+                                                  const EvaluationOptions& options) {
+  FLATVPR_RETURN_IF_ERROR(options.Validate());
+  if (static_cast<size_t>(rectified_queries.rows()) != query_truth.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("queries have ", rectified_queries.rows(),
+                                                   " rows but ", query_truth.size(),
+                                                   " true positions"));
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::vector<std::vector<Place>> results,
+                           searcher.SearchBatch(rectified_queries, options.k_max));
+  std::vector<std::vector<Eigen::Vector2d>> ranked(results.size());
+  for (size_t i = 0; i < results.size(); ++i) {
+    ranked[i].reserve(results[i].size());
+    for (const Place& place : results[i]) {
+      ranked[i].emplace_back(place.pose.x_m, place.pose.y_m);
+    }
+  }
+  return EvaluateRankings(ranked, query_truth, options);
+}
+
+}  // namespace flatvpr::query

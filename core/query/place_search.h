@@ -1,0 +1,118 @@
+// Place queries against a sparse map (DESIGN.md §4).
+//
+// A query is a *rectified* descriptor (the caller has applied the map's
+// adapter). Three ways to search the same map:
+//
+//  - kDense (the paper's): reconstruct pseudo-descriptors ẑ(s_i) at given arc
+//    lengths (e.g. the DB frames') or every `step_m` metres, and return the
+//    nearest ones — exact search, or HNSW once the map is large enough.
+//  - kSegment (beyond the paper): for every anchor segment (A, B) the nearest
+//    point has the closed form t* = clamp(((q − z_A)·d)/‖d‖², 0, 1), d = z_B − z_A;
+//    segments are ranked by ‖q − ẑ(t*)‖², the position is continuous.
+//  - kAnchors: the anchors alone (the nearest-anchor baseline; with every frame
+//    as an anchor this is the dense reference map).
+//
+// PlaceSearcher owns its map and indexes; it is immutable after Create and
+// const methods are safe to call concurrently.
+#ifndef FLATVPR_CORE_QUERY_PLACE_SEARCH_H_
+#define FLATVPR_CORE_QUERY_PLACE_SEARCH_H_
+
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/types/span.h"
+#include "core/common/types.h"
+#include "core/map/sparse_map.h"
+#include "core/query/evaluation.h"
+#include "core/query/exact_index.h"
+#include "core/query/hnsw_index.h"
+
+namespace flatvpr::query {
+
+enum class SearchMode {
+  kDense,    // pseudo-descriptors reconstructed along the route
+  kSegment,  // closed-form nearest point on each anchor segment
+  kAnchors,  // anchor descriptors only
+};
+
+// One ranked result: where the map thinks the query was taken.
+struct Place {
+  Pose2 pose;                // interpolated along the map's polyline
+  double arc_length_m = 0.0;
+  int segment = 0;           // anchor segment (A = segment, B = segment + 1)
+  double t = 0.0;            // position within the segment, [0, 1]
+  float distance_sq = 0.0f;  // squared L2 distance in descriptor space
+};
+
+struct PlaceSearchOptions {
+  SearchMode mode = SearchMode::kDense;
+  // kDense: spacing of the reconstructed pseudo-descriptors when no explicit
+  // arc lengths are given, metres.
+  double step_m = 1.0;
+  // kDense: maps with at least this many pseudo-descriptors are searched with
+  // HNSW instead of exactly (see docs/RESULTS.md for the measurement behind
+  // the default: below it exact search is fast enough and loses nothing).
+  int ann_min_size = 100000;
+  HnswIndexOptions hnsw;
+  ExactIndexOptions exact;
+
+  absl::Status Validate() const;
+};
+
+class PlaceSearcher {
+ public:
+  // A searcher over `map`. For kDense, `dense_arc_lengths_m` (when given)
+  // are the arc lengths to reconstruct at, e.g. the DB frames'; otherwise
+  // every options.step_m along the map. InvalidArgument for invalid options
+  // or arc lengths outside the map.
+  static absl::StatusOr<PlaceSearcher> Create(
+      map::SparseMap map, const PlaceSearchOptions& options,
+      std::optional<std::vector<double>> dense_arc_lengths_m = std::nullopt);
+
+  PlaceSearcher(PlaceSearcher&&) noexcept;
+  PlaceSearcher& operator=(PlaceSearcher&&) noexcept;
+  ~PlaceSearcher();
+
+  const map::SparseMap& map() const { return map_; }
+  const PlaceSearchOptions& options() const { return options_; }
+  // Entries searched per query: pseudo-descriptors, segments or anchors.
+  int num_entries() const;
+  bool uses_ann() const { return hnsw_ != nullptr; }
+
+  // The best min(k, num_entries()) places for one rectified query.
+  // InvalidArgument for a wrong dimension, k ≤ 0 or a non-finite value.
+  absl::StatusOr<std::vector<Place>> Search(absl::Span<const float> query, int k) const;
+  // One result list per row of `queries`.
+  absl::StatusOr<std::vector<std::vector<Place>>> SearchBatch(const DescriptorMatrix& queries,
+                                                              int k) const;
+
+ private:
+  PlaceSearcher(map::SparseMap map, const PlaceSearchOptions& options);
+
+  std::vector<std::vector<Place>> SearchSegments(const DescriptorMatrix& queries, int k) const;
+  Place PlaceAtArcLength(double s_m, float distance_sq) const;
+  std::vector<Place> ToPlaces(const std::vector<Neighbor>& neighbors) const;
+
+  map::SparseMap map_;
+  PlaceSearchOptions options_;
+  std::vector<double> entry_arc_length_m_;  // kDense / kAnchors: arc length of each entry
+  std::unique_ptr<ExactIndex> exact_;
+  std::unique_ptr<HnswIndex> hnsw_;
+  DescriptorMatrix pseudo_descriptors_;  // kDense: what exact_/hnsw_ index
+};
+
+// Searches every row of `rectified_queries` (top options.k_max) and scores the
+// rankings against the queries' true positions (DESIGN.md §5).
+absl::StatusOr<RetrievalMetrics> EvaluateSearcher(const PlaceSearcher& searcher,
+                                                  const DescriptorMatrix& rectified_queries,
+                                                  const std::vector<Eigen::Vector2d>& query_truth,
+                                                  const EvaluationOptions& options);
+
+}  // namespace flatvpr::query
+
+#endif  // FLATVPR_CORE_QUERY_PLACE_SEARCH_H_

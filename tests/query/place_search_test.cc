@@ -1,0 +1,180 @@
+#include "core/query/place_search.h"
+
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "core/map/route.h"
+#include "core/map/sparse_map.h"
+
+namespace flatvpr::query {
+namespace {
+
+// A straight 400 m route along x with anchors every 100 m and random
+// anchor descriptors: every quantity below is known in closed form.
+map::SparseMap StraightMap(int dim, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> normal;
+  std::vector<map::Anchor> anchors;
+  DescriptorMatrix descriptors(5, dim);
+  for (int i = 0; i < 5; ++i) {
+    anchors.push_back({i * 100, Pose2{100.0 * i, 0.0, 0.0}, 100.0 * i});
+    for (int d = 0; d < dim; ++d) descriptors(i, d) = normal(rng);
+  }
+  auto route = map::Route::Create({Pose2{0, 0, 0}, Pose2{400, 0, 0}});
+  return *map::SparseMap::Create(anchors, descriptors, *route);
+}
+
+TEST(PlaceSearch, DenseModeFindsTheReconstructedPlace) {
+  const map::SparseMap m = StraightMap(8, 1);
+  PlaceSearchOptions options;
+  options.step_m = 1.0;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok()) << searcher.status();
+  EXPECT_EQ(searcher->num_entries(), 401);
+  EXPECT_FALSE(searcher->uses_ann());
+  const Descriptor q = m.InterpolateAt(237.0);
+  auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 3);
+  ASSERT_TRUE(places.ok());
+  ASSERT_EQ(places->size(), 3u);
+  EXPECT_DOUBLE_EQ((*places)[0].arc_length_m, 237.0);
+  EXPECT_NEAR((*places)[0].pose.x_m, 237.0, 1e-9);
+  EXPECT_EQ((*places)[0].segment, 2);
+  EXPECT_NEAR((*places)[0].t, 0.37, 1e-9);
+  EXPECT_NEAR((*places)[0].distance_sq, 0.0f, 1e-5);
+  EXPECT_LE((*places)[0].distance_sq, (*places)[1].distance_sq);
+}
+
+TEST(PlaceSearch, DenseModeAtExplicitArcLengths) {
+  const map::SparseMap m = StraightMap(8, 2);
+  auto searcher = PlaceSearcher::Create(m, {}, std::vector<double>{10.0, 150.0, 390.0});
+  ASSERT_TRUE(searcher.ok());
+  EXPECT_EQ(searcher->num_entries(), 3);
+  const Descriptor q = m.InterpolateAt(150.0);
+  auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 10);
+  ASSERT_TRUE(places.ok());
+  ASSERT_EQ(places->size(), 3u);  // k clamped to the entries
+  EXPECT_DOUBLE_EQ((*places)[0].arc_length_m, 150.0);
+}
+
+TEST(PlaceSearch, ArcLengthsOutsideTheMapAreRejected) {
+  const map::SparseMap m = StraightMap(8, 3);
+  auto searcher = PlaceSearcher::Create(m, {}, std::vector<double>{10.0, 450.0});
+  EXPECT_EQ(searcher.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(searcher.status().message().find("450"), std::string::npos);
+}
+
+TEST(PlaceSearch, SegmentModeGivesTheClosedFormPoint) {
+  const map::SparseMap m = StraightMap(16, 4);
+  PlaceSearchOptions options;
+  options.mode = SearchMode::kSegment;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok());
+  EXPECT_EQ(searcher->num_entries(), 4);
+  // A point off the map's curve: the interpolation at s = 325 m plus noise.
+  Descriptor q = m.InterpolateAt(325.0);
+  q[0] += 0.01f;
+  auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 4);
+  ASSERT_TRUE(places.ok());
+  ASSERT_EQ(places->size(), 4u);
+  const Place& best = (*places)[0];
+  const map::SegmentPoint expected = m.NearestOnSegment(3, q.data());
+  EXPECT_EQ(best.segment, 3);
+  EXPECT_NEAR(best.t, expected.t, 1e-5);
+  EXPECT_NEAR(best.arc_length_m, expected.arc_length_m, 1e-3);
+  EXPECT_NEAR(best.pose.x_m, expected.arc_length_m, 1e-3);
+  EXPECT_NEAR(best.distance_sq, expected.squared_distance, 1e-4);
+  // Every other segment's distance matches its closed form too.
+  for (const Place& p : *places) {
+    EXPECT_NEAR(p.distance_sq, m.NearestOnSegment(p.segment, q.data()).squared_distance, 1e-3);
+  }
+}
+
+TEST(PlaceSearch, AnchorModeReturnsAnchorsOnly) {
+  const map::SparseMap m = StraightMap(8, 5);
+  PlaceSearchOptions options;
+  options.mode = SearchMode::kAnchors;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok());
+  const Descriptor q = m.InterpolateAt(210.0);  // closest anchor: 200 m
+  auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 1);
+  ASSERT_TRUE(places.ok());
+  EXPECT_DOUBLE_EQ((*places)[0].arc_length_m, 200.0);
+}
+
+TEST(PlaceSearch, HnswAboveTheThresholdAgreesWithExactOnEasyQueries) {
+  const map::SparseMap m = StraightMap(8, 6);
+  PlaceSearchOptions options;
+  options.ann_min_size = 100;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok());
+  EXPECT_TRUE(searcher->uses_ann());
+  const Descriptor q = m.InterpolateAt(51.0);
+  auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 1);
+  ASSERT_TRUE(places.ok());
+  EXPECT_DOUBLE_EQ((*places)[0].arc_length_m, 51.0);
+}
+
+TEST(PlaceSearch, BatchEqualsSingleQueries) {
+  const map::SparseMap m = StraightMap(8, 7);
+  for (SearchMode mode : {SearchMode::kDense, SearchMode::kSegment, SearchMode::kAnchors}) {
+    PlaceSearchOptions options;
+    options.mode = mode;
+    auto searcher = PlaceSearcher::Create(m, options);
+    ASSERT_TRUE(searcher.ok());
+    DescriptorMatrix queries(3, 8);
+    queries.row(0) = m.InterpolateAt(12.0).transpose();
+    queries.row(1) = m.InterpolateAt(299.0).transpose();
+    queries.row(2) = m.InterpolateAt(388.5).transpose();
+    auto batch = searcher->SearchBatch(queries, 2);
+    ASSERT_TRUE(batch.ok());
+    for (int i = 0; i < 3; ++i) {
+      const Descriptor q = queries.row(i).transpose();
+      auto single = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 2);
+      ASSERT_TRUE(single.ok());
+      ASSERT_EQ(single->size(), (*batch)[i].size());
+      for (size_t r = 0; r < single->size(); ++r) {
+        EXPECT_NEAR((*single)[r].arc_length_m, (*batch)[i][r].arc_length_m, 1e-6);
+      }
+    }
+  }
+}
+
+TEST(PlaceSearch, BadQueriesAreInvalidArgument) {
+  const map::SparseMap m = StraightMap(8, 8);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok());
+  std::vector<float> short_query(7, 0.0f);
+  EXPECT_EQ(searcher->Search(short_query, 1).status().code(), absl::StatusCode::kInvalidArgument);
+  std::vector<float> nan_query(8, 0.0f);
+  nan_query[3] = std::nanf("");
+  EXPECT_EQ(searcher->Search(nan_query, 1).status().code(), absl::StatusCode::kInvalidArgument);
+  std::vector<float> ok_query(8, 0.0f);
+  EXPECT_EQ(searcher->Search(ok_query, 0).status().code(), absl::StatusCode::kInvalidArgument);
+  PlaceSearchOptions bad;
+  bad.step_m = 0.0;
+  EXPECT_EQ(PlaceSearcher::Create(m, bad).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(PlaceSearch, EvaluateSearcherScoresAgainstTruth) {
+  const map::SparseMap m = StraightMap(8, 9);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok());
+  DescriptorMatrix queries(2, 8);
+  queries.row(0) = m.InterpolateAt(100.0).transpose();
+  queries.row(1) = m.InterpolateAt(300.0).transpose();
+  // The first query's truth is where it was taken; the second's is 100 m off.
+  const std::vector<Eigen::Vector2d> truth = {{100.0, 0.0}, {200.0, 0.0}};
+  EvaluationOptions eval;
+  eval.tau_m = 25.0;
+  eval.k_max = 1;
+  auto metrics = EvaluateSearcher(*searcher, queries, truth, eval);
+  ASSERT_TRUE(metrics.ok());
+  EXPECT_EQ(metrics->num_queries, 2);
+  EXPECT_DOUBLE_EQ(metrics->recall_at_1, 0.5);
+  EXPECT_DOUBLE_EQ(metrics->mrr, 0.5);
+}
+
+}  // namespace
+}  // namespace flatvpr::query

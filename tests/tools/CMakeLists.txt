@@ -1,0 +1,2 @@
+flatvpr_add_test(NAME tools_season_table_test SOURCES season_table_test.cc
+  LIBS flatvpr::bench_table flatvpr::sim LABEL medium)

@@ -1,0 +1,90 @@
+// The offline reproduction of the paper's Table I (DESIGN.md §5): train one
+// adapter on ONE training session, build the sparse map of every DB season
+// from its uniform anchors, and evaluate every ordered (DB, query) pair of
+// the evaluation seasons with:
+//
+//   baseline        the same anchors, raw features interpolated (identity adapter)
+//   flatvpr         the same anchors, adapted features interpolated (dense mode)
+//   flatvpr_segment the adapted map searched in segment mode (beyond the paper)
+//   nearest_anchor  raw anchors only, no interpolation
+//   dense_raw       every DB frame's raw descriptor (the reference a sparse map gives up)
+//
+// The training session is never an evaluation season unless the caller puts
+// it among them.
+#ifndef FLATVPR_TOOLS_BENCH_SEASON_TABLE_H_
+#define FLATVPR_TOOLS_BENCH_SEASON_TABLE_H_
+
+#include <cstdint>
+#include <functional>
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/learn/trainer.h"
+#include "core/query/evaluation.h"
+
+namespace flatvpr::tools {
+
+struct SeasonTableOptions {
+  double anchor_spacing_m = 100.0;  // Δ, uniform anchors
+  double polyline_tolerance_m = 0.25;
+  learn::AdapterConfig adapter;
+  learn::TrainerOptions trainer;
+  uint64_t adapter_seed = 1;
+  query::EvaluationOptions evaluation;  // τ, k_max
+};
+
+// Metrics of every method on one (DB, query) pair.
+struct PairRow {
+  std::string db_session;
+  std::string query_session;
+  query::RetrievalMetrics baseline;
+  query::RetrievalMetrics flatvpr;
+  query::RetrievalMetrics flatvpr_segment;
+  query::RetrievalMetrics nearest_anchor;
+  query::RetrievalMetrics dense_raw;
+};
+
+struct MapStorage {
+  std::string session;
+  int num_frames = 0;
+  int num_anchors = 0;
+  int64_t sparse_bytes = 0;  // anchors + polyline (SparseMap::StorageBytes)
+  int64_t dense_bytes = 0;   // every frame (SparseMap::DenseStorageBytes)
+};
+
+struct SeasonTable {
+  std::string training_session;
+  std::vector<std::string> seasons;  // evaluation seasons, DB and query
+  std::vector<PairRow> pairs;        // every ordered pair, DB-major
+  std::vector<MapStorage> storage;   // one per DB season
+  int64_t adapter_bytes = 0;         // float32 parameters, shared by all maps
+  learn::TrainingSummary training;
+  double evaluation_s = 0.0;
+  SeasonTableOptions options;
+};
+
+using ProgressLine = std::function<void(const std::string&)>;
+
+// Runs the protocol. `training` is the adapter's session; `seasons` are the
+// evaluation sessions (at least 2). Progress lines go to `progress`.
+absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
+                                           const std::vector<Session>& seasons,
+                                           const SeasonTableOptions& options,
+                                           const ProgressLine& progress = {});
+
+// Means over `rows` of one method's metrics.
+query::RetrievalMetrics MeanOf(const std::vector<PairRow>& rows,
+                               query::RetrievalMetrics PairRow::*method);
+
+// The paper's Table I layout, plus the reference columns and storage.
+void PrintSeasonTable(const SeasonTable& table, std::ostream& out);
+nlohmann::json SeasonTableToJson(const SeasonTable& table);
+
+}  // namespace flatvpr::tools
+
+#endif  // FLATVPR_TOOLS_BENCH_SEASON_TABLE_H_
