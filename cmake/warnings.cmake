@@ -9,6 +9,11 @@ target_compile_options(flatvpr_warnings INTERFACE -Wall -Wextra -Werror)
 # system header that -Werror would turn into a build failure.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   target_compile_options(flatvpr_warnings INTERFACE -Wno-maybe-uninitialized)
+  if(FLATVPR_SANITIZE)
+    # The same false positive, reported as -Wuninitialized once sanitizers
+    # change the inlining.
+    target_compile_options(flatvpr_warnings INTERFACE -Wno-uninitialized)
+  endif()
 endif()
 target_compile_features(flatvpr_warnings INTERFACE cxx_std_20)
 if(FLATVPR_NATIVE)

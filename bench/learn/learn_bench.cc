@@ -7,12 +7,6 @@
 // activations' gradients; dL/df is not requested). LayerNorm, GELU and their
 // backward passes are not counted.
 
-// GCC 12 + AVX-512: false -Wmaybe-uninitialized inside its intrinsics when
-// Eigen's GEMM kernels are inlined (see core/learn/adapter.cc).
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-
 #include <benchmark/benchmark.h>
 
 #include <random>

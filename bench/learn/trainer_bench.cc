@@ -5,9 +5,6 @@
 // ms_per_epoch, projected_500_epochs_s and GFLOP/s counters; the other
 // benchmarks time the phases of one 1024-row minibatch. cpu_ms_per_epoch is
 // the process CPU time of that epoch (all threads).
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
 
 #include <benchmark/benchmark.h>
 

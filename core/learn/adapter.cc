@@ -1,10 +1,3 @@
-// GCC 12 reports a false -Wmaybe-uninitialized inside its own AVX-512
-// intrinsics (the self-initialised `__Y` of _mm256_undefined_pd) once Eigen's
-// GEMM kernels are inlined here; the warning is not about this file's code.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-
 #include "core/learn/adapter.h"
 
 #include <cmath>

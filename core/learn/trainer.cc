@@ -1,10 +1,3 @@
-// GCC 12 reports a false -Wmaybe-uninitialized inside its own AVX-512
-// intrinsics (avx512fintrin.h) when Eigen reduces dynamic vectors with
-// -march=native; the warning is in the compiler's header, not here.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-
 #include "core/learn/trainer.h"
 
 #include <omp.h>

@@ -1,9 +1,3 @@
-// GCC 12 reports -W(maybe-)uninitialized from avx512fintrin.h when it inlines
-// Eigen 3.4's AVX-512 GEMM kernel (a compiler false positive, not our code);
-// both are silenced for this file only, before any header is read.
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
-
 #include "core/query/exact_index.h"
 
 #include <omp.h>

@@ -1,9 +1,3 @@
-// GCC 12 + AVX-512: false -Wmaybe-uninitialized inside its intrinsics when
-// Eigen's GEMM kernels are inlined (see core/learn/adapter.cc).
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-
 #include "core/learn/adapter_codec.h"
 
 #include <bit>

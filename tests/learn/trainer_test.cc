@@ -1,8 +1,3 @@
-// GCC 12 false positive inside avx512fintrin.h on Eigen reductions.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-
 #include "core/learn/trainer.h"
 
 #include <gtest/gtest.h>

@@ -28,6 +28,7 @@ struct TableFlags {
   std::string data_dir;
   std::string train_name;
   std::string json_path;
+  std::string adapter_path;
   double spacing_m = 100.0;
   double tau_m = 25.0;
   double length_m = 5000.0;
@@ -102,6 +103,20 @@ int RunTable(const TableFlags& flags) {
   const double total_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::cout << absl::StrFormat("Total wall time: %.1f s\n", total_s);
+  if (!flags.adapter_path.empty()) {
+    nlohmann::json build;
+    build["training_session"] = table->training_session;
+    build["epochs"] = table->options.trainer.epochs;
+    build["learning_rate"] = table->options.trainer.learning_rate;
+    build["seed"] = flags.seed;
+    build["anchor_spacing_m"] = flags.spacing_m;
+    const std::string bytes =
+        flatvpr::learn::EncodeAdapter(table->adapter, {build.dump()});
+    const absl::Status written = flatvpr::io::WriteFileBytesAtomic(flags.adapter_path, bytes);
+    if (!written.ok()) return Fail("saving the adapter", written);
+    std::cerr << "adapter written to " << flags.adapter_path << " (" << bytes.size()
+              << " bytes)\n";
+  }
   if (!flags.json_path.empty()) {
     nlohmann::json j = flatvpr::tools::SeasonTableToJson(*table);
     j["total_wall_s"] = total_s;
@@ -157,6 +172,8 @@ int main(int argc, char** argv) {
   table_cmd->add_option("--threads", table.threads, "threads (0 = all cores)")
       ->capture_default_str();
   table_cmd->add_option("--json", table.json_path, "also write the results as JSON");
+  table_cmd->add_option("--save-adapter", table.adapter_path,
+                        "write the trained adapter (versioned, checksummed file)");
   CLI11_PARSE(app, argc, argv);
   if (table_cmd->parsed()) return RunTable(table);
   return 0;

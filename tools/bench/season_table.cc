@@ -132,6 +132,7 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
   FLATVPR_ASSIGN_OR_RETURN(table.training,
                            learn::TrainAdapter({train_set}, options.trainer, &adapter, on_epoch));
   table.adapter_bytes = adapter.params().NumScalars() * static_cast<int64_t>(sizeof(float));
+  table.adapter = adapter;
 
   // E-side: every season's anchors, adapted descriptors and positions.
   const auto eval_start = std::chrono::steady_clock::now();

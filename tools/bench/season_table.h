@@ -63,6 +63,7 @@ struct SeasonTable {
   std::vector<PairRow> pairs;        // every ordered pair, DB-major
   std::vector<MapStorage> storage;   // one per DB season
   int64_t adapter_bytes = 0;         // float32 parameters, shared by all maps
+  learn::Adapter adapter;            // the trained adapter
   learn::TrainingSummary training;
   double evaluation_s = 0.0;
   SeasonTableOptions options;
