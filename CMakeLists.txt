@@ -26,6 +26,12 @@ include(cmake/warnings.cmake)
 
 add_subdirectory(core)
 add_subdirectory(tools)
+# The map service (DESIGN.md §9): API, persistence, server, client.
+foreach(dir proto storage server client)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()
 
 if(FLATVPR_BUILD_TESTS)
   enable_testing()

@@ -1,4 +1,4 @@
-foreach(module common learn map query sim io tools)
+foreach(module common learn map query sim io tools storage server client integration)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

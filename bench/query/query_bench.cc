@@ -1,11 +1,15 @@
 // Retrieval speed and recall: exact (blocked GEMV/GEMM), HNSW and FLANN on
 // route-like 384-d descriptors.
 //
-//   bench_query [--data=sim|walk] [benchmark flags]
+//   bench_query [--data=sim|pseudo|walk] [benchmark flags]
 //
 // --data=sim (default): the synthetic multi-season world (core/sim/world.h);
 //   the database is sessions 0..9 of the route concatenated (a multi-session
 //   map, truncated to N rows) and the queries are frames of session 10.
+// --data=pseudo: what a large FlatVPR map searches — the pseudo-descriptors of
+//   ONE long synthetic route (route length = N metres, frames every ~1 m),
+//   reconstructed by linear interpolation between raw anchors every 100 m at
+//   the DB frames' arc lengths; queries are raw frames of a second session.
 // --data=walk: a smooth random walk on the unit sphere (database) and
 //   database rows perturbed by a fixed "season" shift plus noise (queries).
 //
@@ -33,6 +37,9 @@
 
 #include <benchmark/benchmark.h>
 
+#include "core/map/anchors.h"
+#include "core/map/route.h"
+#include "core/map/sparse_map.h"
 #include "core/query/exact_index.h"
 #include "core/query/flann_index.h"
 #include "core/query/hnsw_index.h"
@@ -46,7 +53,8 @@ constexpr int kNumQueries = 200;
 constexpr int kTopK = 10;
 constexpr int kBatch = 256;
 
-bool g_use_sim = true;
+enum class Data { kSim, kPseudo, kWalk };
+Data g_data = Data::kSim;
 
 using Clock = std::chrono::steady_clock;
 double Seconds(Clock::time_point since) {
@@ -130,12 +138,54 @@ Dataset MakeSimDataset(int num_rows) {
   return data;
 }
 
+Dataset MakePseudoDataset(int num_rows) {
+  sim::WorldOptions options;
+  options.descriptor_dim = kDim;
+  options.route_length_m = num_rows * 1.05;  // ~1 frame per metre, some to spare
+  options.num_sessions = 2;
+  options.num_sessions_with_gap = 0;
+  const auto start = Clock::now();
+  absl::StatusOr<sim::World> world = sim::GenerateWorld(options);
+  if (!world.ok()) {
+    std::fprintf(stderr, "GenerateWorld failed: %s\n", world.status().ToString().c_str());
+    std::exit(1);
+  }
+  const Session& db = world->sessions[0];
+  const std::vector<double> s_m = map::ArcLengths(db.poses);
+  absl::StatusOr<std::vector<int>> anchors = map::SelectUniformAnchors(s_m, 100.0);
+  absl::StatusOr<map::SparseMap> sparse =
+      map::BuildSparseMap(db.poses, db.descriptors, *anchors, 0.25);
+  if (!sparse.ok() || db.num_frames() < num_rows) {
+    std::fprintf(stderr, "pseudo map failed (%d frames)\n", db.num_frames());
+    std::exit(1);
+  }
+  Dataset data;
+  data.database = sparse->ReconstructAt(std::vector<double>(s_m.begin(), s_m.begin() + num_rows));
+  std::fprintf(stderr, "[data] pseudo-descriptors of a %.0f m route (%d anchors), %.1f s\n",
+               options.route_length_m, sparse->num_anchors(), Seconds(start));
+  const DescriptorMatrix& query_session = world->sessions[1].descriptors;
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(query_session.rows()) - 1);
+  data.queries.resize(kBatch, kDim);
+  for (int m = 0; m < kBatch; ++m) data.queries.row(m) = query_session.row(pick(rng));
+  return data;
+}
+
 const Dataset& GetDataset(int num_rows) {
   static std::map<int, std::unique_ptr<Dataset>> cache;
   auto& slot = cache[num_rows];
   if (!slot) {
-    slot =
-        std::make_unique<Dataset>(g_use_sim ? MakeSimDataset(num_rows) : MakeWalkDataset(num_rows));
+    switch (g_data) {
+      case Data::kSim:
+        slot = std::make_unique<Dataset>(MakeSimDataset(num_rows));
+        break;
+      case Data::kPseudo:
+        slot = std::make_unique<Dataset>(MakePseudoDataset(num_rows));
+        break;
+      case Data::kWalk:
+        slot = std::make_unique<Dataset>(MakeWalkDataset(num_rows));
+        break;
+    }
   }
   return *slot;
 }
@@ -349,10 +399,13 @@ int main(int argc, char** argv) {
   // Our own flag first; the rest goes to Google Benchmark.
   std::vector<char*> args;
   for (int i = 0; i < argc; ++i) {
+    using flatvpr::query::Data;
     if (std::strcmp(argv[i], "--data=walk") == 0) {
-      flatvpr::query::g_use_sim = false;
+      flatvpr::query::g_data = Data::kWalk;
     } else if (std::strcmp(argv[i], "--data=sim") == 0) {
-      flatvpr::query::g_use_sim = true;
+      flatvpr::query::g_data = Data::kSim;
+    } else if (std::strcmp(argv[i], "--data=pseudo") == 0) {
+      flatvpr::query::g_data = Data::kPseudo;
     } else {
       args.push_back(argv[i]);
     }

@@ -55,9 +55,11 @@ struct PlaceSearchOptions {
   // arc lengths are given, metres.
   double step_m = 1.0;
   // kDense: maps with at least this many pseudo-descriptors are searched with
-  // HNSW instead of exactly (see docs/RESULTS.md for the measurement behind
-  // the default: below it exact search is fast enough and loses nothing).
-  int ann_min_size = 100000;
+  // HNSW instead of exactly. The default keeps exact search up to ~1,000 km
+  // of route at 1 m: on route pseudo-descriptors HNSW reached recall@10 of
+  // only 0.47-0.78 against exact at 200,000 entries, while exact search costs
+  // ~7 ms there (docs/RESULTS.md, bench_query --data=pseudo).
+  int ann_min_size = 1000000;
   HnswIndexOptions hnsw;
   ExactIndexOptions exact;
 
