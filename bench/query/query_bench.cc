@@ -33,6 +33,7 @@
 #include <random>
 #include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <benchmark/benchmark.h>
@@ -290,30 +291,33 @@ void BM_ExactBatch(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * data.queries.rows());  // queries/s
 }
 
-const HnswIndex& GetHnsw(int num_rows, int M, double* build_s) {
-  static std::map<std::pair<int, int>, std::pair<std::unique_ptr<HnswIndex>, double>> cache;
-  auto& slot = cache[{num_rows, M}];
+const HnswIndex& GetHnsw(int num_rows, int M, int ef_construction, double* build_s) {
+  static std::map<std::tuple<int, int, int>, std::pair<std::unique_ptr<HnswIndex>, double>> cache;
+  auto& slot = cache[{num_rows, M, ef_construction}];
   if (!slot.first) {
-    HnswIndexOptions options;  // default ef_construction 200
+    HnswIndexOptions options;
     options.M = M;
+    options.ef_construction = ef_construction;
     options.build_threads = 2;  // concurrent insertion: graph not bit-reproducible
     const auto start = Clock::now();
     slot.first =
         std::make_unique<HnswIndex>(*HnswIndex::Build(GetDataset(num_rows).database, options));
     slot.second = Seconds(start);
-    std::fprintf(stderr, "[hnsw] %d rows, M %d built in %.1f s\n", num_rows, M, slot.second);
+    std::fprintf(stderr, "[hnsw] %d rows, M %d, ef_construction %d built in %.1f s\n", num_rows,
+                 M, ef_construction, slot.second);
   }
   *build_s = slot.second;
   return *slot.first;
 }
 
-// Args: rows, M, ef_search.
+// Args: rows, M, ef_search, ef_construction.
 void BM_HnswSingle(benchmark::State& state) {
   const int num_rows = static_cast<int>(state.range(0));
   const int ef = static_cast<int>(state.range(2));
   const Dataset& data = GetDataset(num_rows);
   double build_s = 0.0;
-  const HnswIndex& hnsw = GetHnsw(num_rows, static_cast<int>(state.range(1)), &build_s);
+  const HnswIndex& hnsw = GetHnsw(num_rows, static_cast<int>(state.range(1)),
+                                  static_cast<int>(state.range(3)), &build_s);
   int m = 0;
   const double cpu_start = ThreadCpuSeconds();
   for (auto _ : state) {
@@ -386,8 +390,9 @@ BENCHMARK(BM_ExactBatch)
     ->UseRealTime()
     ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_HnswSingle)
-    ->ArgsProduct({{200000}, {16}, {16, 32, 64, 128, 256, 512, 1024, 2048}})
-    ->ArgsProduct({{200000}, {48}, {64, 128, 256, 512, 1024}})
+    ->ArgsProduct({{200000}, {16}, {16, 32, 64, 128, 256, 512, 1024, 2048}, {200}})
+    ->ArgsProduct({{200000}, {48}, {64, 128, 256, 512, 1024}, {200}})
+    ->ArgsProduct({{200000}, {32}, {256, 512, 1024}, {800}})
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlannKdTree)->ArgsProduct({{200000}, {128, 512, 2048}})->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FlannKMeans)->ArgsProduct({{200000}, {128, 512, 2048}})->Unit(benchmark::kMicrosecond);

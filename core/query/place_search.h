@@ -60,7 +60,9 @@ struct PlaceSearchOptions {
   // only 0.47-0.78 against exact at 200,000 entries, while exact search costs
   // ~7 ms there (docs/RESULTS.md, bench_query --data=pseudo).
   int ann_min_size = 1000000;
-  HnswIndexOptions hnsw;
+  // The HNSW configuration that met recall@10 ≥ 0.97 at ≥ 20× on raw frames
+  // (docs/RESULTS.md: 0.989 at 33×).
+  HnswIndexOptions hnsw = {.M = 32, .ef_construction = 800, .ef_search = 256};
   ExactIndexOptions exact;
 
   absl::Status Validate() const;
