@@ -1,0 +1,522 @@
+#include "client/cli_commands.h"
+
+#include <google/protobuf/util/json_util.h>
+
+#include <cstdio>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <utility>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/time/time.h"
+#include "client/client.h"
+#include "client/progress_bar.h"
+#include "client/session_files.h"
+#include "core/io/binary_file.h"
+#include "core/io/npy.h"
+
+namespace flatvpr::client::cli {
+namespace {
+
+absl::StatusOr<std::unique_ptr<Client>> ConnectTo(const GlobalOptions& global) {
+  ClientOptions options;
+  options.connect_timeout = absl::Seconds(global.connect_timeout_s);
+  return Client::Connect(global.server, options);
+}
+
+// Proto message -> JSON value (field names as in the .proto files).
+nlohmann::json ToJson(const google::protobuf::Message& message) {
+  google::protobuf::util::JsonPrintOptions options;
+  options.preserve_proto_field_names = true;
+  options.always_print_primitive_fields = true;
+  std::string text;
+  if (!google::protobuf::util::MessageToJsonString(message, &text, options).ok()) return {};
+  return nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+}
+
+void PrintJson(const nlohmann::json& value) { std::printf("%s\n", value.dump(2).c_str()); }
+
+absl::StatusOr<v1::SearchMode> ParseMode(const std::string& mode) {
+  if (mode == "dense") return v1::SEARCH_MODE_DENSE;
+  if (mode == "segment") return v1::SEARCH_MODE_SEGMENT;
+  if (mode == "anchors") return v1::SEARCH_MODE_ANCHORS;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown search mode '", mode, "' (dense, segment or anchors)"));
+}
+
+const char* JobStateName(v1::JobState state) {
+  switch (state) {
+    case v1::JOB_STATE_QUEUED:
+      return "queued";
+    case v1::JOB_STATE_RUNNING:
+      return "running";
+    case v1::JOB_STATE_SUCCEEDED:
+      return "succeeded";
+    case v1::JOB_STATE_FAILED:
+      return "failed";
+    case v1::JOB_STATE_CANCELLED:
+      return "cancelled";
+    default:
+      return "unknown";
+  }
+}
+
+const char* MapStateName(v1::MapState state) {
+  switch (state) {
+    case v1::MAP_STATE_BUILDING:
+      return "building";
+    case v1::MAP_STATE_READY:
+      return "ready";
+    case v1::MAP_STATE_FAILED:
+      return "failed";
+    default:
+      return "unknown";
+  }
+}
+
+void FillTraining(const TrainingFlags& flags, v1::TrainingParameters* parameters) {
+  if (flags.epochs >= 0) parameters->set_epochs(flags.epochs);
+  if (flags.hidden_dim >= 0) parameters->mutable_adapter()->set_hidden_dim(flags.hidden_dim);
+  if (flags.learning_rate >= 0) parameters->set_learning_rate(flags.learning_rate);
+  if (flags.batch_frames >= 0) parameters->set_batch_frames(flags.batch_frames);
+  if (flags.residual_scale >= 0) {
+    parameters->mutable_adapter()->set_residual_scale(flags.residual_scale);
+  }
+  if (flags.anchor_spacing_m >= 0) parameters->set_anchor_spacing_m(flags.anchor_spacing_m);
+  if (flags.seed >= 0) parameters->set_seed(static_cast<uint64_t>(flags.seed));
+}
+
+// Follows `job_id` to its end with a progress bar; returns the final
+// progress of a SUCCEEDED job, or the job's failure as a Status.
+absl::StatusOr<v1::JobProgress> FollowJob(Client& client, const GlobalOptions& global,
+                                          int64_t job_id, const std::string& title) {
+  ProgressBar bar(stderr, title);
+  auto describe = [](const v1::JobProgress& progress) {
+    std::string detail = absl::StrCat(progress.stage());
+    if (progress.epochs() > 0) {
+      absl::StrAppendFormat(&detail, "  epoch %d/%d  loss %.4g", progress.epoch(),
+                            progress.epochs(), progress.losses().total());
+    }
+    if (progress.eta_s() >= 0 && progress.state() == v1::JOB_STATE_RUNNING) {
+      absl::StrAppendFormat(&detail, "  eta %.0fs", progress.eta_s());
+    }
+    return detail;
+  };
+  absl::StatusOr<v1::JobProgress> last =
+      client.WatchJob(job_id, [&](const v1::JobProgress& progress) {
+        if (global.quiet) return;
+        const double fraction =
+            progress.state() == v1::JOB_STATE_SUCCEEDED
+                ? 1.0
+                : (progress.epochs() > 0 ? static_cast<double>(progress.epoch()) / progress.epochs()
+                                         : 0.0);
+        bar.Update(fraction, describe(progress));
+      });
+  if (!last.ok()) return last.status();
+  if (!global.quiet) {
+    bar.Finish(absl::StrCat(describe(*last), "  [", JobStateName(last->state()), " in ",
+                            absl::StrFormat("%.1f", last->elapsed_s()), " s]"));
+  }
+  switch (last->state()) {
+    case v1::JOB_STATE_SUCCEEDED:
+      return last;
+    case v1::JOB_STATE_CANCELLED:
+      return absl::CancelledError(absl::StrCat("job ", job_id, " was cancelled"));
+    default: {
+      const auto code = last->status_code() != 0
+                            ? static_cast<absl::StatusCode>(last->status_code())
+                            : absl::StatusCode::kUnknown;
+      return absl::Status(code, absl::StrCat("job ", job_id, " failed: ", last->message()));
+    }
+  }
+}
+
+std::string FormatMetrics(const v1::RetrievalMetrics& metrics) {
+  return absl::StrFormat("%6.3f %6.3f %6.3f %6.3f %6.3f", metrics.mrr(), metrics.recall_at_1(),
+                         metrics.recall_at_5(), metrics.recall_at_10(), metrics.recall_at_20());
+}
+
+}  // namespace
+
+absl::Status RunHealth(const GlobalOptions& global) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  if (absl::Status health = (*client)->Health(); !health.ok()) return health;
+  if (global.json) {
+    PrintJson({{"server", global.server}, {"status", "SERVING"}});
+  } else {
+    std::printf("flatvpr-server at %s: SERVING\n", global.server.c_str());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunUpload(const GlobalOptions& global, const UploadOptions& options) {
+  const int sources =
+      !options.session_dir.empty() + !options.world_dir.empty() + !options.nclt_csv.empty();
+  if (sources != 1) {
+    return absl::InvalidArgumentError(
+        "give exactly one of: a session folder, --world DIR, or --nclt CSV --npy FILE");
+  }
+  std::vector<LabeledSession> sessions;
+  if (!options.world_dir.empty()) {
+    absl::StatusOr<std::vector<LabeledSession>> read = ReadWorldForUpload(options.world_dir);
+    if (!read.ok()) return read.status();
+    sessions = *std::move(read);
+  } else {
+    absl::StatusOr<LabeledSession> read =
+        options.nclt_csv.empty() ? ReadSessionFolderForUpload(options.session_dir, options.label)
+                                 : ReadNcltForUpload(options.nclt_csv, options.descriptors_npy,
+                                                     options.name, options.label);
+    if (!read.ok()) return read.status();
+    sessions.push_back(*std::move(read));
+  }
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+
+  nlohmann::json uploaded = nlohmann::json::array();
+  for (const LabeledSession& labeled : sessions) {
+    UploadSpec spec;
+    spec.name = sessions.size() == 1 && !options.name.empty() ? options.name : labeled.session.name;
+    spec.season = options.label.empty() ? labeled.label : options.label;
+    if (!options.idempotency_key.empty()) {
+      spec.idempotency_key = sessions.size() == 1
+                                 ? options.idempotency_key
+                                 : absl::StrCat(options.idempotency_key, "/", spec.name);
+    }
+    ProgressBar bar(stderr, absl::StrCat("upload ", spec.name));
+    const absl::Time start = absl::Now();
+    absl::StatusOr<v1::UploadSessionResponse> response =
+        (*client)->UploadSession(labeled.session, spec, [&](int64_t sent, int64_t total) {
+          if (!global.quiet) {
+            bar.Update(static_cast<double>(sent) / total,
+                       absl::StrCat(sent, "/", total, " frames"));
+          }
+        });
+    if (!response.ok()) {
+      return absl::Status(
+          response.status().code(),
+          absl::StrCat("upload of '", spec.name, "': ", response.status().message()));
+    }
+    const double seconds = absl::ToDoubleSeconds(absl::Now() - start);
+    if (!global.quiet) {
+      bar.Finish(absl::StrFormat("%d frames in %.2f s", response->num_frames(), seconds));
+    }
+    if (global.json) {
+      uploaded.push_back({{"session_id", response->session_id()},
+                          {"name", spec.name},
+                          {"season", spec.season},
+                          {"num_frames", response->num_frames()},
+                          {"deduplicated", response->deduplicated()},
+                          {"seconds", seconds}});
+    } else {
+      std::printf("session %lld  %s  (%lld frames, D=%d)%s\n",
+                  static_cast<long long>(response->session_id()), spec.name.c_str(),
+                  static_cast<long long>(response->num_frames()), labeled.session.descriptor_dim(),
+                  response->deduplicated() ? "  already stored (idempotency key)" : "");
+    }
+  }
+  if (global.json) PrintJson(uploaded);
+  return absl::OkStatus();
+}
+
+absl::Status RunSessions(const GlobalOptions& global) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::vector<v1::SessionInfo>> sessions = (*client)->ListSessions();
+  if (!sessions.ok()) return sessions.status();
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const v1::SessionInfo& info : *sessions) out.push_back(ToJson(info));
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  std::printf("%6s  %-20s  %-24s  %5s  %8s  %10s  %s\n", "id", "name", "season", "D", "frames",
+              "length_m", "odometry");
+  for (const v1::SessionInfo& info : *sessions) {
+    std::printf("%6lld  %-20s  %-24s  %5d  %8lld  %10.1f  %s\n",
+                static_cast<long long>(info.session_id()), info.name().c_str(),
+                info.season().c_str(), info.descriptor_dim(),
+                static_cast<long long>(info.num_frames()), info.length_m(),
+                info.has_odometry() ? "yes" : "no");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunAdapters(const GlobalOptions& global) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::vector<v1::AdapterInfo>> adapters = (*client)->ListAdapters();
+  if (!adapters.ok()) return adapters.status();
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const v1::AdapterInfo& info : *adapters) out.push_back(ToJson(info));
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  std::printf("%6s  %-20s  %5s  %6s  %7s  %10s  %5s\n", "id", "name", "D", "H", "epochs",
+              "final_loss", "maps");
+  for (const v1::AdapterInfo& info : *adapters) {
+    std::printf(
+        "%6lld  %-20s  %5d  %6d  %7d  %10.4g  %5d\n", static_cast<long long>(info.adapter_id()),
+        info.name().c_str(), info.config().descriptor_dim(), info.config().hidden_dim(),
+        info.metrics().epochs_run(), info.metrics().final_losses().total(), info.num_maps());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunTrainAdapter(const GlobalOptions& global, const TrainAdapterOptions& options) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  v1::TrainAdapterRequest request;
+  for (int64_t id : options.session_ids) request.add_session_ids(id);
+  FillTraining(options.training, request.mutable_parameters());
+  request.set_name(options.name);
+  absl::StatusOr<int64_t> job_id = (*client)->TrainAdapter(request);
+  if (!job_id.ok()) return job_id.status();
+  if (options.no_wait) {
+    if (global.json) {
+      PrintJson({{"job_id", *job_id}});
+    } else {
+      std::printf("job %lld\n", static_cast<long long>(*job_id));
+    }
+    return absl::OkStatus();
+  }
+  absl::StatusOr<v1::JobProgress> done =
+      FollowJob(**client, global, *job_id, absl::StrCat("train job ", *job_id));
+  if (!done.ok()) return done.status();
+  if (global.json) {
+    PrintJson({{"job_id", *job_id}, {"adapter_id", done->result_id()}});
+  } else {
+    std::printf("adapter %lld  (job %lld)\n", static_cast<long long>(done->result_id()),
+                static_cast<long long>(*job_id));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  v1::BuildMapRequest request;
+  request.set_session_id(options.session_id);
+  if (options.adapter_id != 0) {
+    request.set_adapter_id(options.adapter_id);
+  } else {
+    FillTraining(options.training, request.mutable_train());
+  }
+  if (options.anchor_spacing_m >= 0) request.set_anchor_spacing_m(options.anchor_spacing_m);
+  request.set_name(options.name);
+  absl::StatusOr<v1::BuildMapResponse> started = (*client)->BuildMap(request);
+  if (!started.ok()) return started.status();
+  if (options.no_wait) {
+    if (global.json) {
+      PrintJson({{"job_id", started->job_id()}, {"map_id", started->map_id()}});
+    } else {
+      std::printf("map %lld  (job %lld, building)\n", static_cast<long long>(started->map_id()),
+                  static_cast<long long>(started->job_id()));
+    }
+    return absl::OkStatus();
+  }
+  absl::StatusOr<v1::JobProgress> done =
+      FollowJob(**client, global, started->job_id(),
+                started->map_id() != 0 ? absl::StrCat("build map ", started->map_id())
+                                       : absl::StrCat("build job ", started->job_id()));
+  if (!done.ok()) return done.status();
+  // A succeeded build job's result is its map (the same id BuildMap reserved).
+  const int64_t map_id = started->map_id() != 0 ? started->map_id() : done->result_id();
+  absl::StatusOr<v1::MapInfo> map = (*client)->GetMap(map_id);
+  if (!map.ok()) return map.status();
+  if (global.json) {
+    PrintJson({{"job_id", started->job_id()},
+               {"map_id", map->map_id()},
+               {"adapter_id", map->adapter_id()},
+               {"map", ToJson(*map)}});
+  } else {
+    std::printf("map %lld  (adapter %lld, %d anchors, %lld bytes, compression %.1fx)\n",
+                static_cast<long long>(map->map_id()), static_cast<long long>(map->adapter_id()),
+                map->num_anchors(), static_cast<long long>(map->storage_bytes()),
+                map->metrics().compression_ratio());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunWatch(const GlobalOptions& global, int64_t job_id) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<v1::JobProgress> done =
+      FollowJob(**client, global, job_id, absl::StrCat("job ", job_id));
+  if (!done.ok()) return done.status();
+  if (global.json) {
+    PrintJson(ToJson(*done));
+  } else {
+    std::printf("job %lld succeeded: result %lld\n", static_cast<long long>(job_id),
+                static_cast<long long>(done->result_id()));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunCancel(const GlobalOptions& global, int64_t job_id) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<v1::JobProgress> progress = (*client)->CancelJob(job_id);
+  if (!progress.ok()) return progress.status();
+  if (global.json) {
+    PrintJson(ToJson(*progress));
+  } else {
+    std::printf("job %lld: %s\n", static_cast<long long>(job_id), JobStateName(progress->state()));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunMaps(const GlobalOptions& global) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = (*client)->ListMaps();
+  if (!maps.ok()) return maps.status();
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const v1::MapInfo& info : *maps) out.push_back(ToJson(info));
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  std::printf("%6s  %-20s  %-9s  %-20s  %7s  %8s  %10s  %8s  %9s\n", "id", "name", "state",
+              "session", "adapter", "anchors", "length_m", "bytes", "compress");
+  for (const v1::MapInfo& info : *maps) {
+    std::printf("%6lld  %-20s  %-9s  %-20s  %7lld  %8d  %10.1f  %8lld  %8.1fx\n",
+                static_cast<long long>(info.map_id()), info.name().c_str(),
+                MapStateName(info.state()), info.session_name().c_str(),
+                static_cast<long long>(info.adapter_id()), info.num_anchors(), info.length_m(),
+                static_cast<long long>(info.storage_bytes()), info.metrics().compression_ratio());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) {
+  absl::StatusOr<v1::SearchMode> mode = ParseMode(options.mode);
+  if (!mode.ok()) return mode.status();
+  absl::StatusOr<DescriptorMatrix> all = io::ReadNpyMatrix(options.descriptors_npy);
+  if (!all.ok()) return all.status();
+  if (options.first_row < 0 || options.num_rows < 1 ||
+      options.first_row + options.num_rows > all->rows()) {
+    return absl::OutOfRangeError(
+        absl::StrCat("rows [", options.first_row, ", ", options.first_row + options.num_rows,
+                     ") outside ", options.descriptors_npy, "'s ", all->rows(), " rows"));
+  }
+  const DescriptorMatrix queries = all->middleRows(options.first_row, options.num_rows);
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::vector<v1::PlaceList>> results =
+      (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
+  if (!results.ok()) return results.status();
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (size_t i = 0; i < results->size(); ++i) {
+      nlohmann::json entry = ToJson((*results)[i]);
+      entry["row"] = options.first_row + static_cast<int>(i);
+      out.push_back(std::move(entry));
+    }
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  for (size_t i = 0; i < results->size(); ++i) {
+    std::printf("query row %d\n", options.first_row + static_cast<int>(i));
+    std::printf("  %4s  %10s  %10s  %9s  %12s  %7s  %12s\n", "rank", "x_m", "y_m", "theta_rad",
+                "arc_length_m", "segment", "distance_sq");
+    int rank = 1;
+    for (const v1::Place& place : (*results)[i].places()) {
+      std::printf("  %4d  %10.2f  %10.2f  %9.3f  %12.2f  %7d  %12.5g\n", rank++, place.pose().x_m(),
+                  place.pose().y_m(), place.pose().theta_rad(), place.arc_length_m(),
+                  place.segment(), place.distance_sq());
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& options) {
+  absl::StatusOr<v1::SearchMode> mode = ParseMode(options.mode);
+  if (!mode.ok()) return mode.status();
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  v1::EvaluateMapRequest request;
+  request.set_map_id(options.map_id);
+  request.set_mode(*mode);
+  if (options.tau_m >= 0) request.set_tau_m(options.tau_m);
+  if (options.k_max >= 0) request.set_k_max(options.k_max);
+  if (options.query_session_ids.empty()) {
+    // Every other stored session of the map's dimension: one row per season.
+    absl::StatusOr<v1::MapInfo> map = (*client)->GetMap(options.map_id);
+    if (!map.ok()) return map.status();
+    absl::StatusOr<std::vector<v1::SessionInfo>> sessions = (*client)->ListSessions();
+    if (!sessions.ok()) return sessions.status();
+    for (const v1::SessionInfo& session : *sessions) {
+      if (session.session_id() != map->session_id() &&
+          session.descriptor_dim() == map->parameters().descriptor_dim()) {
+        request.add_query_session_ids(session.session_id());
+      }
+    }
+  } else {
+    for (int64_t id : options.query_session_ids) request.add_query_session_ids(id);
+  }
+  absl::StatusOr<v1::EvaluateMapResponse> result = (*client)->Evaluate(request);
+  if (!result.ok()) return result.status();
+  if (global.json) {
+    PrintJson(ToJson(*result));
+    return absl::OkStatus();
+  }
+  std::printf("map %lld, database %s, tau %.0f m, k_max %d\n",
+              static_cast<long long>(result->map_id()), result->db_session_name().c_str(),
+              result->tau_m(), result->k_max());
+  const std::string columns =
+      absl::StrFormat("%6s %6s %6s %6s %6s", "MRR", "R@1", "R@5", "R@10", "R@20");
+  std::printf("%-12s %-12s | %-34s | %-34s\n", "", "", "FlatVPR", "baseline (raw interpolation)");
+  std::printf("%-12s %-12s | %s | %s\n", "db", "query", columns.c_str(), columns.c_str());
+  for (const v1::EvaluationRow& row : result->rows()) {
+    std::printf("%-12s %-12s | %s | %s\n", result->db_session_name().c_str(),
+                row.query_session_name().c_str(), FormatMetrics(row.flatvpr()).c_str(),
+                FormatMetrics(row.baseline()).c_str());
+  }
+  std::printf("%-12s %-12s | %s | %s\n", "mean", "", FormatMetrics(result->mean_flatvpr()).c_str(),
+              FormatMetrics(result->mean_baseline()).c_str());
+  std::printf("win rate %.2f, delta MRR %+.4f, %.2f s\n", result->win_rate(), result->delta_mrr(),
+              result->wall_s());
+  return absl::OkStatus();
+}
+
+absl::Status RunExport(const GlobalOptions& global, int64_t map_id, const std::string& out_path) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::string> bytes = (*client)->ExportMap(map_id);
+  if (!bytes.ok()) return bytes.status();
+  if (absl::Status written = io::WriteFileBytesAtomic(out_path, *bytes); !written.ok()) {
+    return written;
+  }
+  if (global.json) {
+    PrintJson({{"map_id", map_id}, {"path", out_path}, {"bytes", bytes->size()}});
+  } else {
+    std::printf("map %lld -> %s (%zu bytes)\n", static_cast<long long>(map_id), out_path.c_str(),
+                bytes->size());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
+                       const std::string& name) {
+  absl::StatusOr<std::string> bytes = io::ReadFileBytes(in_path);
+  if (!bytes.ok()) return bytes.status();
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<v1::ImportMapResponse> imported = (*client)->ImportMap(*bytes, name);
+  if (!imported.ok()) return imported.status();
+  if (global.json) {
+    PrintJson({{"map_id", imported->map_id()}, {"adapter_id", imported->adapter_id()}});
+  } else {
+    std::printf("map %lld  (adapter %lld)  imported from %s\n",
+                static_cast<long long>(imported->map_id()),
+                static_cast<long long>(imported->adapter_id()), in_path.c_str());
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace flatvpr::client::cli

@@ -1,0 +1,111 @@
+// The subcommands of the `flatvpr` command-line tool, one function each.
+//
+// Each command connects to the server, does its work through the client
+// library and prints its result to stdout (progress to stderr); it returns
+// the first error as a Status, which main() prints. Options structs are
+// filled by CLI11 in flatvpr_main.cc.
+#ifndef FLATVPR_CLIENT_CLI_COMMANDS_H_
+#define FLATVPR_CLIENT_CLI_COMMANDS_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+
+namespace flatvpr::client::cli {
+
+// Options common to every command.
+struct GlobalOptions {
+  std::string server = "127.0.0.1:50051";  // host:port of flatvpr-server
+  bool json = false;                       // machine-readable output (JSON on stdout)
+  double connect_timeout_s = 5.0;          // wait for the connection this long
+  bool quiet = false;                      // no progress bars
+};
+
+struct UploadOptions {
+  std::string session_dir;      // one session folder
+  std::string world_dir;        // every session of a world folder
+  std::string nclt_csv;         // NCLT ground truth (with descriptors_npy)
+  std::string descriptors_npy;  // N x D descriptors for the NCLT rows
+  std::string name;             // session name (NCLT: required; folder: overrides)
+  std::string label;            // season/date label (overrides labels.csv)
+  std::string idempotency_key;  // for one session; a world derives "<key>/<name>"
+};
+
+// Training flags shared by train-adapter and build; a value < 0 (or empty)
+// leaves the server's default.
+struct TrainingFlags {
+  int epochs = -1;
+  int hidden_dim = -1;
+  double learning_rate = -1.0;
+  int batch_frames = -1;
+  double residual_scale = -1.0;
+  double anchor_spacing_m = -1.0;
+  int64_t seed = -1;
+};
+
+struct TrainAdapterOptions {
+  std::vector<int64_t> session_ids;
+  TrainingFlags training;
+  std::string name;
+  bool no_wait = false;  // print the job id and return at once
+};
+
+struct BuildOptions {
+  int64_t session_id = 0;
+  int64_t adapter_id = 0;  // 0: train one with `training`
+  TrainingFlags training;
+  double anchor_spacing_m = -1.0;
+  std::string name;
+  bool no_wait = false;
+};
+
+struct QueryOptions {
+  int64_t map_id = 0;
+  std::string descriptors_npy;  // query descriptors, one per row
+  int first_row = 0;            // rows [first_row, first_row + num_rows)
+  int num_rows = 1;
+  int k = 5;
+  std::string mode = "dense";  // dense | segment | anchors
+};
+
+struct EvaluateOptions {
+  int64_t map_id = 0;
+  std::vector<int64_t> query_session_ids;  // empty: every other stored session of the map's D
+  double tau_m = -1.0;                     // < 0: server default (25 m)
+  int k_max = -1;                          // < 0: server default (20)
+  std::string mode = "dense";
+};
+
+struct BenchQueryOptions {
+  int64_t map_id = 0;
+  std::string descriptors_npy;  // queries, cycled through
+  int connections = 2;          // separate TCP connections
+  int in_flight = 4;            // outstanding calls per connection
+  int64_t count = 10000;        // total queries (bound)
+  double duration_s = 10.0;     // wall-time bound
+  int warmup = 200;             // queries not counted
+  int k = 10;
+  std::string mode = "dense";
+};
+
+absl::Status RunHealth(const GlobalOptions& global);
+absl::Status RunUpload(const GlobalOptions& global, const UploadOptions& options);
+absl::Status RunSessions(const GlobalOptions& global);
+absl::Status RunAdapters(const GlobalOptions& global);
+absl::Status RunTrainAdapter(const GlobalOptions& global, const TrainAdapterOptions& options);
+absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options);
+absl::Status RunWatch(const GlobalOptions& global, int64_t job_id);
+absl::Status RunCancel(const GlobalOptions& global, int64_t job_id);
+absl::Status RunMaps(const GlobalOptions& global);
+absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options);
+absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& options);
+absl::Status RunExport(const GlobalOptions& global, int64_t map_id, const std::string& out_path);
+absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
+                       const std::string& name);
+absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions& options);
+
+}  // namespace flatvpr::client::cli
+
+#endif  // FLATVPR_CLIENT_CLI_COMMANDS_H_

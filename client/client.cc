@@ -1,0 +1,456 @@
+#include "client/client.h"
+
+#include <grpcpp/create_channel.h>
+#include <grpcpp/security/credentials.h>
+#include <grpcpp/support/byte_buffer.h>
+#include <grpcpp/support/channel_arguments.h>
+#include <grpcpp/support/stub_options.h>
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <cstring>
+#include <mutex>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "client/grpc_status.h"
+
+namespace flatvpr::client {
+namespace {
+
+constexpr char kHealthCheckMethod[] = "/grpc.health.v1.Health/Check";
+// grpc.health.v1.HealthCheckResponse.ServingStatus.SERVING.
+constexpr uint64_t kServing = 1;
+
+std::chrono::system_clock::time_point DeadlineAfter(absl::Duration timeout) {
+  return std::chrono::system_clock::now() + absl::ToChronoMilliseconds(timeout);
+}
+
+// Reads a HealthCheckResponse (field 1, varint `status`) without generated
+// code: the message has that single field. Returns false when malformed.
+bool ParseHealthStatus(const std::string& bytes, uint64_t* status) {
+  *status = 0;  // proto3 default (UNKNOWN) when the field is absent
+  size_t i = 0;
+  while (i < bytes.size()) {
+    const uint8_t key = static_cast<uint8_t>(bytes[i++]);
+    if ((key & 7) != 0) return false;  // only varint fields are expected
+    uint64_t value = 0;
+    int shift = 0;
+    while (true) {
+      if (i >= bytes.size() || shift > 63) return false;
+      const uint8_t byte = static_cast<uint8_t>(bytes[i++]);
+      value |= static_cast<uint64_t>(byte & 0x7f) << shift;
+      if ((byte & 0x80) == 0) break;
+      shift += 7;
+    }
+    if ((key >> 3) == 1) *status = value;
+  }
+  return true;
+}
+
+void AppendFrame(const Session& session, int row, v1::FrameChunk* chunk) {
+  v1::Frame* frame = chunk->add_frames();
+  frame->set_timestamp_s(session.timestamps_s[row]);
+  const Pose2& pose = session.poses[row];
+  frame->mutable_pose()->set_x_m(pose.x_m);
+  frame->mutable_pose()->set_y_m(pose.y_m);
+  frame->mutable_pose()->set_theta_rad(pose.theta_rad);
+  const int dim = session.descriptor_dim();
+  frame->set_descriptor_f32(reinterpret_cast<const char*>(session.descriptors.row(row).data()),
+                            sizeof(float) * dim);
+  if (!session.odometry.empty()) {
+    const Pose2& odometry = session.odometry[row];
+    frame->mutable_odometry()->set_x_m(odometry.x_m);
+    frame->mutable_odometry()->set_y_m(odometry.y_m);
+    frame->mutable_odometry()->set_theta_rad(odometry.theta_rad);
+  }
+}
+
+}  // namespace
+
+static_assert(sizeof(float) == 4, "the API's descriptors are float32");
+
+absl::Status ClientOptions::Validate() const {
+  if (connect_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("connect_timeout must be > 0");
+  }
+  if (call_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("call_timeout must be > 0");
+  }
+  if (max_receive_message_bytes <= 0) {
+    return absl::InvalidArgumentError("max_receive_message_bytes must be > 0");
+  }
+  if (upload_chunk_bytes <= 0) return absl::InvalidArgumentError("upload_chunk_bytes must be > 0");
+  return absl::OkStatus();
+}
+
+std::string EncodeDescriptors(const DescriptorMatrix& descriptors) {
+  // Row-major float32 in memory is the wire layout on little-endian hosts.
+  return std::string(reinterpret_cast<const char*>(descriptors.data()),
+                     sizeof(float) * static_cast<size_t>(descriptors.size()));
+}
+
+Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::Channel> channel)
+    : target_(std::move(target)),
+      options_(options),
+      channel_(std::move(channel)),
+      sessions_(v1::SessionService::NewStub(channel_)),
+      adapters_(v1::AdapterService::NewStub(channel_)),
+      jobs_(v1::JobService::NewStub(channel_)),
+      maps_(v1::MapService::NewStub(channel_)),
+      queries_(v1::QueryService::NewStub(channel_)),
+      evaluation_(v1::EvaluationService::NewStub(channel_)),
+      generic_(channel_) {}
+
+absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& target,
+                                                        const ClientOptions& options) {
+  if (absl::Status valid = options.Validate(); !valid.ok()) return valid;
+  if (target.empty()) return absl::InvalidArgumentError("empty server address");
+  grpc::ChannelArguments arguments;
+  arguments.SetMaxReceiveMessageSize(options.max_receive_message_bytes);
+  std::shared_ptr<grpc::Channel> channel =
+      grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), arguments);
+  // Wait for READY, but give up at the first TRANSIENT_FAILURE (a refused
+  // connection) instead of retrying until the deadline.
+  const auto deadline = DeadlineAfter(options.connect_timeout);
+  grpc_connectivity_state state = channel->GetState(/*try_to_connect=*/true);
+  while (state != GRPC_CHANNEL_READY && state != GRPC_CHANNEL_TRANSIENT_FAILURE &&
+         channel->WaitForStateChange(state, deadline)) {
+    state = channel->GetState(/*try_to_connect=*/true);
+  }
+  if (state == GRPC_CHANNEL_TRANSIENT_FAILURE) {
+    return absl::UnavailableError(
+        absl::StrCat("cannot reach flatvpr-server at ", target,
+                     ": connection failed (is the server running and listening there?)"));
+  }
+  if (state != GRPC_CHANNEL_READY) {
+    return absl::UnavailableError(absl::StrCat("cannot reach flatvpr-server at ", target,
+                                               ": no connection within ",
+                                               absl::FormatDuration(options.connect_timeout)));
+  }
+  return std::unique_ptr<Client>(new Client(target, options, std::move(channel)));
+}
+
+void Client::PrepareUnary(grpc::ClientContext* context) const {
+  context->set_deadline(DeadlineAfter(options_.call_timeout));
+}
+
+absl::Status Client::Convert(const grpc::Status& status) const {
+  return FromGrpcStatus(status, target_);
+}
+
+absl::Status Client::Health() {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  // HealthCheckRequest{service: ""} (the whole server) serialises to zero
+  // bytes; a default ByteBuffer is "no message", so wrap one empty slice.
+  grpc::Slice empty_slice;
+  const grpc::ByteBuffer request(&empty_slice, 1);
+  grpc::ByteBuffer response;
+  std::mutex mu;
+  std::condition_variable done_cv;
+  bool done = false;
+  grpc::Status status;
+  generic_.UnaryCall(&context, kHealthCheckMethod, grpc::StubOptions(), &request, &response,
+                     [&](grpc::Status result) {
+                       std::lock_guard<std::mutex> lock(mu);
+                       status = std::move(result);
+                       done = true;
+                       done_cv.notify_one();
+                     });
+  {
+    std::unique_lock<std::mutex> lock(mu);
+    done_cv.wait(lock, [&] { return done; });
+  }
+  if (!status.ok()) return Convert(status);
+  std::vector<grpc::Slice> slices;
+  std::string bytes;
+  if (response.Dump(&slices).ok()) {
+    for (const grpc::Slice& slice : slices) {
+      bytes.append(reinterpret_cast<const char*>(slice.begin()), slice.size());
+    }
+  }
+  uint64_t serving_status = 0;
+  if (!ParseHealthStatus(bytes, &serving_status)) {
+    return absl::DataLossError("malformed grpc.health.v1 answer");
+  }
+  if (serving_status != kServing) {
+    return absl::UnavailableError(absl::StrCat("flatvpr-server at ", target_,
+                                               " is not serving (status ", serving_status, ")"));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<v1::UploadSessionResponse> Client::UploadSession(const Session& session,
+                                                                const UploadSpec& spec,
+                                                                const UploadProgressFn& progress) {
+  const int num_frames = session.num_frames();
+  const int dim = session.descriptor_dim();
+  if (static_cast<int>(session.timestamps_s.size()) != num_frames ||
+      session.descriptors.rows() != num_frames ||
+      (!session.odometry.empty() && static_cast<int>(session.odometry.size()) != num_frames)) {
+    return absl::InvalidArgumentError(
+        "session timestamps, poses, descriptors and odometry must have one entry per frame");
+  }
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::UploadSessionResponse response;
+  std::unique_ptr<grpc::ClientWriter<v1::UploadSessionRequest>> writer =
+      sessions_->UploadSession(&context, &response);
+
+  v1::UploadSessionRequest header_message;
+  v1::SessionHeader* header = header_message.mutable_header();
+  header->set_name(spec.name.empty() ? session.name : spec.name);
+  header->set_season(spec.season);
+  header->set_descriptor_dim(dim);
+  header->set_idempotency_key(spec.idempotency_key);
+  header->set_num_frames(num_frames);
+  bool stream_ok = writer->Write(header_message);
+
+  // Frame overhead besides the descriptor: timestamp, 2 poses, tags.
+  constexpr int kFrameOverheadBytes = 64;
+  const int frames_per_chunk =
+      std::max(1, options_.upload_chunk_bytes /
+                      (static_cast<int>(sizeof(float)) * dim + kFrameOverheadBytes));
+  for (int begin = 0; stream_ok && begin < num_frames; begin += frames_per_chunk) {
+    const int end = std::min(num_frames, begin + frames_per_chunk);
+    v1::UploadSessionRequest chunk_message;
+    v1::FrameChunk* chunk = chunk_message.mutable_chunk();
+    chunk->mutable_frames()->Reserve(end - begin);
+    for (int row = begin; row < end; ++row) AppendFrame(session, row, chunk);
+    stream_ok = writer->Write(chunk_message);
+    if (stream_ok && progress) progress(end, num_frames);
+  }
+  // A failed Write means the server already ended the call: its status says why.
+  if (stream_ok) writer->WritesDone();
+  const grpc::Status status = writer->Finish();
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<std::vector<v1::SessionInfo>> Client::ListSessions() {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ListSessionsResponse response;
+  const grpc::Status status = sessions_->ListSessions(&context, {}, &response);
+  if (!status.ok()) return Convert(status);
+  return std::vector<v1::SessionInfo>(response.sessions().begin(), response.sessions().end());
+}
+
+absl::StatusOr<v1::SessionInfo> Client::GetSession(int64_t session_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::GetSessionRequest request;
+  request.set_session_id(session_id);
+  v1::SessionInfo response;
+  const grpc::Status status = sessions_->GetSession(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::Status Client::DeleteSession(int64_t session_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::DeleteSessionRequest request;
+  request.set_session_id(session_id);
+  v1::DeleteSessionResponse response;
+  return Convert(sessions_->DeleteSession(&context, request, &response));
+}
+
+absl::StatusOr<int64_t> Client::TrainAdapter(const v1::TrainAdapterRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::TrainAdapterResponse response;
+  const grpc::Status status = adapters_->TrainAdapter(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response.job_id();
+}
+
+absl::StatusOr<std::vector<v1::AdapterInfo>> Client::ListAdapters() {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ListAdaptersResponse response;
+  const grpc::Status status = adapters_->ListAdapters(&context, {}, &response);
+  if (!status.ok()) return Convert(status);
+  return std::vector<v1::AdapterInfo>(response.adapters().begin(), response.adapters().end());
+}
+
+absl::StatusOr<v1::AdapterInfo> Client::GetAdapter(int64_t adapter_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::GetAdapterRequest request;
+  request.set_adapter_id(adapter_id);
+  v1::AdapterInfo response;
+  const grpc::Status status = adapters_->GetAdapter(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::Status Client::DeleteAdapter(int64_t adapter_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::DeleteAdapterRequest request;
+  request.set_adapter_id(adapter_id);
+  v1::DeleteAdapterResponse response;
+  return Convert(adapters_->DeleteAdapter(&context, request, &response));
+}
+
+absl::StatusOr<v1::JobProgress> Client::WatchJob(int64_t job_id, const JobProgressFn& progress) {
+  grpc::ClientContext context;  // no deadline: a job may run for long
+  v1::WatchJobRequest request;
+  request.set_job_id(job_id);
+  std::unique_ptr<grpc::ClientReader<v1::JobProgress>> reader = jobs_->WatchJob(&context, request);
+  v1::JobProgress message;
+  v1::JobProgress last;
+  bool any = false;
+  while (reader->Read(&message)) {
+    any = true;
+    if (progress) progress(message);
+    last = message;
+  }
+  const grpc::Status status = reader->Finish();
+  if (!status.ok()) return Convert(status);
+  if (!any) return absl::InternalError(absl::StrCat("WatchJob(", job_id, ") sent no progress"));
+  return last;
+}
+
+absl::StatusOr<v1::JobProgress> Client::CancelJob(int64_t job_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::CancelJobRequest request;
+  request.set_job_id(job_id);
+  v1::JobProgress response;
+  const grpc::Status status = jobs_->CancelJob(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<v1::JobProgress> Client::GetJob(int64_t job_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::GetJobRequest request;
+  request.set_job_id(job_id);
+  v1::JobProgress response;
+  const grpc::Status status = jobs_->GetJob(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<v1::BuildMapResponse> Client::BuildMap(const v1::BuildMapRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::BuildMapResponse response;
+  const grpc::Status status = maps_->BuildMap(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<std::vector<v1::MapInfo>> Client::ListMaps() {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ListMapsResponse response;
+  const grpc::Status status = maps_->ListMaps(&context, {}, &response);
+  if (!status.ok()) return Convert(status);
+  return std::vector<v1::MapInfo>(response.maps().begin(), response.maps().end());
+}
+
+absl::StatusOr<v1::MapInfo> Client::GetMap(int64_t map_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::GetMapRequest request;
+  request.set_map_id(map_id);
+  v1::MapInfo response;
+  const grpc::Status status = maps_->GetMap(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::Status Client::DeleteMap(int64_t map_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::DeleteMapRequest request;
+  request.set_map_id(map_id);
+  v1::DeleteMapResponse response;
+  return Convert(maps_->DeleteMap(&context, request, &response));
+}
+
+absl::StatusOr<std::string> Client::ExportMap(int64_t map_id) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ExportMapRequest request;
+  request.set_map_id(map_id);
+  std::unique_ptr<grpc::ClientReader<v1::MapFileChunk>> reader =
+      maps_->ExportMap(&context, request);
+  std::string bytes;
+  v1::MapFileChunk chunk;
+  while (reader->Read(&chunk)) {
+    if (chunk.total_bytes() > 0 && bytes.empty()) {
+      bytes.reserve(static_cast<size_t>(chunk.total_bytes()));
+    }
+    bytes += chunk.data();
+  }
+  const grpc::Status status = reader->Finish();
+  if (!status.ok()) return Convert(status);
+  return bytes;
+}
+
+absl::StatusOr<v1::ImportMapResponse> Client::ImportMap(const std::string& file_bytes,
+                                                        const std::string& name) {
+  constexpr size_t kChunkBytes = 1 << 20;  // the API's limit per chunk
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ImportMapResponse response;
+  std::unique_ptr<grpc::ClientWriter<v1::MapFileChunk>> writer =
+      maps_->ImportMap(&context, &response);
+  bool stream_ok = true;
+  size_t offset = 0;
+  do {
+    v1::MapFileChunk chunk;
+    const size_t length = std::min(kChunkBytes, file_bytes.size() - offset);
+    chunk.set_data(file_bytes.data() + offset, length);
+    if (offset == 0) {
+      chunk.set_total_bytes(static_cast<int64_t>(file_bytes.size()));
+      chunk.set_name(name);
+    }
+    stream_ok = writer->Write(chunk);
+    offset += length;
+  } while (stream_ok && offset < file_bytes.size());
+  if (stream_ok) writer->WritesDone();
+  const grpc::Status status = writer->Finish();
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<v1::QueryPlaceResponse> Client::QueryPlaceRaw(const v1::QueryPlaceRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::QueryPlaceResponse response;
+  const grpc::Status status = queries_->QueryPlace(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<std::vector<v1::PlaceList>> Client::QueryPlace(int64_t map_id,
+                                                              const DescriptorMatrix& descriptors,
+                                                              int k, v1::SearchMode mode) {
+  v1::QueryPlaceRequest request;
+  request.set_map_id(map_id);
+  request.set_mode(mode);
+  request.set_k(k);
+  request.set_descriptors_f32(EncodeDescriptors(descriptors));
+  absl::StatusOr<v1::QueryPlaceResponse> response = QueryPlaceRaw(request);
+  if (!response.ok()) return response.status();
+  return std::vector<v1::PlaceList>(response->results().begin(), response->results().end());
+}
+
+absl::StatusOr<v1::EvaluateMapResponse> Client::Evaluate(const v1::EvaluateMapRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::EvaluateMapResponse response;
+  const grpc::Status status = evaluation_->EvaluateMap(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+}  // namespace flatvpr::client

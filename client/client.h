@@ -1,0 +1,159 @@
+// A typed C++ client of the FlatVPR map service (proto/flatvpr/v1).
+//
+// Wraps the generated gRPC stubs: every call returns absl::Status /
+// absl::StatusOr with the server's status code (see grpc_status.h) and takes
+// or returns the API's own messages where they are already the natural
+// result type (SessionInfo, MapInfo, JobProgress, ...). Descriptors are
+// passed as flatvpr::DescriptorMatrix (row-major float32) and encoded as the
+// API's little-endian float32 bytes here, in one place.
+//
+// A Client owns one channel. Its methods are thread-safe (gRPC stubs are) and
+// may be called concurrently; each call blocks until its answer arrives or
+// the per-call deadline (ClientOptions::call_timeout) passes.
+#ifndef FLATVPR_CLIENT_CLIENT_H_
+#define FLATVPR_CLIENT_CLIENT_H_
+
+#include <grpcpp/channel.h>
+#include <grpcpp/client_context.h>
+#include <grpcpp/generic/generic_stub.h>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "core/io/world_folder.h"
+#include "flatvpr/v1/adapters.grpc.pb.h"
+#include "flatvpr/v1/evaluation.grpc.pb.h"
+#include "flatvpr/v1/jobs.grpc.pb.h"
+#include "flatvpr/v1/maps.grpc.pb.h"
+#include "flatvpr/v1/queries.grpc.pb.h"
+#include "flatvpr/v1/sessions.grpc.pb.h"
+
+namespace flatvpr::client {
+
+// Connection and call settings.
+struct ClientOptions {
+  // How long Connect waits for the channel to become ready.
+  absl::Duration connect_timeout = absl::Seconds(5);
+  // Deadline of every unary call; long work (training, building) runs as a
+  // job and is followed with WatchJob, which has no deadline.
+  absl::Duration call_timeout = absl::Seconds(600);
+  // Largest message the client accepts (answers of batch queries, exports).
+  int max_receive_message_bytes = 256 << 20;
+  // Frames per upload message are chosen so a message stays under this size,
+  // well below the server's 4 MiB default limit.
+  int upload_chunk_bytes = 1 << 20;
+
+  // InvalidArgument for a non-positive timeout or size.
+  absl::Status Validate() const;
+};
+
+// Progress of an upload: frames sent so far out of the session's total.
+using UploadProgressFn = std::function<void(int64_t frames_sent, int64_t num_frames)>;
+// Called with every progress message of a watched job.
+using JobProgressFn = std::function<void(const v1::JobProgress& progress)>;
+
+// What an upload needs besides the frames.
+struct UploadSpec {
+  std::string name;             // session name (the Session's own name when empty)
+  std::string season;           // season/date label (may be empty)
+  std::string idempotency_key;  // optional; a re-sent upload with it is not stored twice
+};
+
+class Client {
+ public:
+  // Opens a channel to `target` ("host:port") and waits up to
+  // options.connect_timeout for it to become ready.
+  // Errors: InvalidArgument for bad options or an empty target; Unavailable
+  // ("cannot reach flatvpr-server at <target>: ...") when it does not connect.
+  static absl::StatusOr<std::unique_ptr<Client>> Connect(const std::string& target,
+                                                         const ClientOptions& options = {});
+
+  const std::string& target() const { return target_; }
+
+  // The standard grpc.health.v1 check of the whole server: OK when SERVING;
+  // Unavailable when NOT_SERVING or unreachable.
+  absl::Status Health();
+
+  // --- sessions ---
+  // Streams `session` (header, then chunks of frames), returning once the
+  // server has committed it. `progress` (optional) is called after every chunk.
+  absl::StatusOr<v1::UploadSessionResponse> UploadSession(const Session& session,
+                                                          const UploadSpec& spec,
+                                                          const UploadProgressFn& progress = {});
+  absl::StatusOr<std::vector<v1::SessionInfo>> ListSessions();
+  absl::StatusOr<v1::SessionInfo> GetSession(int64_t session_id);
+  absl::Status DeleteSession(int64_t session_id);
+
+  // --- adapters ---
+  // Starts a training job; returns its job id.
+  absl::StatusOr<int64_t> TrainAdapter(const v1::TrainAdapterRequest& request);
+  absl::StatusOr<std::vector<v1::AdapterInfo>> ListAdapters();
+  absl::StatusOr<v1::AdapterInfo> GetAdapter(int64_t adapter_id);
+  absl::Status DeleteAdapter(int64_t adapter_id);
+
+  // --- jobs ---
+  // Follows a job until it reaches a terminal state, calling `progress` with
+  // each message; returns the last one (whatever its state: the caller
+  // inspects state/status_code). Errors: those of the stream (NotFound, ...).
+  absl::StatusOr<v1::JobProgress> WatchJob(int64_t job_id, const JobProgressFn& progress = {});
+  absl::StatusOr<v1::JobProgress> CancelJob(int64_t job_id);
+  absl::StatusOr<v1::JobProgress> GetJob(int64_t job_id);
+
+  // --- maps ---
+  absl::StatusOr<v1::BuildMapResponse> BuildMap(const v1::BuildMapRequest& request);
+  absl::StatusOr<std::vector<v1::MapInfo>> ListMaps();
+  absl::StatusOr<v1::MapInfo> GetMap(int64_t map_id);
+  absl::Status DeleteMap(int64_t map_id);
+  // The bytes of the map's self-describing file.
+  absl::StatusOr<std::string> ExportMap(int64_t map_id);
+  // Uploads a map file (as ExportMap gives it) in chunks; `name` (may be
+  // empty) labels the new map.
+  absl::StatusOr<v1::ImportMapResponse> ImportMap(const std::string& file_bytes,
+                                                  const std::string& name);
+
+  // --- queries ---
+  // Top-k places of each row of `descriptors` (raw, the map's dimension),
+  // in one call. Returns one PlaceList per row.
+  absl::StatusOr<std::vector<v1::PlaceList>> QueryPlace(int64_t map_id,
+                                                        const DescriptorMatrix& descriptors, int k,
+                                                        v1::SearchMode mode);
+  // As above with a prepared request (the load generator reuses one).
+  absl::StatusOr<v1::QueryPlaceResponse> QueryPlaceRaw(const v1::QueryPlaceRequest& request);
+
+  // --- evaluation ---
+  absl::StatusOr<v1::EvaluateMapResponse> Evaluate(const v1::EvaluateMapRequest& request);
+
+  // The query stub, for callers that drive asynchronous calls themselves.
+  v1::QueryService::Stub* query_stub() { return queries_.get(); }
+
+ private:
+  Client(std::string target, ClientOptions options, std::shared_ptr<grpc::Channel> channel);
+
+  // Sets the per-call deadline on `context`.
+  void PrepareUnary(grpc::ClientContext* context) const;
+  absl::Status Convert(const grpc::Status& status) const;
+
+  std::string target_;
+  ClientOptions options_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::SessionService::Stub> sessions_;
+  std::unique_ptr<v1::AdapterService::Stub> adapters_;
+  std::unique_ptr<v1::JobService::Stub> jobs_;
+  std::unique_ptr<v1::MapService::Stub> maps_;
+  std::unique_ptr<v1::QueryService::Stub> queries_;
+  std::unique_ptr<v1::EvaluationService::Stub> evaluation_;
+  grpc::GenericStub generic_;  // the health check (no generated stub ships for it)
+};
+
+// Encodes rows of `descriptors` as the API's little-endian float32 bytes.
+std::string EncodeDescriptors(const DescriptorMatrix& descriptors);
+
+}  // namespace flatvpr::client
+
+#endif  // FLATVPR_CLIENT_CLIENT_H_

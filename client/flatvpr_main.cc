@@ -1,0 +1,170 @@
+// `flatvpr`: the command-line client of flatvpr-server. See client/README.md.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <string>
+
+#include "absl/status/status.h"
+#include "client/cli_commands.h"
+
+namespace {
+
+using flatvpr::client::cli::TrainingFlags;
+
+void AddTrainingFlags(CLI::App* command, TrainingFlags* flags) {
+  command->add_option("--epochs", flags->epochs, "Training epochs (server default 500)");
+  command->add_option("--hidden-dim", flags->hidden_dim, "Adapter hidden width H (default 512)");
+  command->add_option("--learning-rate", flags->learning_rate, "Learning rate (default 1e-4)");
+  command->add_option("--batch-frames", flags->batch_frames, "Frames per minibatch (default 1024)");
+  command->add_option("--residual-scale", flags->residual_scale, "Residual scale (default 0.1)");
+  command->add_option("--train-anchor-spacing-m", flags->anchor_spacing_m,
+                      "Anchor spacing of the training segments, m (default 100)");
+  command->add_option("--seed", flags->seed, "Training seed (default 1)");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  namespace cli = flatvpr::client::cli;
+  CLI::App app{"flatvpr: client of the FlatVPR map service (flatvpr-server)"};
+  app.require_subcommand(1);
+  app.fallthrough();  // global flags may also follow the subcommand
+  cli::GlobalOptions global;
+  app.add_option("--server", global.server, "flatvpr-server address host:port")
+      ->capture_default_str();
+  app.add_flag("--json", global.json, "Print results as JSON");
+  app.add_flag("-q,--quiet", global.quiet, "No progress bars");
+  app.add_option("--connect-timeout-s", global.connect_timeout_s,
+                 "Seconds to wait for the connection")
+      ->capture_default_str();
+
+  absl::Status status = absl::OkStatus();
+  auto run = [&status](absl::Status result) { status = std::move(result); };
+
+  app.add_subcommand("health", "Check that the server is serving")->callback([&] {
+    run(cli::RunHealth(global));
+  });
+
+  cli::UploadOptions upload;
+  CLI::App* upload_command = app.add_subcommand(
+      "upload",
+      "Upload a session folder, every session of a world folder (--world), or NCLT "
+      "ground truth + NPY descriptors (--nclt, --npy, --name)");
+  upload_command->add_option("session_dir", upload.session_dir,
+                             "A session folder (poses.csv, descriptors.npy[, odometry.csv])");
+  upload_command->add_option("--world", upload.world_dir, "A world folder: upload every session");
+  upload_command->add_option("--nclt", upload.nclt_csv,
+                             "NCLT ground-truth CSV (official or 1 Hz), with --npy and --name");
+  upload_command->add_option("--npy", upload.descriptors_npy,
+                             "N x D float32 descriptors, one row per ground-truth row");
+  upload_command->add_option("--name", upload.name, "Session name (default: the folder's name)");
+  upload_command->add_option("--label", upload.label, "Season/date label (default: labels.csv)");
+  upload_command->add_option("--idempotency-key", upload.idempotency_key,
+                             "Key that makes a re-sent upload a no-op");
+  upload_command->callback([&] { run(cli::RunUpload(global, upload)); });
+
+  app.add_subcommand("sessions", "List stored sessions")->callback([&] {
+    run(cli::RunSessions(global));
+  });
+  app.add_subcommand("adapters", "List stored adapters")->callback([&] {
+    run(cli::RunAdapters(global));
+  });
+
+  cli::TrainAdapterOptions train;
+  CLI::App* train_command =
+      app.add_subcommand("train-adapter", "Train an adapter on stored sessions (follows the job)");
+  train_command->add_option("--session", train.session_ids, "Training session id (repeatable)")
+      ->required();
+  train_command->add_option("--name", train.name, "Label of the adapter");
+  train_command->add_flag("--no-wait", train.no_wait, "Print the job id and return");
+  AddTrainingFlags(train_command, &train.training);
+  train_command->callback([&] { run(cli::RunTrainAdapter(global, train)); });
+
+  cli::BuildOptions build;
+  CLI::App* build_command = app.add_subcommand(
+      "build", "Build a map from a stored session (follows the job with a progress bar)");
+  build_command->add_option("--session", build.session_id, "Source session id")->required();
+  build_command->add_option("--adapter", build.adapter_id,
+                            "Stored adapter id (without it, one is trained with the flags below)");
+  build_command->add_option("--anchor-spacing-m", build.anchor_spacing_m,
+                            "Map anchor spacing, m (default 100)");
+  build_command->add_option("--name", build.name, "Label of the map");
+  build_command->add_flag("--no-wait", build.no_wait, "Print the job and map ids and return");
+  AddTrainingFlags(build_command, &build.training);
+  build_command->callback([&] { run(cli::RunBuild(global, build)); });
+
+  int64_t job_id = 0;
+  CLI::App* watch_command = app.add_subcommand("watch", "Follow a job to its end");
+  watch_command->add_option("job_id", job_id, "Job id")->required();
+  watch_command->callback([&] { run(cli::RunWatch(global, job_id)); });
+  CLI::App* cancel_command = app.add_subcommand("cancel", "Cancel a job");
+  cancel_command->add_option("job_id", job_id, "Job id")->required();
+  cancel_command->callback([&] { run(cli::RunCancel(global, job_id)); });
+
+  app.add_subcommand("maps", "List stored maps")->callback([&] { run(cli::RunMaps(global)); });
+
+  cli::QueryOptions query;
+  CLI::App* query_command =
+      app.add_subcommand("query", "Ranked places for descriptors (rows of an NPY file)");
+  query_command->add_option("--map", query.map_id, "Map id")->required();
+  query_command->add_option("--npy", query.descriptors_npy, "Raw query descriptors (N x D)")
+      ->required();
+  query_command->add_option("--row", query.first_row, "First row to query")->capture_default_str();
+  query_command->add_option("--rows", query.num_rows, "Number of rows (one batch call)")
+      ->capture_default_str();
+  query_command->add_option("-k", query.k, "Places per query")->capture_default_str();
+  query_command->add_option("--mode", query.mode, "dense | segment | anchors")
+      ->capture_default_str();
+  query_command->callback([&] { run(cli::RunQuery(global, query)); });
+
+  cli::EvaluateOptions evaluate;
+  CLI::App* evaluate_command = app.add_subcommand(
+      "evaluate", "Evaluate a map against stored query sessions (paper-style table)");
+  evaluate_command->add_option("--map", evaluate.map_id, "Map id")->required();
+  evaluate_command->add_option("--query-session", evaluate.query_session_ids,
+                               "Query session id (repeatable; default: every other session)");
+  evaluate_command->add_option("--tau-m", evaluate.tau_m, "Correctness radius, m (default 25)");
+  evaluate_command->add_option("--k-max", evaluate.k_max, "Ranks counted (default 20)");
+  evaluate_command->add_option("--mode", evaluate.mode, "dense | segment | anchors")
+      ->capture_default_str();
+  evaluate_command->callback([&] { run(cli::RunEvaluate(global, evaluate)); });
+
+  int64_t map_id = 0;
+  std::string path;
+  std::string name;
+  CLI::App* export_command = app.add_subcommand("export", "Write a map to one file");
+  export_command->add_option("--map", map_id, "Map id")->required();
+  export_command->add_option("--out", path, "Output file")->required();
+  export_command->callback([&] { run(cli::RunExport(global, map_id, path)); });
+  CLI::App* import_command = app.add_subcommand("import", "Store a map file as a new map");
+  import_command->add_option("file", path, "Map file (from export)")->required();
+  import_command->add_option("--name", name, "Label of the imported map");
+  import_command->callback([&] { run(cli::RunImport(global, path, name)); });
+
+  cli::BenchQueryOptions bench;
+  CLI::App* bench_command = app.add_subcommand(
+      "bench-query", "Load generator for QueryPlace (loopback only; bounded count and time)");
+  bench_command->add_option("--map", bench.map_id, "Map id")->required();
+  bench_command->add_option("--npy", bench.descriptors_npy, "Query descriptors, cycled")
+      ->required();
+  bench_command->add_option("--connections", bench.connections, "TCP connections")
+      ->capture_default_str();
+  bench_command->add_option("--in-flight", bench.in_flight, "Outstanding calls per connection")
+      ->capture_default_str();
+  bench_command->add_option("--count", bench.count, "Queries measured (bound)")
+      ->capture_default_str();
+  bench_command->add_option("--duration-s", bench.duration_s, "Wall-time bound, s")
+      ->capture_default_str();
+  bench_command->add_option("--warmup", bench.warmup, "Queries before measuring")
+      ->capture_default_str();
+  bench_command->add_option("-k", bench.k, "Places per query")->capture_default_str();
+  bench_command->add_option("--mode", bench.mode, "dense | segment | anchors")
+      ->capture_default_str();
+  bench_command->callback([&] { run(cli::RunBenchQuery(global, bench)); });
+
+  CLI11_PARSE(app, argc, argv);
+  if (!status.ok()) {
+    std::fprintf(stderr, "flatvpr: %s\n", status.ToString().c_str());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,85 @@
+// The self-describing map file (DESIGN.md §4, §9 ExportMap/ImportMap): one
+// sparse map together with the adapter that rectifies its queries, the build
+// parameters and the provenance. Little-endian, written byte by byte so that
+// it does not depend on the host's endianness or struct layout.
+//
+// Format version 1:
+//
+//   offset  type      field
+//   0       char[8]   magic "FVPRMAP1"
+//   8       u32       format version (1)
+//   12      u64       total size of the encoding in bytes, checksum included
+//   20      u32       descriptor_dim D
+//   24      u32       anchor count N_a
+//   28      u32       polyline vertex count N_v
+//   32      u64       adapter length L_a, then L_a bytes: an EncodeAdapter
+//                     result, opaque here (0 bytes: no adapter attached)
+//           u32       build parameters length L_b, then L_b bytes (JSON text)
+//           u32       provenance length L_p, then L_p bytes (JSON text)
+//           N_a ×     { i32 frame index, f64 x, f64 y, f64 θ, f64 arc length }
+//           N_a × D   f32 anchor descriptors, row by row
+//           N_v ×     { f64 x, f64 y, f64 θ, f64 arc length }
+//   end-4   u32       CRC-32 (IEEE 802.3) of every byte before it
+//
+// Every version keeps the magic, the version field at offset 8, the total
+// size at offset 12 and the trailing CRC-32, so that a reader can always tell
+// a newer file from a damaged one.
+//
+// The map module does not depend on core/learn: the adapter travels as the
+// bytes EncodeAdapter produced, and callers decode it with DecodeAdapter.
+//
+// Thread-safety: all functions are pure.
+#ifndef FLATVPR_CORE_MAP_MAP_CODEC_H_
+#define FLATVPR_CORE_MAP_MAP_CODEC_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "absl/status/statusor.h"
+#include "core/map/sparse_map.h"
+
+namespace flatvpr::map {
+
+inline constexpr char kMapFileMagic[8] = {'F', 'V', 'P', 'R', 'M', 'A', 'P', '1'};
+// The version EncodeMapFile writes and the newest DecodeMapFile reads.
+inline constexpr uint32_t kMapFileFormatVersion = 1;
+// Decoding limits (guards against absurd sizes before allocating).
+inline constexpr uint32_t kMaxMapFileTextBytes = 1u << 20;        // each JSON text
+inline constexpr uint64_t kMaxMapFileAdapterBytes = 1ull << 30;   // the adapter blob
+inline constexpr uint32_t kMaxMapFileDescriptorDim = 1u << 16;
+
+// Everything a map file holds.
+struct MapFileContents {
+  // EncodeAdapter output; empty when the file carries no adapter (e.g. a map
+  // stored next to a shared adapter that it references by id).
+  std::string adapter_bytes;
+  SparseMap sparse_map;
+  // Opaque JSON texts: how the map was built (anchor interval, polyline
+  // tolerance, ...) and where it came from (source session, adapter, times).
+  std::string build_parameters_json;
+  std::string provenance_json;
+};
+
+// Encodes `contents` in the current format version. Values are written as
+// they are; SparseMap guarantees they are finite.
+std::string EncodeMapFile(const MapFileContents& contents);
+
+// Decodes an EncodeMapFile result. Never reads outside `bytes`. Errors:
+//   InvalidArgument     not a map file (wrong magic)
+//   FailedPrecondition  written by a newer format version than this reader
+//   DataLoss            anything damaged: truncated or over-long data, a
+//                       checksum mismatch, version 0, sizes beyond the limits
+//                       or beyond the data, NaN/Inf values, anchors or a
+//                       polyline that SparseMap/Route reject
+// Messages name the field, anchor or vertex at fault.
+absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes);
+
+namespace internal {
+// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, as in zlib).
+uint32_t MapCrc32(std::string_view data);
+}  // namespace internal
+
+}  // namespace flatvpr::map
+
+#endif  // FLATVPR_CORE_MAP_MAP_CODEC_H_

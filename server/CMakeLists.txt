@@ -1,0 +1,48 @@
+# flatvpr-server (DESIGN.md §9): thin gRPC handlers over core/ and storage/.
+# Everything but main.cc is the library flatvpr::server_lib, so that tests can
+# start the server in-process.
+if(NOT TARGET flatvpr::storage OR NOT TARGET flatvpr::proto)
+  message(STATUS "server/: flatvpr::storage or flatvpr::proto missing; flatvpr-server not built")
+  return()
+endif()
+
+# Imported targets are directory-scoped: find them here too.
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+
+flatvpr_library(NAME server_lib
+  SOURCES
+    server_config.cc
+    job_pool.cc
+    job_tracker.cc
+    loaded_map.cc
+    request_log.cc
+    shutdown_signal.cc
+    status_mapping.cc
+    proto_convert.cc
+    auth.cc
+    session_service.cc
+    adapter_service.cc
+    map_service.cc
+    job_service.cc
+    query_service.cc
+    evaluation_service.cc
+    job_runner.cc
+    flatvpr_server.cc
+  PUBLIC_DEPS
+    flatvpr::proto
+    flatvpr::storage
+    flatvpr::learn
+    flatvpr::map
+    flatvpr::query
+    gRPC::grpc++
+    gRPC::grpc++_reflection
+    spdlog::spdlog
+  PRIVATE_DEPS
+    CLI11::CLI11
+    nlohmann_json::nlohmann_json)
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
+  add_executable(flatvpr-server main.cc)
+  target_link_libraries(flatvpr-server PRIVATE flatvpr::server_lib flatvpr::warnings)
+endif()

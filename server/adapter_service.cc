@@ -1,0 +1,104 @@
+#include "server/adapter_service.h"
+
+#include <set>
+
+#include "absl/strings/str_cat.h"
+#include "server/auth.h"
+#include "server/job_runner.h"
+#include "server/proto_convert.h"
+#include "server/status_mapping.h"
+#include "server/stored_json.h"
+
+namespace flatvpr::server {
+
+grpc::Status AdapterServiceImpl::TrainAdapter(grpc::ServerContext* context,
+                                              const v1::TrainAdapterRequest* request,
+                                              v1::TrainAdapterResponse* response) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (request->session_ids().empty()) {
+    return ToGrpcStatus(absl::InvalidArgumentError("session_ids is empty"));
+  }
+  TrainAdapterJob job;
+  std::set<int64_t> seen;
+  int descriptor_dim = 0;
+  for (int64_t id : request->session_ids()) {
+    if (!seen.insert(id).second) {
+      return ToGrpcStatus(absl::InvalidArgumentError(absl::StrCat("session ", id, " is listed twice")));
+    }
+    absl::StatusOr<storage::SessionInfo> info =
+        state_->repository->GetSessionInfo(storage::SessionId{id});
+    if (!info.ok()) return ToGrpcStatus(info.status());
+    if (descriptor_dim != 0 && info->descriptor_dim != descriptor_dim) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          absl::StrCat("session ", id, " has descriptor dimension ", info->descriptor_dim,
+                       ", the first session ", descriptor_dim)));
+    }
+    descriptor_dim = info->descriptor_dim;
+    job.session_ids.push_back(info->id);
+  }
+  absl::StatusOr<TrainingSetup> setup =
+      TrainingSetupFromProto(request->parameters(), descriptor_dim);
+  if (!setup.ok()) return ToGrpcStatus(setup.status());
+  job.plan = *setup;
+  job.name = request->name();
+  ServerState* state = state_;
+  absl::StatusOr<storage::JobId> job_id = SubmitJob(
+      state_, "train_adapter", *request,
+      [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
+        RunTrainAdapterJob(state, id, job, cancel);
+      });
+  if (!job_id.ok()) return ToGrpcStatus(job_id.status());
+  response->set_job_id(job_id->value);
+  return grpc::Status::OK;
+}
+
+void AdapterServiceImpl::ToProto(const storage::AdapterInfo& info,
+                                 const std::vector<storage::MapInfo>& maps,
+                                 v1::AdapterInfo* out) const {
+  out->set_adapter_id(info.id.value);
+  out->set_name(info.name);
+  FromStoredJson(info.config_json, out->mutable_parameters());
+  *out->mutable_config() = out->parameters().adapter();
+  out->mutable_config()->set_descriptor_dim(info.descriptor_dim);
+  for (storage::SessionId id : info.training_session_ids) out->add_session_ids(id.value);
+  FromStoredJson(info.metrics_json, out->mutable_metrics());
+  out->set_weights_bytes(info.weights_bytes);
+  out->set_created_unix_ms(info.created_at_unix_ms);
+  int num_maps = 0;
+  for (const storage::MapInfo& map : maps) num_maps += map.adapter_id == info.id ? 1 : 0;
+  out->set_num_maps(num_maps);
+}
+
+grpc::Status AdapterServiceImpl::ListAdapters(grpc::ServerContext* context,
+                                              const v1::ListAdaptersRequest*,
+                                              v1::ListAdaptersResponse* response) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  absl::StatusOr<std::vector<storage::AdapterInfo>> adapters = state_->repository->ListAdapters();
+  if (!adapters.ok()) return ToGrpcStatus(adapters.status());
+  absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
+  if (!maps.ok()) return ToGrpcStatus(maps.status());
+  for (const storage::AdapterInfo& info : *adapters) ToProto(info, *maps, response->add_adapters());
+  return grpc::Status::OK;
+}
+
+grpc::Status AdapterServiceImpl::GetAdapter(grpc::ServerContext* context,
+                                            const v1::GetAdapterRequest* request,
+                                            v1::AdapterInfo* response) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  absl::StatusOr<storage::AdapterInfo> info =
+      state_->repository->GetAdapter(storage::AdapterId{request->adapter_id()});
+  if (!info.ok()) return ToGrpcStatus(info.status());
+  absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
+  if (!maps.ok()) return ToGrpcStatus(maps.status());
+  ToProto(*info, *maps, response);
+  return grpc::Status::OK;
+}
+
+grpc::Status AdapterServiceImpl::DeleteAdapter(grpc::ServerContext* context,
+                                               const v1::DeleteAdapterRequest* request,
+                                               v1::DeleteAdapterResponse*) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  return ToGrpcStatus(state_->repository->DeleteAdapter(storage::AdapterId{request->adapter_id()}));
+}
+
+}  // namespace flatvpr::server

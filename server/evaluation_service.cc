@@ -1,0 +1,133 @@
+#include "server/evaluation_service.h"
+
+#include <chrono>
+#include <set>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/query/evaluation.h"
+#include "core/query/place_search.h"
+#include "server/auth.h"
+#include "server/proto_convert.h"
+#include "server/query_service.h"
+#include "server/status_mapping.h"
+
+namespace flatvpr::server {
+namespace {
+
+// The baseline searcher: the map's anchors with the raw descriptors of the
+// source session's anchor frames, interpolated (dense mode, 1 m).
+absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(
+    ServerState* state, const storage::MapInfo& info, const map::SparseMap& adapted_map) {
+  if (!info.source_session_id.has_value()) return std::optional<query::PlaceSearcher>();
+  absl::StatusOr<Session> source = state->repository->LoadSession(*info.source_session_id);
+  if (absl::IsNotFound(source.status())) return std::optional<query::PlaceSearcher>();
+  if (!source.ok()) return source.status();
+  DescriptorMatrix raw_anchors(adapted_map.num_anchors(), adapted_map.descriptor_dim());
+  for (int i = 0; i < adapted_map.num_anchors(); ++i) {
+    const int frame = adapted_map.anchors()[i].frame_index;
+    if (frame < 0 || frame >= source->num_frames() ||
+        source->descriptor_dim() != adapted_map.descriptor_dim()) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "map ", info.id.value, " does not match its source session ", source->name));
+    }
+    raw_anchors.row(i) = source->descriptors.row(frame);
+  }
+  FLATVPR_ASSIGN_OR_RETURN(map::SparseMap raw_map,
+                           map::SparseMap::Create(adapted_map.anchors(), std::move(raw_anchors),
+                                                  adapted_map.polyline()));
+  query::PlaceSearchOptions options;
+  options.mode = query::SearchMode::kDense;
+  FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher searcher,
+                           query::PlaceSearcher::Create(std::move(raw_map), options));
+  return std::optional<query::PlaceSearcher>(std::move(searcher));
+}
+
+absl::Status StoppedStatus(const grpc::ServerContext& context) {
+  if (context.deadline() <= std::chrono::system_clock::now()) {
+    return absl::DeadlineExceededError("deadline exceeded during evaluation");
+  }
+  return absl::CancelledError("evaluation cancelled");
+}
+
+absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
+                      const v1::EvaluateMapRequest& request, v1::EvaluateMapResponse* response) {
+  const auto start = std::chrono::steady_clock::now();
+  if (request.query_session_ids().empty()) {
+    return absl::InvalidArgumentError("query_session_ids is empty");
+  }
+  std::set<int64_t> distinct(request.query_session_ids().begin(),
+                             request.query_session_ids().end());
+  if (distinct.size() != static_cast<size_t>(request.query_session_ids_size())) {
+    return absl::InvalidArgumentError("query_session_ids lists a session twice");
+  }
+  FLATVPR_ASSIGN_OR_RETURN(query::EvaluationOptions options, EvaluationOptionsFromProto(request));
+  FLATVPR_ASSIGN_OR_RETURN(query::SearchMode mode, SearchModeFromProto(request.mode()));
+  FLATVPR_ASSIGN_OR_RETURN(storage::MapInfo info,
+                           state->repository->GetMapInfo(storage::MapId{request.map_id()}));
+  // Every query session must exist before any work starts.
+  std::vector<storage::SessionInfo> sessions;
+  for (int64_t id : request.query_session_ids()) {
+    FLATVPR_ASSIGN_OR_RETURN(storage::SessionInfo s,
+                             state->repository->GetSessionInfo(storage::SessionId{id}));
+    if (s.descriptor_dim != info.descriptor_dim) {
+      return absl::InvalidArgumentError(absl::StrCat("session ", id, " has descriptor dimension ",
+                                                     s.descriptor_dim, ", the map ",
+                                                     info.descriptor_dim));
+    }
+    sessions.push_back(std::move(s));
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
+                           GetLoadedMap(state, request.map_id()));
+  FLATVPR_ASSIGN_OR_RETURN(std::optional<query::PlaceSearcher> baseline,
+                           BaselineSearcher(state, info, loaded->sparse_map()));
+
+  std::vector<query::PairResult> pairs;
+  for (const storage::SessionInfo& session_info : sessions) {
+    if (context->IsCancelled()) return StoppedStatus(*context);
+    FLATVPR_ASSIGN_OR_RETURN(Session session, state->repository->LoadSession(session_info.id));
+    std::vector<Eigen::Vector2d> truth;
+    truth.reserve(session.poses.size());
+    for (const Pose2& pose : session.poses) truth.emplace_back(pose.x_m, pose.y_m);
+    query::PairResult pair;
+    pair.db_session = info.name;
+    pair.query_session = session.name;
+    FLATVPR_ASSIGN_OR_RETURN(
+        pair.adapted, query::EvaluateSearcher(loaded->searcher(mode),
+                                              loaded->Rectify(session.descriptors), truth, options));
+    if (baseline.has_value()) {
+      FLATVPR_ASSIGN_OR_RETURN(pair.baseline, query::EvaluateSearcher(*baseline, session.descriptors,
+                                                                      truth, options));
+    }
+    v1::EvaluationRow* row = response->add_rows();
+    row->set_query_session_id(session_info.id.value);
+    row->set_query_session_name(session.name);
+    MetricsToProto(pair.adapted, row->mutable_flatvpr());
+    MetricsToProto(pair.baseline, row->mutable_baseline());
+    pairs.push_back(std::move(pair));
+  }
+  FLATVPR_ASSIGN_OR_RETURN(query::PairSummary summary, query::SummarizePairs(pairs));
+  PairSummaryToProto(summary, response);
+  response->set_map_id(info.id.value);
+  if (info.source_session_id.has_value()) {
+    response->set_db_session_id(info.source_session_id->value);
+    absl::StatusOr<storage::SessionInfo> db = state->repository->GetSessionInfo(*info.source_session_id);
+    response->set_db_session_name(db.ok() ? db->name : info.name);
+  }
+  response->set_tau_m(options.tau_m);
+  response->set_k_max(options.k_max);
+  response->set_wall_s(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+grpc::Status EvaluationServiceImpl::EvaluateMap(grpc::ServerContext* context,
+                                                const v1::EvaluateMapRequest* request,
+                                                v1::EvaluateMapResponse* response) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  return ToGrpcStatus(Evaluate(state_, context, *request, response));
+}
+
+}  // namespace flatvpr::server

@@ -1,0 +1,91 @@
+#include "server/flatvpr_server.h"
+
+#include <utility>
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/server_credentials.h>
+#include <grpcpp/server_builder.h>
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "server/adapter_service.h"
+#include "server/evaluation_service.h"
+#include "server/job_service.h"
+#include "server/map_service.h"
+#include "server/query_service.h"
+#include "server/request_log.h"
+#include "server/session_service.h"
+
+namespace flatvpr::server {
+
+absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const ServerConfig& config) {
+  FLATVPR_RETURN_IF_ERROR(config.Validate());
+  spdlog::set_level(spdlog::level::from_str(config.log_level));
+  FLATVPR_ASSIGN_OR_RETURN(std::unique_ptr<storage::Repository> repository,
+                           storage::Repository::Open(config.database_path));
+  FLATVPR_ASSIGN_OR_RETURN(int64_t interrupted,
+                           repository->MarkRunningJobsFailed("interrupted by a server restart"));
+  if (interrupted > 0) {
+    spdlog::warn("{} job(s) left running by a previous server marked failed", interrupted);
+  }
+
+  std::unique_ptr<FlatVprServer> server(new FlatVprServer());
+  server->state_ = std::make_unique<ServerState>(config, std::move(repository));
+  ServerState* state = server->state_.get();
+  server->services_.push_back(std::make_unique<SessionServiceImpl>(state));
+  server->services_.push_back(std::make_unique<AdapterServiceImpl>(state));
+  server->services_.push_back(std::make_unique<MapServiceImpl>(state));
+  server->services_.push_back(std::make_unique<JobServiceImpl>(state));
+  server->services_.push_back(std::make_unique<QueryServiceImpl>(state));
+  server->services_.push_back(std::make_unique<EvaluationServiceImpl>(state));
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(config.listen_address, grpc::InsecureServerCredentials(),
+                           &server->port_);
+  builder.SetMaxReceiveMessageSize(config.max_message_bytes);
+  builder.SetMaxSendMessageSize(config.max_message_bytes);
+  if (config.worker_threads > 0) {
+    builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
+                                config.worker_threads);
+  }
+  for (auto& service : server->services_) builder.RegisterService(service.get());
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+  interceptors.push_back(std::make_unique<RequestLogInterceptorFactory>());
+  builder.experimental().SetInterceptorCreators(std::move(interceptors));
+  server->server_ = builder.BuildAndStart();
+  if (server->server_ == nullptr || server->port_ == 0) {
+    server->state_->jobs.Shutdown();
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", config.listen_address));
+  }
+  spdlog::info("flatvpr-server listening on port {} (database {}, {} job thread(s))",
+               server->port_, config.database_path, config.job_threads);
+  return server;
+}
+
+FlatVprServer::~FlatVprServer() { Shutdown(); }
+
+void FlatVprServer::Shutdown(std::chrono::milliseconds grace) {
+  std::lock_guard<std::mutex> lock(shutdown_mu_);
+  if (shut_down_) return;
+  shut_down_ = true;
+  state_->shutting_down.store(true);
+  if (server_ != nullptr) {
+    if (auto* health = server_->GetHealthCheckService()) health->Shutdown();
+    // Stops accepting at once; RPCs still running after the grace period are cancelled.
+    server_->Shutdown(std::chrono::system_clock::now() + grace);
+  }
+  // Every job stops at its next check and records itself failed.
+  state_->jobs.Shutdown();
+  state_->repository.reset();  // closes the database
+  spdlog::info("shut down");
+}
+
+void FlatVprServer::Wait() {
+  if (server_ != nullptr) server_->Wait();
+}
+
+}  // namespace flatvpr::server

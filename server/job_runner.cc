@@ -1,0 +1,390 @@
+#include "server/job_runner.h"
+
+#include <chrono>
+#include <cmath>
+#include <utility>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/learn/adapter_codec.h"
+#include "core/map/anchors.h"
+#include "core/map/map_codec.h"
+#include "core/map/route.h"
+#include "core/map/sparse_map.h"
+#include "server/stored_json.h"
+
+namespace flatvpr::server {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+int64_t NowUnixMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+std::string ProgressJson(ServerState* state, storage::JobId job_id) {
+  v1::JobProgress proto;
+  if (auto progress = state->tracker.Get(job_id.value)) JobProgressToProto(*progress, &proto);
+  return ToStoredJson(proto);
+}
+
+storage::JobState ToStorage(JobState state) {
+  switch (state) {
+    case JobState::kQueued:
+      return storage::JobState::kQueued;
+    case JobState::kRunning:
+      return storage::JobState::kRunning;
+    case JobState::kSucceeded:
+      return storage::JobState::kSucceeded;
+    case JobState::kFailed:
+      return storage::JobState::kFailed;
+    case JobState::kCancelled:
+      return storage::JobState::kCancelled;
+  }
+  return storage::JobState::kFailed;
+}
+
+// Reports a job's stages and epochs to the tracker and (throttled) to storage.
+class JobReporter {
+ public:
+  JobReporter(ServerState* state, storage::JobId job_id)
+      : state_(state), job_id_(job_id), start_(Clock::now()) {}
+
+  void Stage(const std::string& stage) {
+    Update([&](JobProgress* p) {
+      p->state = JobState::kRunning;
+      p->phase = stage;
+    });
+    Persist(/*force=*/true);
+  }
+
+  void Epoch(const learn::EpochStats& stats) {
+    Update([&](JobProgress* p) {
+      p->epoch = stats.epoch;
+      p->epochs = stats.epochs;
+      p->losses = stats.losses;
+      // Remaining epochs at the mean pace so far (training dominates a job).
+      p->eta_s = stats.epoch > 0 ? stats.elapsed_s / stats.epoch * (stats.epochs - stats.epoch)
+                                 : -1.0;
+    });
+    Persist(/*force=*/false);
+  }
+
+  void SetAdapter(storage::AdapterId adapter_id) {
+    Update([&](JobProgress* p) { p->adapter_id = adapter_id.value; });
+  }
+
+  // Records the final state in storage first (durable), then in the tracker.
+  void Finish(JobState final_state, const absl::Status& error,
+              std::optional<storage::AdapterId> adapter_id, std::optional<storage::MapId> map_id) {
+    Update([&](JobProgress* p) {
+      p->phase = final_state == JobState::kSucceeded ? "done" : JobStateName(final_state);
+      p->eta_s = 0.0;
+      p->status_code = final_state == JobState::kFailed ? static_cast<int>(error.code()) : 0;
+      p->message = std::string(error.message());
+    });
+    storage::JobUpdate update;
+    update.state = ToStorage(final_state);
+    update.adapter_id = adapter_id;
+    update.map_id = map_id;
+    update.message = std::string(error.message());
+    update.progress_json = ProgressJson(state_, job_id_);
+    const absl::Status stored = state_->repository->UpdateJob(job_id_, update);
+    if (!stored.ok()) {
+      spdlog::error("job {}: cannot record its final state: {}", job_id_.value,
+                    stored.ToString());
+    }
+    state_->tracker.Update(job_id_.value, [&](JobProgress* p) {
+      p->state = final_state;
+      if (adapter_id) p->adapter_id = adapter_id->value;
+      if (map_id) p->map_id = map_id->value;
+      p->finished_unix_ms = NowUnixMs();
+    });
+    spdlog::info("job {} {}{}{}", job_id_.value, JobStateName(final_state),
+                 error.ok() ? "" : ": ", std::string(error.message()));
+  }
+
+ private:
+  void Update(const std::function<void(JobProgress*)>& update) {
+    const double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
+    state_->tracker.Update(job_id_.value, [&](JobProgress* p) {
+      p->elapsed_s = elapsed;
+      update(p);
+    });
+  }
+
+  void Persist(bool force) {
+    const auto now = Clock::now();
+    if (!force && now - last_persist_ < std::chrono::seconds(1)) return;
+    last_persist_ = now;
+    auto progress = state_->tracker.Get(job_id_.value);
+    if (!progress) return;
+    storage::JobUpdate update;
+    update.state = storage::JobState::kRunning;
+    update.progress_json = ProgressJson(state_, job_id_);
+    if (progress->adapter_id > 0) update.adapter_id = storage::AdapterId{progress->adapter_id};
+    const absl::Status stored = state_->repository->UpdateJob(job_id_, update);
+    if (!stored.ok()) spdlog::warn("job {}: progress not stored: {}", job_id_.value, stored.ToString());
+  }
+
+  ServerState* state_;
+  storage::JobId job_id_;
+  Clock::time_point start_;
+  Clock::time_point last_persist_{};
+};
+
+// A stopped job: cancelled by a client, or interrupted by shutdown (failed).
+void FinishStopped(ServerState* state, JobReporter* reporter) {
+  if (state->shutting_down.load()) {
+    reporter->Finish(JobState::kFailed, absl::UnavailableError("interrupted by server shutdown"),
+                     std::nullopt, std::nullopt);
+  } else {
+    reporter->Finish(JobState::kCancelled, absl::CancelledError("cancelled by request"),
+                     std::nullopt, std::nullopt);
+  }
+}
+
+absl::StatusOr<learn::TrainingSession> ToTrainingSession(const Session& session,
+                                                         double anchor_spacing_m) {
+  learn::TrainingSession training;
+  training.descriptors = session.descriptors;
+  training.arc_length_m = map::ArcLengths(session.poses);
+  training.poses = session.poses;
+  FLATVPR_ASSIGN_OR_RETURN(training.anchor_indices,
+                           map::SelectUniformAnchors(training.arc_length_m, anchor_spacing_m));
+  return training;
+}
+
+// Trains and stores an adapter; nullopt when cancelled (nothing stored).
+absl::StatusOr<std::optional<storage::AdapterId>> TrainAndStore(
+    ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
+    const std::vector<Session>& sessions, const TrainingPlan& plan, const std::string& name,
+    const std::atomic<bool>& cancel, JobReporter* reporter) {
+    std::vector<learn::TrainingSession> training;
+  for (const Session& session : sessions) {
+    FLATVPR_ASSIGN_OR_RETURN(learn::TrainingSession t,
+                             ToTrainingSession(session, plan.anchor_spacing_m));
+    training.push_back(std::move(t));
+  }
+  learn::AdapterConfig config = plan.adapter;
+  config.descriptor_dim = sessions.front().descriptor_dim();
+  FLATVPR_RETURN_IF_ERROR(config.Validate());
+  learn::Adapter adapter = learn::Adapter::Initialize(config, plan.trainer.seed);
+  reporter->Stage("training");
+  FLATVPR_ASSIGN_OR_RETURN(
+      learn::TrainingSummary summary,
+      learn::TrainAdapter(training, plan.trainer, &adapter,
+                          [&](const learn::EpochStats& s) { reporter->Epoch(s); }, &cancel));
+  if (summary.termination == learn::TrainingTermination::kCancelled || cancel.load()) {
+    return std::optional<storage::AdapterId>();
+  }
+  reporter->Stage("saving");
+  TrainingPlan used = plan;
+  used.adapter = config;
+  v1::TrainingParameters parameters;
+  TrainingSetupToProto(used, &parameters);
+  v1::TrainingMetrics metrics;
+  TrainingSummaryToProto(summary, &metrics);
+  storage::AdapterMetadata meta;
+  meta.name = name.empty() ? "adapter" : name;
+  meta.config_json = ToStoredJson(parameters);
+  meta.training_session_ids = ids;
+  meta.metrics_json = ToStoredJson(metrics);
+  nlohmann::json build = {{"job_id", job_id.value}};
+  for (const Session& s : sessions) build["training_sessions"].push_back(s.name);
+  build["parameters"] = nlohmann::json::parse(meta.config_json, nullptr, false);
+  const std::string bytes = learn::EncodeAdapter(adapter, {build.dump()});
+  FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
+                           state->repository->CreateAdapter(meta, bytes));
+  reporter->SetAdapter(adapter_id);
+  return std::optional<storage::AdapterId>(adapter_id);
+}
+
+// RMS over the source frames of ‖ẑ(s_i) − z_i‖.
+double ReconstructionRmse(const map::SparseMap& sparse, const std::vector<double>& arc_length_m,
+                          const DescriptorMatrix& adapted) {
+  const DescriptorMatrix reconstructed = sparse.ReconstructAt(arc_length_m);
+  const double sum_sq = (reconstructed - adapted).cast<double>().squaredNorm();
+  return adapted.rows() > 0 ? std::sqrt(sum_sq / static_cast<double>(adapted.rows())) : 0.0;
+}
+
+}  // namespace
+
+void JobProgressToProto(const JobProgress& p, v1::JobProgress* out) {
+  out->set_job_id(p.job_id);
+  out->set_kind(p.kind == "train_adapter" ? v1::JOB_KIND_TRAIN_ADAPTER : v1::JOB_KIND_BUILD_MAP);
+  switch (p.state) {
+    case JobState::kQueued:
+      out->set_state(v1::JOB_STATE_QUEUED);
+      break;
+    case JobState::kRunning:
+      out->set_state(v1::JOB_STATE_RUNNING);
+      break;
+    case JobState::kSucceeded:
+      out->set_state(v1::JOB_STATE_SUCCEEDED);
+      break;
+    case JobState::kFailed:
+      out->set_state(v1::JOB_STATE_FAILED);
+      break;
+    case JobState::kCancelled:
+      out->set_state(v1::JOB_STATE_CANCELLED);
+      break;
+  }
+  out->set_stage(p.phase);
+  out->set_epoch(p.epoch);
+  out->set_epochs(p.epochs);
+  LossTermsToProto(p.losses, out->mutable_losses());
+  out->set_elapsed_s(p.elapsed_s);
+  out->set_eta_s(p.eta_s);
+  out->set_message(p.message);
+  if (p.state == JobState::kSucceeded) {
+    out->set_result_id(p.kind == "train_adapter" ? p.adapter_id : p.map_id);
+  }
+  out->set_adapter_id(p.adapter_id);
+  out->set_status_code(p.status_code);
+  out->set_created_unix_ms(p.created_unix_ms);
+  out->set_finished_unix_ms(p.finished_unix_ms);
+}
+
+absl::StatusOr<storage::JobId> SubmitJob(
+    ServerState* state, const std::string& kind, const google::protobuf::Message& params,
+    std::function<void(storage::JobId, const std::atomic<bool>&)> run) {
+  FLATVPR_ASSIGN_OR_RETURN(storage::JobId job_id,
+                           state->repository->CreateJob(kind, ToStoredJson(params)));
+  state->tracker.Add(job_id.value, kind);
+  state->tracker.Update(job_id.value, [](JobProgress* p) {
+    p->phase = "queued";
+    p->eta_s = -1.0;
+    p->created_unix_ms = NowUnixMs();
+  });
+  absl::Status submitted = state->jobs.Submit(
+      job_id.value, [state, job_id, run = std::move(run)](const std::atomic<bool>& cancel) {
+        run(job_id, cancel);
+      });
+  if (!submitted.ok()) {
+    storage::JobUpdate update;
+    update.state = storage::JobState::kFailed;
+    update.message = std::string(submitted.message());
+    (void)state->repository->UpdateJob(job_id, update);
+    state->tracker.Remove(job_id.value);
+    return submitted;
+  }
+  return job_id;
+}
+
+void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id) {
+  JobReporter reporter(state, job_id);
+  reporter.Finish(JobState::kCancelled, absl::CancelledError("cancelled before it started"),
+                  std::nullopt, std::nullopt);
+}
+
+void RunTrainAdapterJob(ServerState* state, storage::JobId job_id, const TrainAdapterJob& job,
+                        const std::atomic<bool>& cancel) {
+  JobReporter reporter(state, job_id);
+  if (cancel.load()) return FinishStopped(state, &reporter);
+  reporter.Stage("loading");
+  std::vector<Session> sessions;
+  for (storage::SessionId id : job.session_ids) {
+    absl::StatusOr<Session> session = state->repository->LoadSession(id);
+    if (!session.ok()) {
+      return reporter.Finish(JobState::kFailed, session.status(), std::nullopt, std::nullopt);
+    }
+    sessions.push_back(*std::move(session));
+  }
+  auto trained = TrainAndStore(state, job_id, job.session_ids, sessions, job.plan, job.name,
+                               cancel, &reporter);
+  if (!trained.ok()) {
+    return reporter.Finish(JobState::kFailed, trained.status(), std::nullopt, std::nullopt);
+  }
+  if (!trained->has_value()) return FinishStopped(state, &reporter);
+  reporter.Finish(JobState::kSucceeded, absl::OkStatus(), **trained, std::nullopt);
+}
+
+void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob& job,
+                    const std::atomic<bool>& cancel) {
+  JobReporter reporter(state, job_id);
+  if (cancel.load()) return FinishStopped(state, &reporter);
+  auto fail = [&](const absl::Status& status, std::optional<storage::AdapterId> adapter) {
+    reporter.Finish(JobState::kFailed, status, adapter, std::nullopt);
+  };
+  reporter.Stage("loading");
+  absl::StatusOr<Session> session = state->repository->LoadSession(job.session_id);
+  if (!session.ok()) return fail(session.status(), std::nullopt);
+
+  // The adapter: stored, or trained on this session first.
+  storage::AdapterId adapter_id;
+  if (job.adapter_id.has_value()) {
+    adapter_id = *job.adapter_id;
+  } else {
+    auto trained = TrainAndStore(state, job_id, {job.session_id}, {*session},
+                                 job.train.value_or(TrainingPlan{}),
+                                 absl::StrCat(job.name.empty() ? session->name : job.name,
+                                              " adapter"),
+                                 cancel, &reporter);
+    if (!trained.ok()) return fail(trained.status(), std::nullopt);
+    if (!trained->has_value()) return FinishStopped(state, &reporter);
+    adapter_id = **trained;
+  }
+  reporter.SetAdapter(adapter_id);
+  absl::StatusOr<std::string> adapter_bytes = state->repository->LoadAdapterBytes(adapter_id);
+  if (!adapter_bytes.ok()) return fail(adapter_bytes.status(), adapter_id);
+  auto decoded = learn::DecodeAdapter(*adapter_bytes);
+  if (!decoded.ok()) return fail(decoded.status(), adapter_id);
+  if (decoded->adapter.descriptor_dim() != session->descriptor_dim()) {
+    return fail(absl::InvalidArgumentError(absl::StrCat(
+                    "adapter ", adapter_id.value, " has descriptor dimension ",
+                    decoded->adapter.descriptor_dim(), ", session ", job.session_id.value, " ",
+                    session->descriptor_dim())),
+                adapter_id);
+  }
+  if (cancel.load()) return FinishStopped(state, &reporter);
+
+  reporter.Stage("anchors");
+  const std::vector<double> arc_length_m = map::ArcLengths(session->poses);
+  absl::StatusOr<std::vector<int>> anchors =
+      map::SelectUniformAnchors(arc_length_m, job.anchor_spacing_m);
+  if (!anchors.ok()) return fail(anchors.status(), adapter_id);
+  reporter.Stage("building");
+  const DescriptorMatrix adapted = decoded->adapter.Forward(session->descriptors);
+  absl::StatusOr<map::SparseMap> sparse =
+      map::BuildSparseMap(session->poses, adapted, *anchors, job.polyline_tolerance_m);
+  if (!sparse.ok()) return fail(sparse.status(), adapter_id);
+  if (cancel.load()) return FinishStopped(state, &reporter);
+
+  reporter.Stage("saving");
+  const int64_t dense_bytes =
+      map::SparseMap::DenseStorageBytes(session->num_frames(), session->descriptor_dim());
+  const int64_t sparse_bytes = sparse->StorageBytes();
+  v1::MapMetrics metrics;
+  metrics.set_num_source_frames(session->num_frames());
+  metrics.set_dense_bytes(dense_bytes);
+  metrics.set_compression_ratio(sparse_bytes > 0 ? static_cast<double>(dense_bytes) / sparse_bytes
+                                                 : 0.0);
+  metrics.set_reconstruction_rmse(ReconstructionRmse(*sparse, arc_length_m, adapted));
+  v1::MapParameters build;
+  build.set_anchor_spacing_m(job.anchor_spacing_m);
+  build.set_polyline_tolerance_m(job.polyline_tolerance_m);
+  build.set_descriptor_dim(session->descriptor_dim());
+  nlohmann::json provenance = {{"session_id", job.session_id.value},
+                               {"session_name", session->name},
+                               {"adapter_id", adapter_id.value},
+                               {"job_id", job_id.value},
+                               {"built_unix_ms", NowUnixMs()}};
+  map::MapFileContents contents{std::string(), *std::move(sparse), ToStoredJson(build),
+                                provenance.dump()};
+  storage::MapMetadata meta;
+  meta.name = job.name.empty() ? session->name : job.name;
+  meta.source_session_id = job.session_id;
+  meta.adapter_id = adapter_id;
+  meta.metrics_json = ToStoredJson(metrics);
+  absl::StatusOr<storage::MapId> map_id = state->repository->CreateMap(meta, contents);
+  if (!map_id.ok()) return fail(map_id.status(), adapter_id);
+  reporter.Finish(JobState::kSucceeded, absl::OkStatus(), adapter_id, *map_id);
+}
+
+}  // namespace flatvpr::server

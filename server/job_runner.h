@@ -1,0 +1,74 @@
+// The work of the server's jobs, run on the JobPool: train an adapter, build
+// a map (training its adapter first when asked). Each job reports progress
+// to the JobTracker (epoch, losses, ETA, stage), records its durable state in
+// the repository (running → succeeded / failed / cancelled with result ids)
+// and stores nothing when it does not succeed.
+//
+// Thread-safety: the Run* functions run on job threads; they only touch
+// thread-safe members of ServerState.
+#ifndef FLATVPR_SERVER_JOB_RUNNER_H_
+#define FLATVPR_SERVER_JOB_RUNNER_H_
+
+#include <atomic>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/learn/adapter.h"
+#include "core/learn/trainer.h"
+#include "server/proto_convert.h"
+#include "server/server_state.h"
+#include "storage/ids.h"
+
+namespace flatvpr::server {
+
+// Training parameters with defaults applied (proto_convert.h's TrainingSetup).
+using TrainingPlan = TrainingSetup;
+
+// A TrainAdapter job.
+struct TrainAdapterJob {
+  std::vector<storage::SessionId> session_ids;  // ≥ 1, same descriptor_dim
+  TrainingPlan plan;
+  std::string name;  // adapter label; "adapter" when empty
+};
+
+// A BuildMap job.
+struct BuildMapJob {
+  storage::SessionId session_id;
+  // Exactly one of the two: a stored adapter or a plan to train one on the
+  // session first.
+  std::optional<storage::AdapterId> adapter_id;
+  std::optional<TrainingPlan> train;
+  double anchor_spacing_m = 100.0;
+  double polyline_tolerance_m = 0.25;
+  std::string name;  // map label; the session's name when empty
+};
+
+// A job's live progress as the API reports it (also its stored progress_json).
+void JobProgressToProto(const JobProgress& progress, v1::JobProgress* out);
+
+// Runs a job to its end. `cancel` is the job pool's flag.
+void RunTrainAdapterJob(ServerState* state, storage::JobId job_id, const TrainAdapterJob& job,
+                        const std::atomic<bool>& cancel);
+void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob& job,
+                    const std::atomic<bool>& cancel);
+
+// Records a job removed from the queue by CancelJob as cancelled (storage,
+// then tracker); it never ran.
+void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id);
+
+// Creates the job record (queued; params_json = `params` as stored JSON)
+// in storage and in the tracker and submits
+// `run` to the pool. On a refused submission (queue full, shutting down) the
+// record is marked failed and the pool's error returned.
+absl::StatusOr<storage::JobId> SubmitJob(ServerState* state, const std::string& kind,
+                                         const google::protobuf::Message& params,
+                                         std::function<void(storage::JobId,
+                                                            const std::atomic<bool>&)> run);
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_JOB_RUNNER_H_

@@ -1,0 +1,76 @@
+#include "server/job_tracker.h"
+
+namespace flatvpr::server {
+
+bool IsFinal(JobState state) {
+  return state == JobState::kSucceeded || state == JobState::kFailed ||
+         state == JobState::kCancelled;
+}
+
+const char* JobStateName(JobState state) {
+  switch (state) {
+    case JobState::kQueued:
+      return "queued";
+    case JobState::kRunning:
+      return "running";
+    case JobState::kSucceeded:
+      return "succeeded";
+    case JobState::kFailed:
+      return "failed";
+    case JobState::kCancelled:
+      return "cancelled";
+  }
+  return "unknown";
+}
+
+void JobTracker::Add(int64_t job_id, const std::string& kind) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    JobProgress progress;
+    progress.job_id = job_id;
+    progress.kind = kind;
+    progress.version = 1;
+    jobs_[job_id] = progress;
+  }
+  changed_.notify_all();
+}
+
+void JobTracker::Update(int64_t job_id, const std::function<void(JobProgress*)>& update) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = jobs_.find(job_id);
+    if (it == jobs_.end()) return;
+    update(&it->second);
+    ++it->second.version;
+  }
+  changed_.notify_all();
+}
+
+std::optional<JobProgress> JobTracker::Get(int64_t job_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = jobs_.find(job_id);
+  if (it == jobs_.end()) return std::nullopt;
+  return it->second;
+}
+
+std::optional<JobProgress> JobTracker::WaitForUpdate(
+    int64_t job_id, int64_t after_version, std::chrono::steady_clock::time_point deadline) const {
+  std::unique_lock<std::mutex> lock(mu_);
+  changed_.wait_until(lock, deadline, [&] {
+    auto it = jobs_.find(job_id);
+    return it == jobs_.end() || it->second.version > after_version;
+  });
+  auto it = jobs_.find(job_id);
+  if (it == jobs_.end()) return std::nullopt;
+  return it->second;
+}
+
+void JobTracker::Remove(int64_t job_id) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    jobs_.erase(job_id);
+  }
+  changed_.notify_all();
+}
+
+}  // namespace flatvpr::server

@@ -1,0 +1,48 @@
+#include "server/loaded_map.h"
+
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+
+namespace flatvpr::server {
+
+absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(int64_t map_id,
+                                                                    learn::Adapter adapter,
+                                                                    map::SparseMap map,
+                                                                    double dense_step_m) {
+  if (adapter.descriptor_dim() != map.descriptor_dim()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("map ", map_id, " has descriptor dimension ", map.descriptor_dim(),
+                     " but its adapter ", adapter.descriptor_dim()));
+  }
+  query::PlaceSearchOptions dense_options;
+  dense_options.mode = query::SearchMode::kDense;
+  dense_options.step_m = dense_step_m;
+  query::PlaceSearchOptions segment_options;
+  segment_options.mode = query::SearchMode::kSegment;
+  query::PlaceSearchOptions anchor_options;
+  anchor_options.mode = query::SearchMode::kAnchors;
+  FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher dense,
+                           query::PlaceSearcher::Create(map, dense_options));
+  FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher anchors,
+                           query::PlaceSearcher::Create(map, anchor_options));
+  FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher segment,
+                           query::PlaceSearcher::Create(std::move(map), segment_options));
+  return std::shared_ptr<const LoadedMap>(new LoadedMap(
+      map_id, std::move(adapter), std::move(dense), std::move(segment), std::move(anchors)));
+}
+
+const query::PlaceSearcher& LoadedMap::searcher(query::SearchMode mode) const {
+  switch (mode) {
+    case query::SearchMode::kSegment:
+      return segment_;
+    case query::SearchMode::kAnchors:
+      return anchors_;
+    case query::SearchMode::kDense:
+      break;
+  }
+  return dense_;
+}
+
+}  // namespace flatvpr::server

@@ -1,0 +1,64 @@
+// A stored map made ready for queries: its adapter and one PlaceSearcher per
+// search mode, built once and shared (through MapCache) by every concurrent
+// query on the map.
+//
+// Thread-safety: immutable after Create; every method is const and safe to
+// call concurrently.
+#ifndef FLATVPR_SERVER_LOADED_MAP_H_
+#define FLATVPR_SERVER_LOADED_MAP_H_
+
+#include <cstdint>
+#include <memory>
+
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/learn/adapter.h"
+#include "core/map/sparse_map.h"
+#include "core/query/place_search.h"
+#include "server/lru_cache.h"
+
+namespace flatvpr::server {
+
+class LoadedMap {
+ public:
+  // Builds the searchers over `map` (dense pseudo-descriptors every
+  // `dense_step_m` metres). InvalidArgument when the adapter's descriptor
+  // dimension differs from the map's, or as PlaceSearcher::Create.
+  static absl::StatusOr<std::shared_ptr<const LoadedMap>> Create(int64_t map_id,
+                                                                 learn::Adapter adapter,
+                                                                 map::SparseMap map,
+                                                                 double dense_step_m = 1.0);
+
+  int64_t map_id() const { return map_id_; }
+  int descriptor_dim() const { return adapter_.descriptor_dim(); }
+  const learn::Adapter& adapter() const { return adapter_; }
+  const map::SparseMap& sparse_map() const { return segment_.map(); }
+
+  // The searcher of `mode` (kDense, kSegment or kAnchors).
+  const query::PlaceSearcher& searcher(query::SearchMode mode) const;
+
+  // Applies the adapter to raw descriptors (N × D → N × D).
+  DescriptorMatrix Rectify(const DescriptorMatrix& raw) const { return adapter_.Forward(raw); }
+
+ private:
+  LoadedMap(int64_t map_id, learn::Adapter adapter, query::PlaceSearcher dense,
+            query::PlaceSearcher segment, query::PlaceSearcher anchors)
+      : map_id_(map_id),
+        adapter_(std::move(adapter)),
+        dense_(std::move(dense)),
+        segment_(std::move(segment)),
+        anchors_(std::move(anchors)) {}
+
+  int64_t map_id_;
+  learn::Adapter adapter_;
+  query::PlaceSearcher dense_;
+  query::PlaceSearcher segment_;
+  query::PlaceSearcher anchors_;
+};
+
+// Loaded maps by map id, bounded (least recently used dropped).
+using MapCache = LruCache<int64_t, LoadedMap>;
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_LOADED_MAP_H_

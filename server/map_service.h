@@ -1,0 +1,46 @@
+// flatvpr.v1.MapService: starts map builds (jobs), lists and deletes maps,
+// exports and imports self-describing map files (core/map/map_codec.h).
+//
+// BuildMap answers map_id 0: storage assigns the id when the finished map is
+// committed, and the job's result_id carries it (WatchJob / GetJob).
+//
+// Thread-safety: handlers run concurrently; shared state is in ServerState.
+#ifndef FLATVPR_SERVER_MAP_SERVICE_H_
+#define FLATVPR_SERVER_MAP_SERVICE_H_
+
+#include "flatvpr/v1/maps.grpc.pb.h"
+#include "server/server_state.h"
+
+namespace flatvpr::server {
+
+// Export chunk size and the largest map file ImportMap accepts.
+inline constexpr size_t kMapFileChunkBytes = size_t{1} << 20;
+inline constexpr size_t kMaxImportMapBytes = size_t{1} << 30;
+
+class MapServiceImpl final : public v1::MapService::Service {
+ public:
+  explicit MapServiceImpl(ServerState* state) : state_(state) {}
+
+  grpc::Status BuildMap(grpc::ServerContext* context, const v1::BuildMapRequest* request,
+                        v1::BuildMapResponse* response) override;
+  grpc::Status ListMaps(grpc::ServerContext* context, const v1::ListMapsRequest* request,
+                        v1::ListMapsResponse* response) override;
+  grpc::Status GetMap(grpc::ServerContext* context, const v1::GetMapRequest* request,
+                      v1::MapInfo* response) override;
+  grpc::Status DeleteMap(grpc::ServerContext* context, const v1::DeleteMapRequest* request,
+                         v1::DeleteMapResponse* response) override;
+  grpc::Status ExportMap(grpc::ServerContext* context, const v1::ExportMapRequest* request,
+                         grpc::ServerWriter<v1::MapFileChunk>* writer) override;
+  grpc::Status ImportMap(grpc::ServerContext* context, grpc::ServerReader<v1::MapFileChunk>* reader,
+                         v1::ImportMapResponse* response) override;
+
+ private:
+  // The API view of a stored map (READY: storage holds finished maps only).
+  absl::Status ToProto(const storage::MapInfo& info, v1::MapInfo* out) const;
+
+  ServerState* state_;
+};
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_MAP_SERVICE_H_

@@ -1,0 +1,184 @@
+#include "server/query_service.h"
+
+#include <cmath>
+#include <limits>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/learn/adapter_codec.h"
+#include "server/auth.h"
+#include "server/proto_convert.h"
+#include "server/status_mapping.h"
+
+namespace flatvpr::server {
+namespace {
+
+// Arc length of the point of `polyline` nearest to (x, y): the closest point
+// of each segment, p = p_i + u·(p_{i+1} − p_i), u = clamp(((q − p_i)·d)/‖d‖², 0, 1),
+// and s = s_i + u·(s_{i+1} − s_i) of the nearest.
+double NearestArcLength(const map::Route& polyline, double x_m, double y_m) {
+  const auto& v = polyline.vertices();
+  const auto& s = polyline.arc_lengths_m();
+  double best_distance_sq = std::numeric_limits<double>::infinity();
+  double best_s = s.front();
+  for (size_t i = 0; i + 1 < v.size(); ++i) {
+    const double dx = v[i + 1].x_m - v[i].x_m, dy = v[i + 1].y_m - v[i].y_m;
+    const double length_sq = dx * dx + dy * dy;
+    double u = 0.0;
+    if (length_sq > 0.0) {
+      u = std::clamp(((x_m - v[i].x_m) * dx + (y_m - v[i].y_m) * dy) / length_sq, 0.0, 1.0);
+    }
+    const double px = v[i].x_m + u * dx - x_m, py = v[i].y_m + u * dy - y_m;
+    const double distance_sq = px * px + py * py;
+    if (distance_sq < best_distance_sq) {
+      best_distance_sq = distance_sq;
+      best_s = s[i] + u * (s[i + 1] - s[i]);
+    }
+  }
+  return best_s;
+}
+
+absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest& request,
+                               v1::ReconstructResponse* response) {
+  const bool by_arc = request.arc_lengths_m_size() > 0;
+  const bool by_position = request.positions_size() > 0;
+  if (by_arc == by_position) {
+    return absl::InvalidArgumentError("give exactly one of arc_lengths_m and positions");
+  }
+  const int count = by_arc ? request.arc_lengths_m_size() : request.positions_size();
+  if (count > kMaxReconstructPoints) {
+    return absl::ResourceExhaustedError(absl::StrCat(count, " points exceed the limit of ",
+                                                     kMaxReconstructPoints));
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
+                           GetLoadedMap(state, request.map_id()));
+  const map::SparseMap& sparse = loaded->sparse_map();
+  std::vector<double> arc_length_m;
+  arc_length_m.reserve(count);
+  for (int i = 0; i < count; ++i) {
+    if (by_arc) {
+      const double s = request.arc_lengths_m(i);
+      if (!std::isfinite(s) || s < sparse.start_arc_length_m() || s > sparse.end_arc_length_m()) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "arc_lengths_m[", i, "] = ", s, " is outside the map's [",
+            sparse.start_arc_length_m(), ", ", sparse.end_arc_length_m(), "] m"));
+      }
+      arc_length_m.push_back(s);
+    } else {
+      const v1::Point2& p = request.positions(i);
+      if (!std::isfinite(p.x_m()) || !std::isfinite(p.y_m())) {
+        return absl::InvalidArgumentError(absl::StrCat("positions[", i, "] is not finite"));
+      }
+      const double s = NearestArcLength(sparse.polyline(), p.x_m(), p.y_m());
+      arc_length_m.push_back(
+          std::clamp(s, sparse.start_arc_length_m(), sparse.end_arc_length_m()));
+    }
+  }
+  response->set_descriptor_dim(sparse.descriptor_dim());
+  response->set_descriptors_f32(DescriptorsToBytes(sparse.ReconstructAt(arc_length_m)));
+  for (double s : arc_length_m) {
+    response->add_arc_lengths_m(s);
+    PoseToProto(sparse.PoseAt(s), response->add_poses());
+  }
+  return absl::OkStatus();
+}
+
+// One bidirectional stream: read a request, answer it, read the next. One
+// request in flight at a time keeps responses in request order.
+class QueryStreamReactor final
+    : public grpc::ServerBidiReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse> {
+ public:
+  QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
+    if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    StartRead(&request_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {  // the client half-closed (or went away)
+      Finish(grpc::Status::OK);
+      return;
+    }
+    response_.Clear();
+    const absl::Status answered = AnswerPlaceQuery(state_, request_, &response_);
+    if (!answered.ok()) {
+      Finish(ToGrpcStatus(answered));
+      return;
+    }
+    StartWrite(&response_);
+  }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+      return;
+    }
+    StartRead(&request_);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  ServerState* state_;
+  v1::QueryPlaceRequest request_;
+  v1::QueryPlaceResponse response_;
+};
+
+}  // namespace
+
+absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state, int64_t map_id) {
+  return state->maps.GetOrLoad(map_id, [&]() -> absl::StatusOr<std::shared_ptr<const LoadedMap>> {
+    FLATVPR_ASSIGN_OR_RETURN(map::MapFileContents contents,
+                             state->repository->LoadMap(storage::MapId{map_id}));
+    absl::StatusOr<learn::DecodedAdapter> adapter =
+        learn::DecodeAdapter(contents.adapter_bytes, contents.sparse_map.descriptor_dim());
+    if (!adapter.ok()) {
+      return absl::DataLossError(
+          absl::StrCat("map ", map_id, ": its adapter is damaged: ", adapter.status().message()));
+    }
+    return LoadedMap::Create(map_id, std::move(adapter->adapter), std::move(contents.sparse_map));
+  });
+}
+
+absl::Status AnswerPlaceQuery(ServerState* state, const v1::QueryPlaceRequest& request,
+                              v1::QueryPlaceResponse* response) {
+  FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
+                           GetLoadedMap(state, request.map_id()));
+  FLATVPR_ASSIGN_OR_RETURN(
+      PlaceQuery query,
+      PlaceQueryFromProto(request, loaded->descriptor_dim(), kMaxQueriesPerRequest));
+  const DescriptorMatrix rectified = loaded->Rectify(query.descriptors);
+  FLATVPR_ASSIGN_OR_RETURN(auto places,
+                           loaded->searcher(query.mode).SearchBatch(rectified, query.k));
+  PlacesToProto(places, request.request_tag(), response);
+  return absl::OkStatus();
+}
+
+grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerContext* context,
+                                                       const v1::QueryPlaceRequest* request,
+                                                       v1::QueryPlaceResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  grpc::Status status = CheckAuth(*context, state_->config.auth_token);
+  if (status.ok()) status = ToGrpcStatus(AnswerPlaceQuery(state_, *request, response));
+  reactor->Finish(status);
+  return reactor;
+}
+
+grpc::ServerBidiReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse>*
+QueryServiceImpl::QueryPlaceStream(grpc::CallbackServerContext* context) {
+  return new QueryStreamReactor(state_, context);
+}
+
+grpc::ServerUnaryReactor* QueryServiceImpl::Reconstruct(grpc::CallbackServerContext* context,
+                                                        const v1::ReconstructRequest* request,
+                                                        v1::ReconstructResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  grpc::Status status = CheckAuth(*context, state_->config.auth_token);
+  if (status.ok()) status = ToGrpcStatus(AnswerReconstruct(state_, *request, response));
+  reactor->Finish(status);
+  return reactor;
+}
+
+}  // namespace flatvpr::server

@@ -1,0 +1,154 @@
+#include "server/server_config.h"
+
+#include <fstream>
+#include <optional>
+#include <sstream>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+
+namespace flatvpr::server {
+namespace {
+
+bool IsLogLevel(const std::string& level) {
+  for (const char* known : {"trace", "debug", "info", "warn", "error", "critical", "off"}) {
+    if (level == known) return true;
+  }
+  return false;
+}
+
+absl::Status ReadFile(const std::string& path, std::string* out) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read config file ", path));
+  std::ostringstream text;
+  text << in.rdbuf();
+  *out = text.str();
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status ServerConfig::Validate() const {
+  if (listen_address.empty() || listen_address.find(':') == std::string::npos) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("listen_address must be host:port, got '", listen_address, "'"));
+  }
+  if (database_path.empty()) return absl::InvalidArgumentError("database_path is empty");
+  if (worker_threads < 0) return absl::InvalidArgumentError("worker_threads must be >= 0");
+  if (job_threads < 1) return absl::InvalidArgumentError("job_threads must be >= 1");
+  if (job_queue_capacity < 0) {
+    return absl::InvalidArgumentError("job_queue_capacity must be >= 0");
+  }
+  if (max_message_bytes < 1024) {
+    return absl::InvalidArgumentError("max_message_bytes must be >= 1024");
+  }
+  if (!IsLogLevel(log_level)) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown log_level '", log_level, "'"));
+  }
+  if (map_cache_capacity < 1) {
+    return absl::InvalidArgumentError("map_cache_capacity must be >= 1");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
+  const nlohmann::json json = nlohmann::json::parse(json_text, nullptr, /*allow_exceptions=*/false);
+  if (json.is_discarded()) return absl::InvalidArgumentError("config file is not valid JSON");
+  if (!json.is_object()) return absl::InvalidArgumentError("config file must be a JSON object");
+  for (const auto& [key, value] : json.items()) {
+    auto want_string = [&](std::string* field) -> absl::Status {
+      if (!value.is_string()) {
+        return absl::InvalidArgumentError(absl::StrCat("config key '", key, "' must be a string"));
+      }
+      *field = value.get<std::string>();
+      return absl::OkStatus();
+    };
+    auto want_int = [&](int* field) -> absl::Status {
+      if (!value.is_number_integer()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("config key '", key, "' must be an integer"));
+      }
+      *field = value.get<int>();
+      return absl::OkStatus();
+    };
+    if (key == "listen_address") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->listen_address));
+    } else if (key == "database_path") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->database_path));
+    } else if (key == "worker_threads") {
+      FLATVPR_RETURN_IF_ERROR(want_int(&config->worker_threads));
+    } else if (key == "job_threads") {
+      FLATVPR_RETURN_IF_ERROR(want_int(&config->job_threads));
+    } else if (key == "job_queue_capacity") {
+      FLATVPR_RETURN_IF_ERROR(want_int(&config->job_queue_capacity));
+    } else if (key == "max_message_bytes") {
+      FLATVPR_RETURN_IF_ERROR(want_int(&config->max_message_bytes));
+    } else if (key == "log_level") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->log_level));
+    } else if (key == "map_cache_capacity") {
+      FLATVPR_RETURN_IF_ERROR(want_int(&config->map_cache_capacity));
+    } else if (key == "auth_token") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->auth_token));
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat("unknown config key '", key, "'"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* argv) {
+  ParsedCommandLine parsed;
+  ServerConfig flags;  // values of the flags given; applied over the file below
+  std::string config_path;
+  CLI::App app("flatvpr-server: the FlatVPR map service (gRPC)", "flatvpr-server");
+  app.set_version_flag("--version", "flatvpr-server 0.1.0");
+  app.add_option("--config", config_path, "JSON config file (flags override it)");
+  auto* listen = app.add_option("--listen", flags.listen_address, "host:port to listen on");
+  auto* db = app.add_option("--db", flags.database_path, "SQLite database file");
+  auto* workers = app.add_option("--worker-threads", flags.worker_threads,
+                                 "RPC threads (0 = gRPC default)");
+  auto* jobs = app.add_option("--job-threads", flags.job_threads, "job pool threads");
+  auto* queue = app.add_option("--job-queue", flags.job_queue_capacity, "queued jobs bound");
+  auto* max_message = app.add_option("--max-message-bytes", flags.max_message_bytes,
+                                     "largest request/response message");
+  auto* log_level = app.add_option("--log-level", flags.log_level,
+                                   "trace|debug|info|warn|error|critical|off");
+  auto* cache = app.add_option("--map-cache", flags.map_cache_capacity, "loaded maps kept");
+  auto* auth = app.add_option("--auth-token", flags.auth_token,
+                              "require 'authorization: Bearer <token>'");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& error) {
+    std::ostringstream out, err;
+    parsed.exit_now = true;
+    parsed.exit_code = app.exit(error, out, err);
+    parsed.message = out.str() + err.str();
+    return parsed;
+  }
+  ServerConfig config;
+  if (!config_path.empty()) {
+    std::string text;
+    FLATVPR_RETURN_IF_ERROR(ReadFile(config_path, &text));
+    absl::Status status = ApplyJsonConfig(text, &config);
+    if (!status.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(config_path, ": ", status.message()));
+    }
+  }
+  if (listen->count() > 0) config.listen_address = flags.listen_address;
+  if (db->count() > 0) config.database_path = flags.database_path;
+  if (workers->count() > 0) config.worker_threads = flags.worker_threads;
+  if (jobs->count() > 0) config.job_threads = flags.job_threads;
+  if (queue->count() > 0) config.job_queue_capacity = flags.job_queue_capacity;
+  if (max_message->count() > 0) config.max_message_bytes = flags.max_message_bytes;
+  if (log_level->count() > 0) config.log_level = flags.log_level;
+  if (cache->count() > 0) config.map_cache_capacity = flags.map_cache_capacity;
+  if (auth->count() > 0) config.auth_token = flags.auth_token;
+  FLATVPR_RETURN_IF_ERROR(config.Validate());
+  parsed.config = std::move(config);
+  return parsed;
+}
+
+}  // namespace flatvpr::server

@@ -1,0 +1,72 @@
+// Configuration of flatvpr-server: defaults, an optional JSON config file and
+// command-line flags, in that order of precedence (a flag overrides the file,
+// the file overrides the default).
+//
+// JSON keys are the flag names with '_' for '-', e.g.
+//   {"listen_address": "0.0.0.0:50051", "database_path": "/var/lib/flatvpr.db",
+//    "job_threads": 1, "log_level": "debug"}
+// Unknown keys are refused so that a misspelt setting is not silently ignored.
+//
+// Thread-safety: plain values and pure functions.
+#ifndef FLATVPR_SERVER_SERVER_CONFIG_H_
+#define FLATVPR_SERVER_SERVER_CONFIG_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace flatvpr::server {
+
+struct ServerConfig {
+  // host:port to listen on; port 0 picks a free port (see FlatVprServer::port()).
+  std::string listen_address = "127.0.0.1:50051";
+  // SQLite database file; created when missing.
+  std::string database_path = "./flatvpr.db";
+  // gRPC completion-queue threads serving RPCs (0 = gRPC's default).
+  int worker_threads = 0;
+  // Threads of the job pool (adapter training, map builds). ≥ 1.
+  int job_threads = 1;
+  // Jobs that may wait for a job thread; more are refused (RESOURCE_EXHAUSTED).
+  int job_queue_capacity = 16;
+  // Largest request or response message, bytes (gRPC's default is 4 MiB).
+  int max_message_bytes = 4 << 20;
+  // spdlog level: trace, debug, info, warn, error, critical, off.
+  std::string log_level = "info";
+  // Loaded maps kept in memory (least recently used are dropped). ≥ 1.
+  int map_cache_capacity = 8;
+  // When not empty, every RPC but health checks and reflection must carry
+  // the metadata "authorization: Bearer <auth_token>".
+  std::string auth_token;
+
+  // InvalidArgument naming the bad field.
+  absl::Status Validate() const;
+};
+
+// Applies the keys of the JSON object `json_text` to `config`.
+// InvalidArgument for malformed JSON, a non-object, an unknown key or a
+// value of the wrong type.
+absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config);
+
+// What ParseServerConfig decided.
+struct [[nodiscard]] ParsedCommandLine {
+  ServerConfig config;
+  // True when the process should exit without serving (--help, --version
+  // or a parse error); `exit_code` and `message` say how.
+  bool exit_now = false;
+  int exit_code = 0;
+  std::string message;
+};
+
+// Parses argv (flags: --listen, --db, --worker-threads, --job-threads,
+// --job-queue, --max-message-bytes, --log-level, --map-cache, --auth-token,
+// --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
+// message; an unreadable or invalid config file or an invalid final config
+// gives InvalidArgument.
+absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* argv);
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_SERVER_CONFIG_H_

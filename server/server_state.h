@@ -1,0 +1,39 @@
+// What every service of one flatvpr-server shares: the configuration, the
+// repository, the job pool with its live progress, and the loaded-map cache.
+//
+// Thread-safety: every member is itself safe for concurrent use; the struct
+// is created once by FlatVprServer and outlives the services.
+#ifndef FLATVPR_SERVER_SERVER_STATE_H_
+#define FLATVPR_SERVER_SERVER_STATE_H_
+
+#include <atomic>
+#include <memory>
+
+#include "server/job_pool.h"
+#include "server/job_tracker.h"
+#include "server/loaded_map.h"
+#include "server/server_config.h"
+#include "storage/repository.h"
+
+namespace flatvpr::server {
+
+struct ServerState {
+  ServerState(ServerConfig server_config, std::unique_ptr<storage::Repository> repo)
+      : config(std::move(server_config)),
+        repository(std::move(repo)),
+        jobs(config.job_threads, config.job_queue_capacity),
+        maps(config.map_cache_capacity) {}
+
+  const ServerConfig config;
+  std::unique_ptr<storage::Repository> repository;
+  JobPool jobs;
+  JobTracker tracker;
+  MapCache maps;
+  // Raised when shutdown begins: jobs stopped by it are recorded as failed
+  // ("interrupted by server shutdown"), not as cancelled by a client.
+  std::atomic<bool> shutting_down{false};
+};
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_SERVER_STATE_H_

@@ -1,0 +1,33 @@
+// The one translation between absl::Status (the core's and storage's error
+// values) and grpc::Status (what the service answers), code by code; the
+// message is carried over unchanged, payloads are dropped. The reverse
+// direction serves clients that turn an RPC's status back into an
+// absl::Status.
+//
+// The two code sets have the same members (both follow google.rpc.Code), but
+// the mapping is written out case by case so that it never depends on the
+// numeric values; a code outside the known set maps to UNKNOWN.
+//
+// Thread-safety: pure functions.
+#ifndef FLATVPR_SERVER_STATUS_MAPPING_H_
+#define FLATVPR_SERVER_STATUS_MAPPING_H_
+
+#include <grpcpp/support/status.h>
+
+#include "absl/status/status.h"
+
+namespace flatvpr::server {
+
+// The gRPC code of an absl code.
+grpc::StatusCode ToGrpcCode(absl::StatusCode code);
+// The absl code of a gRPC code.
+absl::StatusCode FromGrpcCode(grpc::StatusCode code);
+
+// `status` as a grpc::Status: the mapped code and the same message.
+grpc::Status ToGrpcStatus(const absl::Status& status);
+// `status` as an absl::Status: the mapped code and the same error message.
+absl::Status FromGrpcStatus(const grpc::Status& status);
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_STATUS_MAPPING_H_

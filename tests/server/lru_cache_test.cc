@@ -1,0 +1,78 @@
+#include "server/lru_cache.h"
+
+#include <memory>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace flatvpr::server {
+namespace {
+
+using Cache = LruCache<int, std::string>;
+
+std::shared_ptr<const std::string> Value(const std::string& text) {
+  return std::make_shared<const std::string>(text);
+}
+
+TEST(LruCacheTest, EvictsTheLeastRecentlyUsed) {
+  Cache cache(2);
+  cache.Put(1, Value("one"));
+  cache.Put(2, Value("two"));
+  ASSERT_NE(cache.Get(1), nullptr);  // 1 is now the most recently used
+  cache.Put(3, Value("three"));      // evicts 2
+  EXPECT_EQ(cache.size(), 2);
+  EXPECT_EQ(cache.Get(2), nullptr);
+  EXPECT_EQ(*cache.Get(1), "one");
+  EXPECT_EQ(*cache.Get(3), "three");
+}
+
+TEST(LruCacheTest, AnEvictedValueStaysAliveForItsHolder) {
+  Cache cache(1);
+  cache.Put(1, Value("one"));
+  std::shared_ptr<const std::string> held = cache.Get(1);
+  cache.Put(2, Value("two"));
+  EXPECT_EQ(cache.Get(1), nullptr);
+  EXPECT_EQ(*held, "one");
+}
+
+TEST(LruCacheTest, GetOrLoadLoadsOnceAndCaches) {
+  Cache cache(4);
+  int loads = 0;
+  auto loader = [&]() -> absl::StatusOr<std::shared_ptr<const std::string>> {
+    ++loads;
+    return Value("loaded");
+  };
+  auto first = cache.GetOrLoad(5, loader);
+  auto second = cache.GetOrLoad(5, loader);
+  ASSERT_TRUE(first.ok());
+  ASSERT_TRUE(second.ok());
+  EXPECT_EQ(loads, 1);
+  EXPECT_EQ(first->get(), second->get());
+}
+
+TEST(LruCacheTest, LoadErrorsAreReturnedAndNotCached) {
+  Cache cache(4);
+  int loads = 0;
+  auto failing = [&]() -> absl::StatusOr<std::shared_ptr<const std::string>> {
+    ++loads;
+    return absl::NotFoundError("map 5 not found");
+  };
+  EXPECT_EQ(cache.GetOrLoad(5, failing).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(cache.GetOrLoad(5, failing).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(loads, 2);
+  EXPECT_EQ(cache.size(), 0);
+}
+
+TEST(LruCacheTest, EraseDropsOneKey) {
+  Cache cache(4);
+  cache.Put(1, Value("one"));
+  cache.Put(2, Value("two"));
+  cache.Erase(1);
+  cache.Erase(42);  // absent: no-op
+  EXPECT_EQ(cache.Get(1), nullptr);
+  EXPECT_EQ(*cache.Get(2), "two");
+  EXPECT_EQ(cache.size(), 1);
+}
+
+}  // namespace
+}  // namespace flatvpr::server
