@@ -10,6 +10,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "core/common/byte_codec.h"
 #include "core/common/status_macros.h"
 
 namespace flatvpr::learn {
@@ -18,106 +19,6 @@ namespace {
 constexpr size_t kHeaderPrefixBytes = 20;  // magic, version, total size
 constexpr size_t kChecksumBytes = 4;
 constexpr int kNumTensors = 10;
-
-constexpr std::array<uint32_t, 256> MakeCrc32Table() {
-  std::array<uint32_t, 256> table{};
-  for (uint32_t i = 0; i < 256; ++i) {
-    uint32_t c = i;
-    for (int bit = 0; bit < 8; ++bit) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[i] = c;
-  }
-  return table;
-}
-constexpr std::array<uint32_t, 256> kCrc32Table = MakeCrc32Table();
-
-// Appends little-endian integers and IEEE floats.
-class Writer {
- public:
-  void Bytes(std::string_view data) { out_.append(data); }
-  void U8(uint8_t v) { out_.push_back(static_cast<char>(v)); }
-  void U32(uint32_t v) {
-    for (int i = 0; i < 4; ++i) U8(static_cast<uint8_t>(v >> (8 * i)));
-  }
-  void U64(uint64_t v) {
-    for (int i = 0; i < 8; ++i) U8(static_cast<uint8_t>(v >> (8 * i)));
-  }
-  void F32(float v) { U32(std::bit_cast<uint32_t>(v)); }
-  void F64(double v) { U64(std::bit_cast<uint64_t>(v)); }
-  void PatchU64(size_t offset, uint64_t v) {
-    for (int i = 0; i < 8; ++i)
-      out_[offset + i] = static_cast<char>(static_cast<uint8_t>(v >> (8 * i)));
-  }
-  std::string& out() { return out_; }
-
- private:
-  std::string out_;
-};
-
-// Bounds-checked little-endian reads; every failure names the field.
-class Reader {
- public:
-  explicit Reader(std::string_view data) : data_(data) {}
-
-  size_t offset() const { return offset_; }
-  size_t remaining() const { return data_.size() - offset_; }
-
-  absl::Status Bytes(size_t n, const char* field, std::string_view* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(n, field));
-    *out = data_.substr(offset_, n);
-    offset_ += n;
-    return absl::OkStatus();
-  }
-  absl::Status U8(const char* field, uint8_t* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(1, field));
-    *out = Byte(offset_++);
-    return absl::OkStatus();
-  }
-  absl::Status U32(const char* field, uint32_t* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(4, field));
-    uint32_t v = 0;
-    for (int i = 0; i < 4; ++i) v |= static_cast<uint32_t>(Byte(offset_ + i)) << (8 * i);
-    offset_ += 4;
-    *out = v;
-    return absl::OkStatus();
-  }
-  absl::Status U64(const char* field, uint64_t* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(8, field));
-    uint64_t v = 0;
-    for (int i = 0; i < 8; ++i) v |= static_cast<uint64_t>(Byte(offset_ + i)) << (8 * i);
-    offset_ += 8;
-    *out = v;
-    return absl::OkStatus();
-  }
-  absl::Status F64(const char* field, double* out) {
-    uint64_t bits = 0;
-    FLATVPR_RETURN_IF_ERROR(U64(field, &bits));
-    *out = std::bit_cast<double>(bits);
-    return absl::OkStatus();
-  }
-  // `n` floats; the caller has checked that they fit.
-  void F32Unchecked(int64_t n, float* out) {
-    for (int64_t k = 0; k < n; ++k) {
-      uint32_t v = 0;
-      for (int i = 0; i < 4; ++i) v |= static_cast<uint32_t>(Byte(offset_ + i)) << (8 * i);
-      offset_ += 4;
-      out[k] = std::bit_cast<float>(v);
-    }
-  }
-
- private:
-  uint8_t Byte(size_t i) const { return static_cast<uint8_t>(data_[i]); }
-  absl::Status Need(size_t n, const char* field) const {
-    if (n > remaining()) {
-      return absl::DataLossError(absl::StrCat("adapter data truncated while reading ", field,
-                                              " at offset ", offset_, " (need ", n, " bytes, ",
-                                              remaining(), " left)"));
-    }
-    return absl::OkStatus();
-  }
-
-  std::string_view data_;
-  size_t offset_ = 0;
-};
 
 absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   const std::string_view magic(kAdapterMagic, sizeof(kAdapterMagic));
@@ -131,7 +32,7 @@ absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   if (bytes.substr(0, magic.size()) != magic) {
     return absl::InvalidArgumentError("not a FlatVPR adapter: wrong magic (expected \"FVPRADPT\")");
   }
-  Reader reader(bytes.substr(magic.size()));
+  ByteReader reader(bytes.substr(magic.size()), "adapter data");
   FLATVPR_RETURN_IF_ERROR(reader.U32("format version", version));
   if (*version == 0) return absl::DataLossError("adapter format version 0 is invalid");
   if (*version > kAdapterFormatVersion) {
@@ -143,7 +44,7 @@ absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
 }
 
 absl::Status CheckSizeAndChecksum(std::string_view bytes) {
-  Reader reader(bytes);
+  ByteReader reader(bytes, "adapter data");
   std::string_view skipped;
   FLATVPR_RETURN_IF_ERROR(reader.Bytes(12, "header", &skipped));
   uint64_t total_size = 0;
@@ -157,10 +58,10 @@ absl::Status CheckSizeAndChecksum(std::string_view bytes) {
     return absl::DataLossError("adapter data truncated before the checksum");
   }
   const size_t body = bytes.size() - kChecksumBytes;
-  Reader tail(bytes.substr(body));
+  ByteReader tail(bytes.substr(body), "adapter data");
   uint32_t stored = 0;
   FLATVPR_RETURN_IF_ERROR(tail.U32("checksum", &stored));
-  const uint32_t computed = internal::Crc32(bytes.substr(0, body));
+  const uint32_t computed = Crc32(bytes.substr(0, body));
   if (stored != computed) {
     return absl::DataLossError(absl::StrCat("adapter checksum mismatch: stored ", absl::Hex(stored),
                                             ", computed ", absl::Hex(computed)));
@@ -168,7 +69,7 @@ absl::Status CheckSizeAndChecksum(std::string_view bytes) {
   return absl::OkStatus();
 }
 
-absl::Status ReadTensor(Reader* reader, const char* expected_name, float* data,
+absl::Status ReadTensor(ByteReader* reader, const char* expected_name, float* data,
                         int64_t expected_count) {
   uint32_t name_length = 0;
   FLATVPR_RETURN_IF_ERROR(reader->U32("tensor name length", &name_length));
@@ -205,17 +106,9 @@ absl::Status ReadTensor(Reader* reader, const char* expected_name, float* data,
 
 }  // namespace
 
-namespace internal {
-uint32_t Crc32(std::string_view data) {
-  uint32_t crc = 0xFFFFFFFFu;
-  for (const char c : data) crc = kCrc32Table[(crc ^ static_cast<uint8_t>(c)) & 0xFFu] ^ (crc >> 8);
-  return crc ^ 0xFFFFFFFFu;
-}
-}  // namespace internal
-
 std::string EncodeAdapter(const Adapter& adapter, const AdapterBuildInfo& info) {
   const AdapterConfig& config = adapter.config();
-  Writer w;
+  ByteWriter w;
   w.Bytes(std::string_view(kAdapterMagic, sizeof(kAdapterMagic)));
   w.U32(kAdapterFormatVersion);
   w.U64(0);  // total size, patched below
@@ -237,7 +130,7 @@ std::string EncodeAdapter(const Adapter& adapter, const AdapterBuildInfo& info) 
     });
   }
   w.PatchU64(12, w.out().size() + kChecksumBytes);
-  w.U32(internal::Crc32(w.out()));
+  w.U32(Crc32(w.out()));
   return std::move(w.out());
 }
 
@@ -248,7 +141,7 @@ absl::StatusOr<DecodedAdapter> DecodeAdapter(std::string_view bytes,
   FLATVPR_RETURN_IF_ERROR(CheckSizeAndChecksum(bytes));
 
   const size_t payload_end = bytes.size() - kChecksumBytes;
-  Reader reader(bytes.substr(0, payload_end));
+  ByteReader reader(bytes.substr(0, payload_end), "adapter data");
   std::string_view skipped;
   FLATVPR_RETURN_IF_ERROR(reader.Bytes(kHeaderPrefixBytes, "header", &skipped));
   uint32_t descriptor_dim = 0;

@@ -75,11 +75,6 @@ std::string EncodeAdapter(const Adapter& adapter, const AdapterBuildInfo& info);
 absl::StatusOr<DecodedAdapter> DecodeAdapter(
     std::string_view bytes, std::optional<int> expected_descriptor_dim = std::nullopt);
 
-namespace internal {
-// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, as in zlib).
-uint32_t Crc32(std::string_view data);
-}  // namespace internal
-
 }  // namespace flatvpr::learn
 
 #endif  // FLATVPR_CORE_LEARN_ADAPTER_CODEC_H_

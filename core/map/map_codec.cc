@@ -9,6 +9,7 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
+#include "core/common/byte_codec.h"
 #include "core/common/status_macros.h"
 
 namespace flatvpr::map {
@@ -20,98 +21,6 @@ constexpr size_t kHeaderPrefixBytes = 20;  // magic, version, total size
 constexpr size_t kChecksumBytes = 4;
 constexpr size_t kAnchorRecordBytes = 4 + 4 * 8;
 constexpr size_t kVertexRecordBytes = 4 * 8;
-
-constexpr std::array<uint32_t, 256> MakeCrc32Table() {
-  std::array<uint32_t, 256> table{};
-  for (uint32_t i = 0; i < 256; ++i) {
-    uint32_t c = i;
-    for (int bit = 0; bit < 8; ++bit) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[i] = c;
-  }
-  return table;
-}
-constexpr std::array<uint32_t, 256> kCrc32Table = MakeCrc32Table();
-
-// Appends little-endian integers and IEEE floats.
-class ByteWriter {
- public:
-  void Bytes(std::string_view data) { out_.append(data); }
-  void U8(uint8_t v) { out_.push_back(static_cast<char>(v)); }
-  void U32(uint32_t v) {
-    for (int i = 0; i < 4; ++i) U8(static_cast<uint8_t>(v >> (8 * i)));
-  }
-  void U64(uint64_t v) {
-    for (int i = 0; i < 8; ++i) U8(static_cast<uint8_t>(v >> (8 * i)));
-  }
-  void F32(float v) { U32(std::bit_cast<uint32_t>(v)); }
-  void F64(double v) { U64(std::bit_cast<uint64_t>(v)); }
-  void PatchU64(size_t offset, uint64_t v) {
-    for (int i = 0; i < 8; ++i) {
-      out_[offset + i] = static_cast<char>(static_cast<uint8_t>(v >> (8 * i)));
-    }
-  }
-  std::string& out() { return out_; }
-
- private:
-  std::string out_;
-};
-
-// Bounds-checked little-endian reads; every failure names the field.
-class ByteReader {
- public:
-  explicit ByteReader(std::string_view data) : data_(data) {}
-
-  size_t offset() const { return offset_; }
-  size_t remaining() const { return data_.size() - offset_; }
-
-  absl::Status Bytes(uint64_t n, absl::string_view field, std::string_view* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(n, field));
-    *out = data_.substr(offset_, static_cast<size_t>(n));
-    offset_ += static_cast<size_t>(n);
-    return absl::OkStatus();
-  }
-  absl::Status U32(absl::string_view field, uint32_t* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(4, field));
-    *out = static_cast<uint32_t>(Little(4));
-    return absl::OkStatus();
-  }
-  absl::Status U64(absl::string_view field, uint64_t* out) {
-    FLATVPR_RETURN_IF_ERROR(Need(8, field));
-    *out = Little(8);
-    return absl::OkStatus();
-  }
-  absl::Status F64(absl::string_view field, double* out) {
-    uint64_t bits = 0;
-    FLATVPR_RETURN_IF_ERROR(U64(field, &bits));
-    *out = std::bit_cast<double>(bits);
-    return absl::OkStatus();
-  }
-  // `n` floats; the caller has checked that they fit.
-  void F32Unchecked(int64_t n, float* out) {
-    for (int64_t k = 0; k < n; ++k) out[k] = std::bit_cast<float>(static_cast<uint32_t>(Little(4)));
-  }
-
- private:
-  uint64_t Little(int n) {
-    uint64_t v = 0;
-    for (int i = 0; i < n; ++i) {
-      v |= static_cast<uint64_t>(static_cast<uint8_t>(data_[offset_ + i])) << (8 * i);
-    }
-    offset_ += n;
-    return v;
-  }
-  absl::Status Need(uint64_t n, absl::string_view field) const {
-    if (n > remaining()) {
-      return absl::DataLossError(absl::StrCat("map file truncated while reading ", field,
-                                              " at offset ", offset_, " (need ", n, " bytes, ",
-                                              remaining(), " left)"));
-    }
-    return absl::OkStatus();
-  }
-
-  std::string_view data_;
-  size_t offset_ = 0;
-};
 
 absl::Status CheckMagicAndVersion(std::string_view bytes) {
   const std::string_view magic(kMapFileMagic, sizeof(kMapFileMagic));
@@ -125,7 +34,7 @@ absl::Status CheckMagicAndVersion(std::string_view bytes) {
   if (bytes.substr(0, magic.size()) != magic) {
     return absl::InvalidArgumentError("not a FlatVPR map file: wrong magic (expected \"FVPRMAP1\")");
   }
-  ByteReader reader(bytes.substr(kVersionOffset));
+  ByteReader reader(bytes.substr(kVersionOffset), "map file");
   uint32_t version = 0;
   FLATVPR_RETURN_IF_ERROR(reader.U32("format version", &version));
   if (version == 0) return absl::DataLossError("map file format version 0 is invalid");
@@ -138,7 +47,7 @@ absl::Status CheckMagicAndVersion(std::string_view bytes) {
 }
 
 absl::Status CheckSizeAndChecksum(std::string_view bytes) {
-  ByteReader reader(bytes.substr(kTotalSizeOffset));
+  ByteReader reader(bytes.substr(kTotalSizeOffset), "map file");
   uint64_t total_size = 0;
   FLATVPR_RETURN_IF_ERROR(reader.U64("total size", &total_size));
   if (total_size != bytes.size()) {
@@ -150,10 +59,10 @@ absl::Status CheckSizeAndChecksum(std::string_view bytes) {
     return absl::DataLossError("map file truncated before the checksum");
   }
   const size_t body = bytes.size() - kChecksumBytes;
-  ByteReader tail(bytes.substr(body));
+  ByteReader tail(bytes.substr(body), "map file");
   uint32_t stored = 0;
   FLATVPR_RETURN_IF_ERROR(tail.U32("checksum", &stored));
-  const uint32_t computed = internal::MapCrc32(bytes.substr(0, body));
+  const uint32_t computed = Crc32(bytes.substr(0, body));
   if (stored != computed) {
     return absl::DataLossError(absl::StrCat("map file checksum mismatch: stored ",
                                             absl::Hex(stored), ", computed ", absl::Hex(computed)));
@@ -194,14 +103,6 @@ absl::Status AsDataLoss(const absl::Status& status) {
 
 }  // namespace
 
-namespace internal {
-uint32_t MapCrc32(std::string_view data) {
-  uint32_t crc = 0xFFFFFFFFu;
-  for (const char c : data) crc = kCrc32Table[(crc ^ static_cast<uint8_t>(c)) & 0xFFu] ^ (crc >> 8);
-  return crc ^ 0xFFFFFFFFu;
-}
-}  // namespace internal
-
 std::string EncodeMapFile(const MapFileContents& contents) {
   const SparseMap& map = contents.sparse_map;
   const Route& polyline = map.polyline();
@@ -235,7 +136,7 @@ std::string EncodeMapFile(const MapFileContents& contents) {
     w.F64(polyline.arc_lengths_m()[v]);
   }
   w.PatchU64(kTotalSizeOffset, w.out().size() + kChecksumBytes);
-  w.U32(internal::MapCrc32(w.out()));
+  w.U32(Crc32(w.out()));
   return std::move(w.out());
 }
 
@@ -243,7 +144,7 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   FLATVPR_RETURN_IF_ERROR(CheckMagicAndVersion(bytes));
   FLATVPR_RETURN_IF_ERROR(CheckSizeAndChecksum(bytes));
 
-  ByteReader reader(bytes.substr(0, bytes.size() - kChecksumBytes));
+  ByteReader reader(bytes.substr(0, bytes.size() - kChecksumBytes), "map file");
   std::string_view skipped;
   FLATVPR_RETURN_IF_ERROR(reader.Bytes(kHeaderPrefixBytes, "header", &skipped));
   uint32_t descriptor_dim = 0;

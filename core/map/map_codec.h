@@ -75,11 +75,6 @@ std::string EncodeMapFile(const MapFileContents& contents);
 // Messages name the field, anchor or vertex at fault.
 absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes);
 
-namespace internal {
-// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, as in zlib).
-uint32_t MapCrc32(std::string_view data);
-}  // namespace internal
-
 }  // namespace flatvpr::map
 
 #endif  // FLATVPR_CORE_MAP_MAP_CODEC_H_

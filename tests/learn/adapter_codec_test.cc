@@ -10,6 +10,8 @@
 
 #include "gtest/gtest.h"
 
+#include "core/common/byte_codec.h"
+
 namespace flatvpr::learn {
 namespace {
 
@@ -51,7 +53,7 @@ void Reseal(std::string* bytes) {
         static_cast<char>(static_cast<uint64_t>(bytes->size()) >> (8 * i));
   }
   const size_t body = bytes->size() - 4;
-  PutU32(bytes, body, internal::Crc32(std::string_view(*bytes).substr(0, body)));
+  PutU32(bytes, body, flatvpr::Crc32(std::string_view(*bytes).substr(0, body)));
 }
 
 std::vector<std::vector<float>> Tensors(const Adapter& adapter) {
@@ -76,11 +78,6 @@ bool BitEqual(const std::vector<std::vector<float>>& a, const std::vector<std::v
 bool Contains(const absl::Status& status, std::string_view text) {
   return std::string_view(status.message().data(), status.message().size()).find(text) !=
          std::string_view::npos;
-}
-
-TEST(AdapterCodecCrc32, MatchesTheStandardCheckValue) {
-  EXPECT_EQ(internal::Crc32("123456789"), 0xCBF43926u);
-  EXPECT_EQ(internal::Crc32(""), 0u);
 }
 
 TEST(AdapterCodec, RoundTripIsBitExact) {

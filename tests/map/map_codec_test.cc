@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "core/common/byte_codec.h"
+
 #include <bit>
 #include <cmath>
 #include <cstring>
@@ -83,7 +85,7 @@ uint64_t GetU64(const std::string& bytes, size_t offset) {
 void Reseal(std::string* bytes) {
   PutU64(bytes, kTotalSizeOffset, bytes->size());
   const size_t body = bytes->size() - 4;
-  PutU32(bytes, body, internal::MapCrc32(std::string_view(*bytes).substr(0, body)));
+  PutU32(bytes, body, flatvpr::Crc32(std::string_view(*bytes).substr(0, body)));
 }
 // Offset of the first anchor record.
 size_t AnchorsOffset(const std::string& bytes) {
@@ -95,11 +97,6 @@ size_t AnchorsOffset(const std::string& bytes) {
 bool Contains(const absl::Status& status, std::string_view text) {
   return std::string_view(status.message().data(), status.message().size()).find(text) !=
          std::string_view::npos;
-}
-
-TEST(MapCodecCrc32, MatchesTheStandardCheckValue) {
-  EXPECT_EQ(internal::MapCrc32("123456789"), 0xCBF43926u);
-  EXPECT_EQ(internal::MapCrc32(""), 0u);
 }
 
 TEST(MapCodec, RoundTripIsBitExact) {
