@@ -65,6 +65,10 @@ absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
   FLATVPR_ASSIGN_OR_RETURN(query::SearchMode mode, SearchModeFromProto(request.mode()));
   FLATVPR_ASSIGN_OR_RETURN(storage::MapInfo info,
                            state->repository->GetMapInfo(storage::MapId{request.map_id()}));
+  if (info.state != storage::MapState::kReady) {
+    return absl::FailedPreconditionError(absl::StrCat("map ", info.id.value, " is not ready: it is ",
+                                                      storage::MapStateName(info.state)));
+  }
   // Every query session must exist before any work starts.
   std::vector<storage::SessionInfo> sessions;
   for (int64_t id : request.query_session_ids()) {

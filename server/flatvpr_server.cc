@@ -30,6 +30,11 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   if (interrupted > 0) {
     spdlog::warn("{} job(s) left running by a previous server marked failed", interrupted);
   }
+  FLATVPR_ASSIGN_OR_RETURN(
+      int64_t unfinished, repository->MarkBuildingMapsFailed("build interrupted by a server restart"));
+  if (unfinished > 0) {
+    spdlog::warn("{} map(s) left building by a previous server marked failed", unfinished);
+  }
 
   std::unique_ptr<FlatVprServer> server(new FlatVprServer());
   server->state_ = std::make_unique<ServerState>(config, std::move(repository));

@@ -79,6 +79,10 @@ class JobReporter {
     Update([&](JobProgress* p) { p->adapter_id = adapter_id.value; });
   }
 
+  // The map reserved for this job: marked failed when the job ends without
+  // succeeding.
+  void SetReservedMap(storage::MapId map_id) { reserved_map_ = map_id; }
+
   // Records the final state in storage first (durable), then in the tracker.
   void Finish(JobState final_state, const absl::Status& error,
               std::optional<storage::AdapterId> adapter_id, std::optional<storage::MapId> map_id) {
@@ -98,6 +102,15 @@ class JobReporter {
     if (!stored.ok()) {
       spdlog::error("job {}: cannot record its final state: {}", job_id_.value,
                     stored.ToString());
+    }
+    if (final_state != JobState::kSucceeded && reserved_map_.has_value()) {
+      const absl::Status failed = state_->repository->FailMap(
+          *reserved_map_, absl::StrCat("build job ", job_id_.value, " ",
+                                       JobStateName(final_state), ": ", error.message()));
+      if (!failed.ok()) {
+        spdlog::error("job {}: cannot mark map {} failed: {}", job_id_.value,
+                      reserved_map_->value, failed.ToString());
+      }
     }
     state_->tracker.Update(job_id_.value, [&](JobProgress* p) {
       p->state = final_state;
@@ -136,6 +149,7 @@ class JobReporter {
   storage::JobId job_id_;
   Clock::time_point start_;
   Clock::time_point last_persist_{};
+  std::optional<storage::MapId> reserved_map_;
 };
 
 // A stopped job: cancelled by a client, or interrupted by shutdown (failed).
@@ -253,14 +267,29 @@ void JobProgressToProto(const JobProgress& p, v1::JobProgress* out) {
 
 absl::StatusOr<storage::JobId> SubmitJob(
     ServerState* state, const std::string& kind, const google::protobuf::Message& params,
-    std::function<void(storage::JobId, const std::atomic<bool>&)> run) {
+    std::function<void(storage::JobId, const std::atomic<bool>&)> run,
+    std::optional<storage::MapId> reserved_map) {
   FLATVPR_ASSIGN_OR_RETURN(storage::JobId job_id,
                            state->repository->CreateJob(kind, ToStoredJson(params)));
+  if (reserved_map.has_value()) {
+    storage::JobUpdate queued;
+    queued.state = storage::JobState::kQueued;
+    queued.map_id = reserved_map;
+    if (absl::Status linked = state->repository->UpdateJob(job_id, queued); !linked.ok()) {
+      storage::JobUpdate failed;
+      failed.state = storage::JobState::kFailed;
+      failed.message = std::string(linked.message());
+      (void)state->repository->UpdateJob(job_id, failed);
+      (void)state->repository->FailMap(*reserved_map, std::string(linked.message()));
+      return linked;
+    }
+  }
   state->tracker.Add(job_id.value, kind);
-  state->tracker.Update(job_id.value, [](JobProgress* p) {
+  state->tracker.Update(job_id.value, [&](JobProgress* p) {
     p->phase = "queued";
     p->eta_s = -1.0;
     p->created_unix_ms = NowUnixMs();
+    if (reserved_map.has_value()) p->map_id = reserved_map->value;
   });
   absl::Status submitted = state->jobs.Submit(
       job_id.value, [state, job_id, run = std::move(run)](const std::atomic<bool>& cancel) {
@@ -271,6 +300,9 @@ absl::StatusOr<storage::JobId> SubmitJob(
     update.state = storage::JobState::kFailed;
     update.message = std::string(submitted.message());
     (void)state->repository->UpdateJob(job_id, update);
+    if (reserved_map.has_value()) {
+      (void)state->repository->FailMap(*reserved_map, std::string(submitted.message()));
+    }
     state->tracker.Remove(job_id.value);
     return submitted;
   }
@@ -279,6 +311,8 @@ absl::StatusOr<storage::JobId> SubmitJob(
 
 void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id) {
   JobReporter reporter(state, job_id);
+  absl::StatusOr<storage::JobRecord> record = state->repository->GetJob(job_id);
+  if (record.ok() && record->map_id.has_value()) reporter.SetReservedMap(*record->map_id);
   reporter.Finish(JobState::kCancelled, absl::CancelledError("cancelled before it started"),
                   std::nullopt, std::nullopt);
 }
@@ -308,6 +342,7 @@ void RunTrainAdapterJob(ServerState* state, storage::JobId job_id, const TrainAd
 void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob& job,
                     const std::atomic<bool>& cancel) {
   JobReporter reporter(state, job_id);
+  reporter.SetReservedMap(job.map_id);
   if (cancel.load()) return FinishStopped(state, &reporter);
   auto fail = [&](const absl::Status& status, std::optional<storage::AdapterId> adapter) {
     reporter.Finish(JobState::kFailed, status, adapter, std::nullopt);
@@ -377,14 +412,10 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
                                {"built_unix_ms", NowUnixMs()}};
   map::MapFileContents contents{std::string(), *std::move(sparse), ToStoredJson(build),
                                 provenance.dump()};
-  storage::MapMetadata meta;
-  meta.name = job.name.empty() ? session->name : job.name;
-  meta.source_session_id = job.session_id;
-  meta.adapter_id = adapter_id;
-  meta.metrics_json = ToStoredJson(metrics);
-  absl::StatusOr<storage::MapId> map_id = state->repository->CreateMap(meta, contents);
-  if (!map_id.ok()) return fail(map_id.status(), adapter_id);
-  reporter.Finish(JobState::kSucceeded, absl::OkStatus(), adapter_id, *map_id);
+  const absl::Status completed =
+      state->repository->CompleteMap(job.map_id, adapter_id, ToStoredJson(metrics), contents);
+  if (!completed.ok()) return fail(completed, adapter_id);
+  reporter.Finish(JobState::kSucceeded, absl::OkStatus(), adapter_id, job.map_id);
 }
 
 }  // namespace flatvpr::server

@@ -37,6 +37,8 @@ struct TrainAdapterJob {
 
 // A BuildMap job.
 struct BuildMapJob {
+  // The map reserved (kBuilding) by BuildMap: the job completes or fails it.
+  storage::MapId map_id;
   storage::SessionId session_id;
   // Exactly one of the two: a stored adapter or a plan to train one on the
   // session first.
@@ -57,17 +59,20 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
                     const std::atomic<bool>& cancel);
 
 // Records a job removed from the queue by CancelJob as cancelled (storage,
-// then tracker); it never ran.
+// then tracker); it never ran. The map it was to build, if any (the job
+// record's map_id), is marked failed.
 void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id);
 
-// Creates the job record (queued; params_json = `params` as stored JSON)
-// in storage and in the tracker and submits
-// `run` to the pool. On a refused submission (queue full, shutting down) the
-// record is marked failed and the pool's error returned.
+// Creates the job record (queued; params_json = `params` as stored JSON;
+// map_id = `reserved_map` when given, the map a build job is to complete)
+// in storage and in the tracker and submits `run` to the pool. On a refused
+// submission (queue full, shutting down) the record and the reserved map are
+// marked failed and the pool's error returned.
 absl::StatusOr<storage::JobId> SubmitJob(ServerState* state, const std::string& kind,
                                          const google::protobuf::Message& params,
                                          std::function<void(storage::JobId,
-                                                            const std::atomic<bool>&)> run);
+                                                            const std::atomic<bool>&)> run,
+                                         std::optional<storage::MapId> reserved_map = std::nullopt);
 
 }  // namespace flatvpr::server
 

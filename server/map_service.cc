@@ -47,22 +47,51 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
     return ToGrpcStatus(
         absl::InvalidArgumentError("BuildMap needs an adapter_id or training parameters"));
   }
+  // The map's id is reserved now (state BUILDING); the job completes or
+  // fails it.
+  storage::MapReservation reservation;
+  reservation.name = job.name.empty() ? session->name : job.name;
+  reservation.source_session_id = session->id;
+  reservation.adapter_id = job.adapter_id;
+  reservation.descriptor_dim = session->descriptor_dim;
+  v1::MapParameters parameters;
+  parameters.set_anchor_spacing_m(job.anchor_spacing_m);
+  parameters.set_polyline_tolerance_m(job.polyline_tolerance_m);
+  parameters.set_descriptor_dim(session->descriptor_dim);
+  reservation.params_json = ToStoredJson(parameters);
+  reservation.provenance_json =
+      nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();
+  absl::StatusOr<storage::MapId> map_id = state_->repository->ReserveMap(reservation);
+  if (!map_id.ok()) return ToGrpcStatus(map_id.status());
+  job.map_id = *map_id;
   ServerState* state = state_;
-  absl::StatusOr<storage::JobId> job_id =
-      SubmitJob(state_, "build_map", *request,
-                [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
-                  RunBuildMapJob(state, id, job, cancel);
-                });
+  absl::StatusOr<storage::JobId> job_id = SubmitJob(
+      state_, "build_map", *request,
+      [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
+        RunBuildMapJob(state, id, job, cancel);
+      },
+      *map_id);
   if (!job_id.ok()) return ToGrpcStatus(job_id.status());
   response->set_job_id(job_id->value);
-  response->set_map_id(0);
+  response->set_map_id(map_id->value);
   return grpc::Status::OK;
 }
 
 absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* out) const {
   out->set_map_id(info.id.value);
   out->set_name(info.name);
-  out->set_state(v1::MAP_STATE_READY);
+  switch (info.state) {
+    case storage::MapState::kBuilding:
+      out->set_state(v1::MAP_STATE_BUILDING);
+      break;
+    case storage::MapState::kReady:
+      out->set_state(v1::MAP_STATE_READY);
+      break;
+    case storage::MapState::kFailed:
+      out->set_state(v1::MAP_STATE_FAILED);
+      break;
+  }
+  out->set_error(info.error);
   FromStoredJson(info.params_json, out->mutable_parameters());
   out->mutable_parameters()->set_descriptor_dim(info.descriptor_dim);
   out->set_num_anchors(static_cast<int32_t>(info.num_anchors));
@@ -81,6 +110,7 @@ absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* 
     }
   }
   // Polyline figures need the map itself: from the query cache when loaded.
+  if (info.state != storage::MapState::kReady) return absl::OkStatus();
   absl::StatusOr<map::MapFileContents> contents = state_->repository->LoadMap(info.id);
   if (!contents.ok()) return contents.status();
   const map::Route& polyline = contents->sparse_map.polyline();

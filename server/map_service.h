@@ -1,8 +1,10 @@
 // flatvpr.v1.MapService: starts map builds (jobs), lists and deletes maps,
 // exports and imports self-describing map files (core/map/map_codec.h).
 //
-// BuildMap answers map_id 0: storage assigns the id when the finished map is
-// committed, and the job's result_id carries it (WatchJob / GetJob).
+// BuildMap reserves the map in storage (state BUILDING) and answers its id at
+// once; the build job completes it (READY, also the job's result_id) or marks
+// it FAILED. Maps that are not READY cannot be queried or exported
+// (FAILED_PRECONDITION), and a BUILDING map cannot be deleted.
 //
 // Thread-safety: handlers run concurrently; shared state is in ServerState.
 #ifndef FLATVPR_SERVER_MAP_SERVICE_H_

@@ -109,6 +109,40 @@ CREATE TABLE jobs (
 CREATE INDEX maps_by_adapter ON maps(adapter_id);
 CREATE INDEX maps_by_source_session ON maps(source_session_id);
 )sql",
+    // v3: map lifecycle. A map row is reserved when its build is submitted
+    // (state 'building', no adapter or file yet) and completed ('ready') or
+    // failed ('failed', with the reason) by the build job. SQLite cannot
+    // relax NOT NULL in place, so the table is rebuilt; stored maps are ready.
+    R"sql(
+CREATE TABLE maps_v3 (
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL,
+  source_session_id INTEGER REFERENCES sessions(id) ON DELETE RESTRICT,
+  adapter_id INTEGER REFERENCES adapters(id) ON DELETE RESTRICT,
+  params_json TEXT NOT NULL,
+  provenance_json TEXT NOT NULL,
+  metrics_json TEXT NOT NULL,
+  descriptor_dim INTEGER NOT NULL,
+  num_anchors INTEGER NOT NULL,
+  storage_bytes INTEGER NOT NULL,
+  map_file BLOB,
+  created_at_ms INTEGER NOT NULL,
+  state TEXT NOT NULL CHECK (state IN ('building', 'ready', 'failed')),
+  error TEXT NOT NULL,
+  CHECK (state <> 'ready' OR (adapter_id IS NOT NULL AND map_file IS NOT NULL))
+);
+INSERT INTO maps_v3 (id, name, source_session_id, adapter_id, params_json, provenance_json,
+                     metrics_json, descriptor_dim, num_anchors, storage_bytes, map_file,
+                     created_at_ms, state, error)
+  SELECT id, name, source_session_id, adapter_id, params_json, provenance_json, metrics_json,
+         descriptor_dim, num_anchors, storage_bytes, map_file, created_at_ms, 'ready', ''
+  FROM maps;
+DROP TABLE maps;
+ALTER TABLE maps_v3 RENAME TO maps;
+CREATE INDEX maps_by_adapter ON maps(adapter_id);
+CREATE INDEX maps_by_source_session ON maps(source_session_id);
+CREATE INDEX maps_by_state ON maps(state);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion);
 
@@ -244,12 +278,19 @@ constexpr char kSessionColumns[] =
     "id, name, label, descriptor_dim, num_frames, length_m, duration_s, has_odometry, "
     "idempotency_key, created_at_ms";
 
+// Unknown text cannot occur (a CHECK constraint); it reads as failed.
+MapState ParseMapState(const std::string& text) {
+  if (text == MapStateName(MapState::kBuilding)) return MapState::kBuilding;
+  if (text == MapStateName(MapState::kReady)) return MapState::kReady;
+  return MapState::kFailed;
+}
+
 MapInfo ReadMapInfo(const Statement& s) {
   MapInfo info;
   info.id = MapId{s.ColumnInt64(0)};
   info.name = s.ColumnText(1);
   if (!s.ColumnIsNull(2)) info.source_session_id = SessionId{s.ColumnInt64(2)};
-  info.adapter_id = AdapterId{s.ColumnInt64(3)};
+  if (!s.ColumnIsNull(3)) info.adapter_id = AdapterId{s.ColumnInt64(3)};
   info.params_json = s.ColumnText(4);
   info.provenance_json = s.ColumnText(5);
   info.metrics_json = s.ColumnText(6);
@@ -258,11 +299,14 @@ MapInfo ReadMapInfo(const Statement& s) {
   info.storage_bytes = s.ColumnInt64(9);
   info.file_bytes = s.ColumnInt64(10);
   info.created_at_unix_ms = s.ColumnInt64(11);
+  info.state = ParseMapState(s.ColumnText(12));
+  info.error = s.ColumnText(13);
   return info;
 }
 constexpr char kMapColumns[] =
     "id, name, source_session_id, adapter_id, params_json, provenance_json, metrics_json, "
-    "descriptor_dim, num_anchors, storage_bytes, length(map_file), created_at_ms";
+    "descriptor_dim, num_anchors, storage_bytes, coalesce(length(map_file), 0), created_at_ms, "
+    "state, error";
 
 absl::StatusOr<JobState> ParseJobState(const std::string& text, int64_t job_id) {
   for (const JobState state : {JobState::kQueued, JobState::kRunning, JobState::kSucceeded,
@@ -310,6 +354,18 @@ absl::StatusOr<std::optional<int64_t>> FirstReferencingMap(sqlite3* db, const ch
 }
 
 }  // namespace
+
+const char* MapStateName(MapState state) {
+  switch (state) {
+    case MapState::kBuilding:
+      return "building";
+    case MapState::kReady:
+      return "ready";
+    case MapState::kFailed:
+      return "failed";
+  }
+  return "failed";
+}
 
 const char* JobStateName(JobState state) {
   switch (state) {
@@ -776,26 +832,39 @@ absl::Status Repository::DeleteAdapter(AdapterId id) {
 // ---------------------------------------------------------------------------
 // Maps
 
-absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
-                                                  const map::MapFileContents& contents) {
-  constexpr char kContext[] = "storing the map";
-  FLATVPR_RETURN_IF_ERROR(ValidateName("map", meta.name));
-  const int dim = contents.sparse_map.descriptor_dim();
-  FLATVPR_ASSIGN_OR_RETURN(const AdapterInfo adapter, GetAdapterLocked(meta.adapter_id));
-  if (adapter.descriptor_dim != dim) {
-    return absl::InvalidArgumentError(absl::StrCat("map descriptor_dim ", dim, " differs from adapter ",
-                                                   meta.adapter_id.value, "'s ",
-                                                   adapter.descriptor_dim));
+absl::Status Repository::CheckMapReferencesLocked(const std::string& name, int dim,
+                                                  std::optional<SessionId> source_session_id,
+                                                  std::optional<AdapterId> adapter_id) {
+  FLATVPR_RETURN_IF_ERROR(ValidateName("map", name));
+  if (dim < 1 || dim > kMaxDescriptorDim) {
+    return absl::InvalidArgumentError(absl::StrCat("map descriptor_dim ", dim, " is outside [1, ",
+                                                   kMaxDescriptorDim, "]"));
   }
-  if (meta.source_session_id.has_value()) {
-    FLATVPR_ASSIGN_OR_RETURN(const SessionInfo session,
-                             GetSessionInfoLocked(*meta.source_session_id));
+  if (adapter_id.has_value()) {
+    FLATVPR_ASSIGN_OR_RETURN(const AdapterInfo adapter, GetAdapterLocked(*adapter_id));
+    if (adapter.descriptor_dim != dim) {
+      return absl::InvalidArgumentError(absl::StrCat("map descriptor_dim ", dim,
+                                                     " differs from adapter ", adapter_id->value,
+                                                     "'s ", adapter.descriptor_dim));
+    }
+  }
+  if (source_session_id.has_value()) {
+    FLATVPR_ASSIGN_OR_RETURN(const SessionInfo session, GetSessionInfoLocked(*source_session_id));
     if (session.descriptor_dim != dim) {
       return absl::InvalidArgumentError(
           absl::StrCat("map descriptor_dim ", dim, " differs from session ",
-                       meta.source_session_id->value, "'s ", session.descriptor_dim));
+                       source_session_id->value, "'s ", session.descriptor_dim));
     }
   }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
+                                                  const map::MapFileContents& contents) {
+  constexpr char kContext[] = "storing the map";
+  const int dim = contents.sparse_map.descriptor_dim();
+  FLATVPR_RETURN_IF_ERROR(
+      CheckMapReferencesLocked(meta.name, dim, meta.source_session_id, meta.adapter_id));
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(map::MapFileContents{
       "", contents.sparse_map, contents.build_parameters_json, contents.provenance_json});
@@ -804,8 +873,8 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
       Statement::Prepare(db_,
                          "INSERT INTO maps (name, source_session_id, adapter_id, params_json, "
                          "provenance_json, metrics_json, descriptor_dim, num_anchors, "
-                         "storage_bytes, map_file, created_at_ms) "
-                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+                         "storage_bytes, map_file, created_at_ms, state, error) "
+                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'ready', '')"));
   s.BindText(1, meta.name);
   s.BindOptionalInt64(2, meta.source_session_id.has_value()
                              ? std::optional<int64_t>(meta.source_session_id->value)
@@ -831,6 +900,115 @@ absl::StatusOr<MapId> Repository::CreateMap(const MapMetadata& meta,
   FLATVPR_ASSIGN_OR_RETURN(const MapId id, InsertMapLocked(meta, contents));
   FLATVPR_RETURN_IF_ERROR(txn.Commit("storing the map"));
   return id;
+}
+
+absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) {
+  constexpr char kContext[] = "reserving the map";
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, kContext));
+  FLATVPR_RETURN_IF_ERROR(CheckMapReferencesLocked(reservation.name, reservation.descriptor_dim,
+                                                   reservation.source_session_id,
+                                                   reservation.adapter_id));
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(db_,
+                         "INSERT INTO maps (name, source_session_id, adapter_id, params_json, "
+                         "provenance_json, metrics_json, descriptor_dim, num_anchors, "
+                         "storage_bytes, map_file, created_at_ms, state, error) "
+                         "VALUES (?, ?, ?, ?, ?, '{}', ?, 0, 0, NULL, ?, 'building', '')"));
+  s.BindText(1, reservation.name);
+  s.BindOptionalInt64(2, reservation.source_session_id.has_value()
+                             ? std::optional<int64_t>(reservation.source_session_id->value)
+                             : std::nullopt);
+  s.BindOptionalInt64(3, reservation.adapter_id.has_value()
+                             ? std::optional<int64_t>(reservation.adapter_id->value)
+                             : std::nullopt);
+  s.BindText(4, reservation.params_json);
+  s.BindText(5, reservation.provenance_json);
+  s.BindInt64(6, reservation.descriptor_dim);
+  s.BindInt64(7, NowUnixMs());
+  FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
+  const MapId id{sqlite3_last_insert_rowid(db_)};
+  FLATVPR_RETURN_IF_ERROR(txn.Commit(kContext));
+  return id;
+}
+
+absl::StatusOr<MapInfo> Repository::GetBuildingMapLocked(MapId id) {
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(db_,
+                         absl::StrCat("SELECT ", kMapColumns, " FROM maps WHERE id = ?").c_str()));
+  s.BindInt64(1, id.value);
+  FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading a map"));
+  if (!row) return NotFound("map", id.value);
+  MapInfo info = ReadMapInfo(s);
+  if (info.state != MapState::kBuilding) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("map ", id.value, " is ", MapStateName(info.state), ", not building"));
+  }
+  return info;
+}
+
+absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string_view metrics_json,
+                                     const map::MapFileContents& contents) {
+  const std::string context = absl::StrCat("completing map ", id.value);
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, context));
+  FLATVPR_ASSIGN_OR_RETURN(const MapInfo info, GetBuildingMapLocked(id));
+  const int dim = contents.sparse_map.descriptor_dim();
+  if (dim != info.descriptor_dim) {
+    return absl::InvalidArgumentError(absl::StrCat("map ", id.value, " was reserved for descriptor_dim ",
+                                                   info.descriptor_dim, ", the built map has ", dim));
+  }
+  FLATVPR_RETURN_IF_ERROR(
+      CheckMapReferencesLocked(info.name, dim, info.source_session_id, adapter_id));
+  // Stored without the adapter: it is referenced by id.
+  const std::string file = map::EncodeMapFile(map::MapFileContents{
+      "", contents.sparse_map, contents.build_parameters_json, contents.provenance_json});
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(db_,
+                         "UPDATE maps SET adapter_id = ?, params_json = ?, provenance_json = ?, "
+                         "metrics_json = ?, num_anchors = ?, storage_bytes = ?, map_file = ?, "
+                         "state = 'ready', error = '' WHERE id = ?"));
+  s.BindInt64(1, adapter_id.value);
+  s.BindText(2, contents.build_parameters_json);
+  s.BindText(3, contents.provenance_json);
+  s.BindText(4, metrics_json);
+  s.BindInt64(5, contents.sparse_map.num_anchors());
+  s.BindInt64(6, contents.sparse_map.StorageBytes());
+  s.BindBlob(7, file.data(), file.size());
+  s.BindInt64(8, id.value);
+  FLATVPR_RETURN_IF_ERROR(s.Run(context));
+  return txn.Commit(context);
+}
+
+absl::Status Repository::FailMap(MapId id, std::string_view message) {
+  const std::string context = absl::StrCat("failing map ", id.value);
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, context));
+  FLATVPR_RETURN_IF_ERROR(GetBuildingMapLocked(id).status());
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(db_, "UPDATE maps SET state = 'failed', error = ? WHERE id = ?"));
+  s.BindText(1, message);
+  s.BindInt64(2, id.value);
+  FLATVPR_RETURN_IF_ERROR(s.Run(context));
+  return txn.Commit(context);
+}
+
+absl::StatusOr<int64_t> Repository::MarkBuildingMapsFailed(std::string_view message) {
+  std::lock_guard<std::mutex> lock(mu_);
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(db_,
+                         "UPDATE maps SET state = 'failed', error = ? WHERE state = 'building'"));
+  s.BindText(1, message);
+  FLATVPR_RETURN_IF_ERROR(s.Run("marking interrupted map builds failed"));
+  return static_cast<int64_t>(sqlite3_changes(db_));
 }
 
 absl::StatusOr<ImportedMap> Repository::ImportMap(const std::string& name,
@@ -902,11 +1080,19 @@ absl::StatusOr<map::MapFileContents> Repository::LoadMap(MapId id) {
   std::lock_guard<std::mutex> lock(mu_);
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s, Statement::Prepare(db_,
-                                      "SELECT maps.map_file, adapters.weights FROM maps JOIN "
-                                      "adapters ON adapters.id = maps.adapter_id WHERE maps.id = ?"));
+                                      "SELECT maps.map_file, adapters.weights, maps.state, "
+                                      "maps.error FROM maps LEFT JOIN adapters ON adapters.id = "
+                                      "maps.adapter_id WHERE maps.id = ?"));
   s.BindInt64(1, id.value);
   FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step(context));
   if (!row) return NotFound("map", id.value);
+  const MapState state = ParseMapState(s.ColumnText(2));
+  if (state != MapState::kReady) {
+    const std::string error = s.ColumnText(3);
+    return absl::FailedPreconditionError(
+        absl::StrCat("map ", id.value, " is not ready: it is ", MapStateName(state),
+                     error.empty() ? "" : " (", error, error.empty() ? "" : ")"));
+  }
   absl::StatusOr<map::MapFileContents> contents = map::DecodeMapFile(s.ColumnBlob(0));
   if (!contents.ok()) {
     if (contents.status().code() == absl::StatusCode::kFailedPrecondition) {
@@ -940,11 +1126,23 @@ absl::Status Repository::UpdateMapMetrics(MapId id, std::string_view metrics_jso
 absl::Status Repository::DeleteMap(MapId id) {
   const std::string context = absl::StrCat("deleting map ", id.value);
   std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, context));
+  {
+    FLATVPR_ASSIGN_OR_RETURN(Statement s,
+                             Statement::Prepare(db_, "SELECT state FROM maps WHERE id = ?"));
+    s.BindInt64(1, id.value);
+    FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step(context));
+    if (!row) return NotFound("map", id.value);
+    if (ParseMapState(s.ColumnText(0)) == MapState::kBuilding) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "map ", id.value, " is still building: cancel its job, then delete the failed map"));
+    }
+  }
   FLATVPR_ASSIGN_OR_RETURN(Statement s, Statement::Prepare(db_, "DELETE FROM maps WHERE id = ?"));
   s.BindInt64(1, id.value);
   FLATVPR_RETURN_IF_ERROR(s.Run(context));
-  if (sqlite3_changes(db_) == 0) return NotFound("map", id.value);
-  return absl::OkStatus();
+  return txn.Commit(context);
 }
 
 // ---------------------------------------------------------------------------

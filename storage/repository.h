@@ -28,6 +28,14 @@
 //   v2  jobs(id, kind, state, params_json, progress_json, adapter_id,
 //            map_id, message, created_at_ms, updated_at_ms);
 //       indexes on maps(adapter_id) and maps(source_session_id)
+//   v3  maps gains state ('building' | 'ready' | 'failed') and error; a
+//       building or failed map may have no adapter_id and no map_file yet
+//       (the table is rebuilt; maps stored before are 'ready')
+//
+// Map lifecycle: ReserveMap stores a 'building' row when a build is
+// submitted, so its id is known at once; the build job then calls
+// CompleteMap ('ready') or FailMap ('failed', with the reason). Only a ready
+// map can be loaded or exported; a building map cannot be deleted.
 //
 // Deletion rules: a session cannot be deleted while a map built from it
 // exists, an adapter cannot be deleted while a map uses it (both
@@ -62,7 +70,7 @@ struct sqlite3;
 namespace flatvpr::storage {
 
 // The schema version this code writes and the newest it opens.
-inline constexpr int kSchemaVersion = 2;
+inline constexpr int kSchemaVersion = 3;
 // Limits on what a caller may store (larger requests are InvalidArgument).
 inline constexpr int kMaxDescriptorDim = 1 << 16;
 inline constexpr size_t kMaxNameBytes = 256;
@@ -130,18 +138,36 @@ struct MapMetadata {
   std::string metrics_json;  // evaluation numbers, may be "{}" or empty
 };
 
+enum class MapState { kBuilding, kReady, kFailed };
+// "building", "ready", "failed" (the stored text).
+const char* MapStateName(MapState state);
+
+// What a map being built is known by before its build runs (ReserveMap).
+struct MapReservation {
+  std::string name;  // non-empty, ≤ kMaxNameBytes
+  std::optional<SessionId> source_session_id;  // must exist with descriptor_dim
+  // The adapter when already known (must exist with descriptor_dim); a
+  // build that trains its adapter first leaves it unset until CompleteMap.
+  std::optional<AdapterId> adapter_id;
+  int descriptor_dim = 0;  // in [1, kMaxDescriptorDim]
+  std::string params_json = "{}";      // requested build parameters
+  std::string provenance_json = "{}";  // what is known so far (e.g. session name)
+};
+
 struct MapInfo {
   MapId id;
+  MapState state = MapState::kReady;
+  std::string error;  // kFailed: why
   std::string name;
   std::optional<SessionId> source_session_id;
-  AdapterId adapter_id;
+  AdapterId adapter_id;         // value 0 while building before its adapter is known
   std::string params_json;      // the map file's build parameters
   std::string provenance_json;  // the map file's provenance
   std::string metrics_json;
   int descriptor_dim = 0;
   int64_t num_anchors = 0;
   int64_t storage_bytes = 0;  // SparseMap::StorageBytes (adapter excluded)
-  int64_t file_bytes = 0;     // size of the stored map file blob
+  int64_t file_bytes = 0;     // size of the stored map file blob (0 unless ready)
   int64_t created_at_unix_ms = 0;
 };
 
@@ -246,6 +272,23 @@ class Repository {
   // source session's descriptor_dim differs from the map's, or the name is
   // empty or too long.
   absl::StatusOr<MapId> CreateMap(const MapMetadata& meta, const map::MapFileContents& contents);
+  // Reserves a map in state kBuilding (no anchors, no file) and returns its
+  // id. Same validation as CreateMap on the name, the source session and the
+  // adapter when given; InvalidArgument for a descriptor_dim out of range.
+  absl::StatusOr<MapId> ReserveMap(const MapReservation& reservation);
+  // Stores the built map into a reserved one, which becomes kReady, in one
+  // transaction. NotFound for an unknown map or adapter; FailedPrecondition
+  // when the map is not kBuilding (a failed build stays failed);
+  // InvalidArgument when the contents' or the adapter's descriptor_dim
+  // differs from the reservation's. contents.adapter_bytes is ignored.
+  absl::Status CompleteMap(MapId id, AdapterId adapter_id, std::string_view metrics_json,
+                           const map::MapFileContents& contents);
+  // Marks a reserved map kFailed with `message`. NotFound; FailedPrecondition
+  // when it is not kBuilding.
+  absl::Status FailMap(MapId id, std::string_view message);
+  // Marks every kBuilding map failed with `message` (called at server start,
+  // like MarkRunningJobsFailed). Returns how many maps were marked.
+  absl::StatusOr<int64_t> MarkBuildingMapsFailed(std::string_view message);
   // Imports a complete map file (with its adapter) in one transaction: the
   // adapter becomes a new stored adapter named "<name> adapter", the map a
   // new map named `name` without a source session. InvalidArgument when the
@@ -254,7 +297,8 @@ class Repository {
   absl::StatusOr<ImportedMap> ImportMap(const std::string& name, std::string_view map_file_bytes);
   absl::StatusOr<std::vector<MapInfo>> ListMaps();
   absl::StatusOr<MapInfo> GetMapInfo(MapId id);  // NotFound
-  // The map with its adapter's bytes filled in. NotFound; DataLoss "map <id>
+  // The map with its adapter's bytes filled in. NotFound; FailedPrecondition
+  // "map <id> is not ready: it is building|failed (…)"; DataLoss "map <id>
   // is damaged: …" when the stored blob does not decode; FailedPrecondition
   // when it was written in a newer map file format than this program reads.
   absl::StatusOr<map::MapFileContents> LoadMap(MapId id);
@@ -262,7 +306,9 @@ class Repository {
   absl::StatusOr<std::string> ExportMapFile(MapId id);
   // Replaces the map's metrics (e.g. after an evaluation). NotFound.
   absl::Status UpdateMapMetrics(MapId id, std::string_view metrics_json);
-  absl::Status DeleteMap(MapId id);  // NotFound
+  // NotFound; FailedPrecondition while it is kBuilding (cancel its job
+  // first: the map becomes kFailed and can then be deleted).
+  absl::Status DeleteMap(MapId id);
 
   // ---- Jobs ----
 
@@ -287,6 +333,12 @@ class Repository {
   absl::StatusOr<MapId> InsertMapLocked(const MapMetadata& meta,
                                         const map::MapFileContents& contents)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status CheckMapReferencesLocked(const std::string& name, int dim,
+                                        std::optional<SessionId> source_session_id,
+                                        std::optional<AdapterId> adapter_id)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The map's info; FailedPrecondition unless it is kBuilding.
+  absl::StatusOr<MapInfo> GetBuildingMapLocked(MapId id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<AdapterId> InsertAdapterLocked(const AdapterMetadata& meta,
                                                 std::string_view adapter_bytes)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

@@ -229,10 +229,7 @@ int64_t StartLongTraining(Client& client, int64_t session_id) {
   return job.ok() ? *job : 0;
 }
 
-// Disabled until BuildMap reserves the map id at once (maps.proto promises a
-// BUILDING map and FAILED_PRECONDITION for queries on it; the server still
-// answers map_id = 0 and creates the map only when the job succeeds).
-TEST_F(ValidationTest, DISABLED_QueuedBuildIsListedBuildingAndRefusesQueries) {
+TEST_F(ValidationTest, QueuedBuildIsListedBuildingAndRefusesQueries) {
   StartServer({"--log-level", "warn", "--job-threads", "1"});
   const std::vector<int64_t> ids = UploadWorld();
   ASSERT_EQ(ids.size(), world_.size());

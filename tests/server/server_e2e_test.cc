@@ -20,6 +20,7 @@
 #include "flatvpr/v1/queries.grpc.pb.h"
 #include "flatvpr/v1/sessions.grpc.pb.h"
 #include "server/flatvpr_server.h"
+#include "storage/repository.h"
 
 namespace flatvpr::server {
 namespace {
@@ -413,6 +414,45 @@ TEST_F(ServerE2eTest, AuthTokenIsRequiredWhenConfigured) {
     v1::ListSessionsResponse list;
     EXPECT_TRUE(sessions_->ListSessions(&context, {}, &list).ok());
   }
+}
+
+TEST_F(ServerE2eTest, RestartMarksMapsLeftBuildingFailed) {
+  v1::UploadSessionResponse session;
+  ASSERT_TRUE(Upload(SessionMessages("db", 0.0), &session).ok());
+  server_.reset();
+  // A server that crashed mid-build leaves its reserved map BUILDING.
+  storage::MapId reserved;
+  {
+    auto repository = storage::Repository::Open(db_path_);
+    ASSERT_TRUE(repository.ok()) << repository.status();
+    storage::MapReservation reservation;
+    reservation.name = "crashed build";
+    reservation.source_session_id = storage::SessionId{session.session_id()};
+    absl::StatusOr<storage::SessionInfo> stored =
+        (*repository)->GetSessionInfo(*reservation.source_session_id);
+    ASSERT_TRUE(stored.ok()) << stored.status();
+    reservation.descriptor_dim = stored->descriptor_dim;
+    absl::StatusOr<storage::MapId> id = (*repository)->ReserveMap(reservation);
+    ASSERT_TRUE(id.ok()) << id.status();
+    reserved = *id;
+  }
+  ServerConfig config;
+  config.listen_address = "127.0.0.1:0";
+  config.database_path = db_path_;
+  config.log_level = "off";
+  auto restarted = FlatVprServer::Start(config);
+  ASSERT_TRUE(restarted.ok()) << restarted.status();
+  server_ = std::move(*restarted);
+  channel_ = grpc::CreateChannel("127.0.0.1:" + std::to_string(server_->port()),
+                                 grpc::InsecureChannelCredentials());
+  maps_ = v1::MapService::NewStub(channel_);
+  grpc::ClientContext context;
+  v1::GetMapRequest get;
+  get.set_map_id(reserved.value);
+  v1::MapInfo info;
+  ASSERT_TRUE(maps_->GetMap(&context, get, &info).ok());
+  EXPECT_EQ(info.state(), v1::MAP_STATE_FAILED);
+  EXPECT_EQ(info.error(), "build interrupted by a server restart");
 }
 
 TEST_F(ServerE2eTest, ShutdownDuringTrainingRecordsTheJobFailed) {

@@ -223,7 +223,7 @@ TEST_F(RepositoryTest, MigratesAVersion1DatabaseForwardKeepingData) {
   }
   EXPECT_EQ(RawCount(path_, "SELECT count(*) FROM sqlite_master WHERE name = 'jobs'"), 0);
   auto repo = OpenOrDie();
-  EXPECT_EQ(*repo->SchemaVersion(), 2);
+  EXPECT_EQ(*repo->SchemaVersion(), kSchemaVersion);
   EXPECT_EQ(repo->GetSessionInfo(id)->name, "old");
   EXPECT_TRUE(repo->CreateJob("build_map", "{}").ok());
   // A version-2 database is not migrated "down" to 1.
@@ -652,6 +652,182 @@ TEST_F(RepositoryTest, RestartMarksQueuedAndRunningJobsFailed) {
   EXPECT_EQ(repo->GetJob(done)->state, JobState::kCancelled);
   EXPECT_EQ(repo->GetJob(done)->message, "by user");
   EXPECT_EQ(*repo->MarkRunningJobsFailed("again"), 0);
+}
+
+// ---- Map lifecycle: reserve, complete, fail ----
+
+TEST_F(RepositoryTest, ReservedMapIsListedBuildingAndRefusesLoadUntilCompleted) {
+  auto repo = OpenOrDie();
+  const Session session = MakeSession(60, 8, 7);
+  const SessionId session_id = *repo->CreateSession(Meta("spring", 8), session);
+  const AdapterId adapter =
+      *repo->CreateAdapter({"shared", "{}", {session_id}, "{}"}, AdapterBytes(8, 3));
+  MapReservation reservation;
+  reservation.name = "spring-build";
+  reservation.source_session_id = session_id;
+  reservation.descriptor_dim = 8;
+  reservation.provenance_json = R"({"session_name":"spring"})";
+  absl::StatusOr<MapId> id = repo->ReserveMap(reservation);
+  ASSERT_TRUE(id.ok()) << id.status();
+
+  const MapInfo building = *repo->GetMapInfo(*id);
+  EXPECT_EQ(building.state, MapState::kBuilding);
+  EXPECT_EQ(building.name, "spring-build");
+  EXPECT_EQ(building.adapter_id.value, 0);
+  EXPECT_EQ(building.num_anchors, 0);
+  EXPECT_EQ(building.file_bytes, 0);
+  EXPECT_EQ(building.provenance_json, R"({"session_name":"spring"})");
+  ASSERT_EQ(repo->ListMaps()->size(), 1u);
+  EXPECT_EQ(repo->ListMaps()->front().state, MapState::kBuilding);
+  const absl::Status load = repo->LoadMap(*id).status();
+  EXPECT_EQ(load.code(), absl::StatusCode::kFailedPrecondition) << load;
+  EXPECT_TRUE(Contains(load, "map " + std::to_string(id->value) + " is not ready")) << load;
+  EXPECT_TRUE(Contains(load, "building")) << load;
+  EXPECT_EQ(repo->ExportMapFile(*id).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(repo->DeleteMap(*id).code(), absl::StatusCode::kFailedPrecondition);
+
+  const map::MapFileContents contents = MakeMapContents(session, 10);
+  ASSERT_TRUE(repo->CompleteMap(*id, adapter, R"({"mrr":0.5})", contents).ok());
+  const MapInfo ready = *repo->GetMapInfo(*id);
+  EXPECT_EQ(ready.state, MapState::kReady);
+  EXPECT_EQ(ready.adapter_id, adapter);
+  EXPECT_EQ(ready.num_anchors, contents.sparse_map.num_anchors());
+  EXPECT_EQ(ready.metrics_json, R"({"mrr":0.5})");
+  EXPECT_EQ(ready.provenance_json, contents.provenance_json);
+  absl::StatusOr<map::MapFileContents> loaded = repo->LoadMap(*id);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(loaded->adapter_bytes, *repo->LoadAdapterBytes(adapter));
+  EXPECT_TRUE(SameFloats(loaded->sparse_map.anchor_descriptors(),
+                         contents.sparse_map.anchor_descriptors()));
+  // A completed map is final: neither completed again nor failed.
+  EXPECT_EQ(repo->CompleteMap(*id, adapter, "{}", contents).code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(repo->FailMap(*id, "late").code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(repo->DeleteMap(*id).ok());
+}
+
+TEST_F(RepositoryTest, FailedMapKeepsItsReasonAndCanBeDeleted) {
+  auto repo = OpenOrDie();
+  const Session session = MakeSession(60, 8, 7);
+  const SessionId session_id = *repo->CreateSession(Meta("spring", 8), session);
+  const AdapterId adapter =
+      *repo->CreateAdapter({"shared", "{}", {session_id}, "{}"}, AdapterBytes(8, 3));
+  MapReservation reservation;
+  reservation.name = "doomed";
+  reservation.source_session_id = session_id;
+  reservation.adapter_id = adapter;
+  reservation.descriptor_dim = 8;
+  const MapId id = *repo->ReserveMap(reservation);
+  EXPECT_EQ(repo->GetMapInfo(id)->adapter_id, adapter);
+  ASSERT_TRUE(repo->FailMap(id, "cancelled by request").ok());
+  const MapInfo failed = *repo->GetMapInfo(id);
+  EXPECT_EQ(failed.state, MapState::kFailed);
+  EXPECT_EQ(failed.error, "cancelled by request");
+  const absl::Status load = repo->LoadMap(id).status();
+  EXPECT_EQ(load.code(), absl::StatusCode::kFailedPrecondition) << load;
+  EXPECT_TRUE(Contains(load, "failed (cancelled by request)")) << load;
+  EXPECT_EQ(repo->CompleteMap(id, adapter, "{}", MakeMapContents(session, 10)).code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(repo->FailMap(id, "again").code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(repo->FailMap(MapId{99}, "x").code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(repo->DeleteMap(id).ok());
+  EXPECT_EQ(repo->GetMapInfo(id).status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST_F(RepositoryTest, InvalidReservationsAndCompletionsAreRejected) {
+  auto repo = OpenOrDie();
+  const Session session = MakeSession(60, 8, 7);
+  const SessionId session_id = *repo->CreateSession(Meta("spring", 8), session);
+  const AdapterId adapter4 =
+      *repo->CreateAdapter({"small", "{}", {session_id}, "{}"}, AdapterBytes(4, 3));
+  MapReservation reservation;
+  reservation.name = "m";
+  reservation.source_session_id = session_id;
+  reservation.descriptor_dim = 8;
+  MapReservation bad = reservation;
+  bad.name = "";
+  EXPECT_EQ(repo->ReserveMap(bad).status().code(), absl::StatusCode::kInvalidArgument);
+  bad = reservation;
+  bad.descriptor_dim = 0;
+  EXPECT_EQ(repo->ReserveMap(bad).status().code(), absl::StatusCode::kInvalidArgument);
+  bad = reservation;
+  bad.source_session_id = SessionId{99};
+  EXPECT_EQ(repo->ReserveMap(bad).status().code(), absl::StatusCode::kNotFound);
+  bad = reservation;
+  bad.adapter_id = adapter4;
+  EXPECT_EQ(repo->ReserveMap(bad).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_TRUE(repo->ListMaps()->empty());
+
+  const MapId id = *repo->ReserveMap(reservation);
+  const map::MapFileContents contents = MakeMapContents(session, 10);
+  EXPECT_EQ(repo->CompleteMap(id, AdapterId{99}, "{}", contents).code(),
+            absl::StatusCode::kNotFound);
+  EXPECT_EQ(repo->CompleteMap(id, adapter4, "{}", contents).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(repo->CompleteMap(MapId{99}, adapter4, "{}", contents).code(),
+            absl::StatusCode::kNotFound);
+  EXPECT_EQ(repo->GetMapInfo(id)->state, MapState::kBuilding);
+}
+
+TEST_F(RepositoryTest, RestartMarksBuildingMapsFailed) {
+  MapId building, ready;
+  {
+    auto repo = OpenOrDie();
+    const Stored stored = StoreSessionAdapterMap(repo.get());
+    ready = stored.map;
+    MapReservation reservation;
+    reservation.name = "interrupted";
+    reservation.source_session_id = stored.session;
+    reservation.descriptor_dim = 8;
+    building = *repo->ReserveMap(reservation);
+  }
+  auto repo = OpenOrDie();
+  EXPECT_EQ(*repo->MarkBuildingMapsFailed("server restarted"), 1);
+  EXPECT_EQ(repo->GetMapInfo(building)->state, MapState::kFailed);
+  EXPECT_EQ(repo->GetMapInfo(building)->error, "server restarted");
+  EXPECT_EQ(repo->GetMapInfo(ready)->state, MapState::kReady);
+  EXPECT_TRUE(repo->LoadMap(ready).ok());
+  EXPECT_EQ(*repo->MarkBuildingMapsFailed("again"), 0);
+}
+
+TEST_F(RepositoryTest, Version2MapsAreReadyAfterMigration) {
+  const Session session = MakeSession(60, 8, 7);
+  AdapterId adapter;
+  {
+    RepositoryOptions v2;
+    v2.target_schema_version = 2;
+    auto repo = OpenOrDie(v2);
+    const SessionId session_id = *repo->CreateSession(Meta("spring", 8), session);
+    adapter = *repo->CreateAdapter({"shared", "{}", {session_id}, "{}"}, AdapterBytes(8, 3));
+  }
+  // A map row as a version-2 server wrote it (this code writes v3 rows).
+  const std::string file = map::EncodeMapFile(MakeMapContents(session, 10));
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
+    sqlite3_stmt* stmt = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(db,
+                                 "INSERT INTO maps (id, name, source_session_id, adapter_id, "
+                                 "params_json, provenance_json, metrics_json, descriptor_dim, "
+                                 "num_anchors, storage_bytes, map_file, created_at_ms) VALUES "
+                                 "(7, 'spring-100m', 1, ?, '{}', '{}', '{}', 8, 6, 100, ?, 1)",
+                                 -1, &stmt, nullptr),
+              SQLITE_OK);
+    sqlite3_bind_int64(stmt, 1, adapter.value);
+    sqlite3_bind_blob(stmt, 2, file.data(), static_cast<int>(file.size()), SQLITE_TRANSIENT);
+    EXPECT_EQ(sqlite3_step(stmt), SQLITE_DONE);
+    sqlite3_finalize(stmt);
+    sqlite3_close(db);
+  }
+  const MapId id{7};
+  auto repo = OpenOrDie();
+  EXPECT_EQ(*repo->SchemaVersion(), kSchemaVersion);
+  const MapInfo info = *repo->GetMapInfo(id);
+  EXPECT_EQ(info.state, MapState::kReady);
+  EXPECT_EQ(info.name, "spring-100m");
+  EXPECT_TRUE(repo->LoadMap(id).ok());
+  // The migrated table keeps its foreign keys.
+  EXPECT_EQ(repo->DeleteAdapter(info.adapter_id).code(), absl::StatusCode::kFailedPrecondition);
 }
 
 // ---- Concurrency ----
