@@ -14,7 +14,7 @@ add_library(flatvpr_client STATIC
   target.cc)
 add_library(flatvpr::client ALIAS flatvpr_client)
 target_link_libraries(flatvpr_client
-  PUBLIC flatvpr::common flatvpr::io flatvpr::proto gRPC::grpc++ absl::statusor absl::time
+  PUBLIC flatvpr::common flatvpr::io flatvpr::proto flatvpr::grpc_status gRPC::grpc++ absl::statusor absl::time
   PRIVATE flatvpr::warnings absl::str_format absl::strings)
 
 add_executable(flatvpr

@@ -1,9 +1,7 @@
 // Translation of gRPC statuses into absl::Status at the client's edge.
 //
-// The server maps absl -> gRPC in one place (server/); this is the reverse
-// direction for the client library, kept local so that the client links no
-// server code. Codes map one to one (both follow google.rpc.Code); a
-// connection failure (UNAVAILABLE before any reply) gets a message that names
+// Codes map through the project's one status mapping (proto/status_mapping.h,
+// shared with the server); on top of it, a connection failure (UNAVAILABLE before any reply) gets a message that names
 // the target, e.g. "cannot reach flatvpr-server at 127.0.0.1:50051: ...".
 #ifndef FLATVPR_CLIENT_GRPC_STATUS_H_
 #define FLATVPR_CLIENT_GRPC_STATUS_H_
@@ -14,9 +12,6 @@
 #include "absl/strings/string_view.h"
 
 namespace flatvpr::client {
-
-// Returns the absl::StatusCode with the same meaning as `code`.
-absl::StatusCode FromGrpcCode(grpc::StatusCode code);
 
 // Returns `status` as an absl::Status with the same code and message; OK
 // stays OK. UNAVAILABLE and DEADLINE_EXCEEDED about the connection are reported

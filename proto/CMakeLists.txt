@@ -94,3 +94,10 @@ add_custom_command(
   COMMENT "protoc (Python) flatvpr/v1/*.proto"
   VERBATIM)
 add_custom_target(flatvpr_python_stubs ALL DEPENDS ${python_outputs})
+
+# The one absl::Status <-> grpc::Status mapping, shared by the server and the
+# client library (our code: compiled with the project's warnings).
+add_library(flatvpr_grpc_status STATIC status_mapping.cc)
+add_library(flatvpr::grpc_status ALIAS flatvpr_grpc_status)
+target_include_directories(flatvpr_grpc_status PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(flatvpr_grpc_status PUBLIC gRPC::grpc++ absl::status PRIVATE flatvpr::warnings)

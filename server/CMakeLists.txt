@@ -18,7 +18,6 @@ flatvpr_library(NAME server_lib
     loaded_map.cc
     request_log.cc
     shutdown_signal.cc
-    status_mapping.cc
     proto_convert.cc
     auth.cc
     session_service.cc
@@ -30,6 +29,7 @@ flatvpr_library(NAME server_lib
     job_runner.cc
     flatvpr_server.cc
   PUBLIC_DEPS
+    flatvpr::grpc_status
     flatvpr::proto
     flatvpr::storage
     flatvpr::learn

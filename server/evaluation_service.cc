@@ -10,7 +10,7 @@
 #include "server/auth.h"
 #include "server/proto_convert.h"
 #include "server/query_service.h"
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 
 namespace flatvpr::server {
 namespace {

@@ -9,7 +9,7 @@
 #include "server/auth.h"
 #include "server/job_runner.h"
 #include "server/proto_convert.h"
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 #include "server/stored_json.h"
 
 namespace flatvpr::server {

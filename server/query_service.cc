@@ -8,7 +8,7 @@
 #include "core/learn/adapter_codec.h"
 #include "server/auth.h"
 #include "server/proto_convert.h"
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 
 namespace flatvpr::server {
 namespace {

@@ -5,7 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "server/auth.h"
 #include "server/proto_convert.h"
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 
 namespace flatvpr::server {
 namespace {

@@ -8,37 +8,8 @@
 namespace flatvpr::client {
 namespace {
 
-TEST(FromGrpcCode, MapsEveryCodeToTheAbslCodeOfTheSameMeaning) {
-  const std::vector<std::pair<grpc::StatusCode, absl::StatusCode>> cases = {
-      {grpc::StatusCode::OK, absl::StatusCode::kOk},
-      {grpc::StatusCode::CANCELLED, absl::StatusCode::kCancelled},
-      {grpc::StatusCode::UNKNOWN, absl::StatusCode::kUnknown},
-      {grpc::StatusCode::INVALID_ARGUMENT, absl::StatusCode::kInvalidArgument},
-      {grpc::StatusCode::DEADLINE_EXCEEDED, absl::StatusCode::kDeadlineExceeded},
-      {grpc::StatusCode::NOT_FOUND, absl::StatusCode::kNotFound},
-      {grpc::StatusCode::ALREADY_EXISTS, absl::StatusCode::kAlreadyExists},
-      {grpc::StatusCode::PERMISSION_DENIED, absl::StatusCode::kPermissionDenied},
-      {grpc::StatusCode::RESOURCE_EXHAUSTED, absl::StatusCode::kResourceExhausted},
-      {grpc::StatusCode::FAILED_PRECONDITION, absl::StatusCode::kFailedPrecondition},
-      {grpc::StatusCode::ABORTED, absl::StatusCode::kAborted},
-      {grpc::StatusCode::OUT_OF_RANGE, absl::StatusCode::kOutOfRange},
-      {grpc::StatusCode::UNIMPLEMENTED, absl::StatusCode::kUnimplemented},
-      {grpc::StatusCode::INTERNAL, absl::StatusCode::kInternal},
-      {grpc::StatusCode::UNAVAILABLE, absl::StatusCode::kUnavailable},
-      {grpc::StatusCode::DATA_LOSS, absl::StatusCode::kDataLoss},
-      {grpc::StatusCode::UNAUTHENTICATED, absl::StatusCode::kUnauthenticated},
-  };
-  for (const auto& [grpc_code, absl_code] : cases) {
-    EXPECT_EQ(FromGrpcCode(grpc_code), absl_code) << static_cast<int>(grpc_code);
-    // Both enums follow google.rpc.Code numerically.
-    EXPECT_EQ(static_cast<int>(grpc_code), static_cast<int>(absl_code));
-  }
-}
-
-TEST(FromGrpcCode, UnknownNumericCodeBecomesUnknown) {
-  EXPECT_EQ(FromGrpcCode(static_cast<grpc::StatusCode>(42)), absl::StatusCode::kUnknown);
-}
-
+// The code-by-code mapping itself is tested with the shared unit
+// (tests/server/status_mapping_test.cc); here, only what the client adds.
 TEST(FromGrpcStatus, KeepsCodeAndMessageOfServerErrors) {
   const absl::Status status =
       FromGrpcStatus(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "frame 3: NaN"), "h:1");

@@ -13,6 +13,7 @@
 
 #include "absl/strings/match.h"
 #include "client/grpc_status.h"
+#include "proto/status_mapping.h"
 #include "tests/integration/service_fixture.h"
 
 namespace flatvpr::integration {
@@ -34,7 +35,7 @@ absl::StatusCode RawUpload(const std::string& target,
     ok = ok && writer->Write(message);
   }
   if (ok) writer->WritesDone();
-  return client::FromGrpcCode(writer->Finish().error_code());
+  return flatvpr::FromGrpcCode(writer->Finish().error_code());
 }
 
 v1::UploadSessionRequest Header(const std::string& name, int dim, int64_t num_frames = 0) {

@@ -1,4 +1,4 @@
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 
 #include <string>
 #include <utility>
@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-namespace flatvpr::server {
+namespace flatvpr {
 namespace {
 
 // Every code of google.rpc.Code, as absl and gRPC spell it.
@@ -75,4 +75,4 @@ TEST(StatusMappingTest, CodesOutsideTheKnownSetMapToUnknown) {
 }
 
 }  // namespace
-}  // namespace flatvpr::server
+}  // namespace flatvpr

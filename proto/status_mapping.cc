@@ -1,8 +1,8 @@
-#include "server/status_mapping.h"
+#include "proto/status_mapping.h"
 
 #include <string>
 
-namespace flatvpr::server {
+namespace flatvpr {
 
 grpc::StatusCode ToGrpcCode(absl::StatusCode code) {
   switch (code) {
@@ -96,4 +96,4 @@ absl::Status FromGrpcStatus(const grpc::Status& status) {
   return absl::Status(FromGrpcCode(status.error_code()), status.error_message());
 }
 
-}  // namespace flatvpr::server
+}  // namespace flatvpr

@@ -8,15 +8,18 @@
 // the mapping is written out case by case so that it never depends on the
 // numeric values; a code outside the known set maps to UNKNOWN.
 //
+// Shared by the server (absl → gRPC at its edge) and the client library
+// (gRPC → absl), so there is exactly one mapping.
+//
 // Thread-safety: pure functions.
-#ifndef FLATVPR_SERVER_STATUS_MAPPING_H_
-#define FLATVPR_SERVER_STATUS_MAPPING_H_
+#ifndef FLATVPR_PROTO_STATUS_MAPPING_H_
+#define FLATVPR_PROTO_STATUS_MAPPING_H_
 
 #include <grpcpp/support/status.h>
 
 #include "absl/status/status.h"
 
-namespace flatvpr::server {
+namespace flatvpr {
 
 // The gRPC code of an absl code.
 grpc::StatusCode ToGrpcCode(absl::StatusCode code);
@@ -28,6 +31,6 @@ grpc::Status ToGrpcStatus(const absl::Status& status);
 // `status` as an absl::Status: the mapped code and the same error message.
 absl::Status FromGrpcStatus(const grpc::Status& status);
 
-}  // namespace flatvpr::server
+}  // namespace flatvpr
 
-#endif  // FLATVPR_SERVER_STATUS_MAPPING_H_
+#endif  // FLATVPR_PROTO_STATUS_MAPPING_H_
