@@ -33,22 +33,6 @@ std::string ProgressJson(ServerState* state, storage::JobId job_id) {
   return ToStoredJson(proto);
 }
 
-storage::JobState ToStorage(JobState state) {
-  switch (state) {
-    case JobState::kQueued:
-      return storage::JobState::kQueued;
-    case JobState::kRunning:
-      return storage::JobState::kRunning;
-    case JobState::kSucceeded:
-      return storage::JobState::kSucceeded;
-    case JobState::kFailed:
-      return storage::JobState::kFailed;
-    case JobState::kCancelled:
-      return storage::JobState::kCancelled;
-  }
-  return storage::JobState::kFailed;
-}
-
 // Reports a job's stages and epochs to the tracker and (throttled) to storage.
 class JobReporter {
  public:
@@ -93,7 +77,7 @@ class JobReporter {
       p->message = std::string(error.message());
     });
     storage::JobUpdate update;
-    update.state = ToStorage(final_state);
+    update.state = final_state;
     update.adapter_id = adapter_id;
     update.map_id = map_id;
     update.message = std::string(error.message());

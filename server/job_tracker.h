@@ -21,14 +21,14 @@
 
 #include "absl/base/thread_annotations.h"
 #include "core/learn/losses.h"
+#include "storage/repository.h"
 
 namespace flatvpr::server {
 
-enum class JobState { kQueued, kRunning, kSucceeded, kFailed, kCancelled };
-
-// True for kSucceeded, kFailed and kCancelled.
-bool IsFinal(JobState state);
-const char* JobStateName(JobState state);
+// A job's life cycle is the stored one: one enum, one name function, one
+// "is it over" test (storage::IsTerminal).
+using storage::JobState;
+using storage::JobStateName;
 
 struct JobProgress {
   int64_t job_id = 0;

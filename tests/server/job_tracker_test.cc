@@ -50,11 +50,11 @@ TEST(JobTrackerTest, WaitForUpdateReturnsTheSameSnapshotAtTheDeadline) {
 }
 
 TEST(JobTrackerTest, FinalStates) {
-  EXPECT_FALSE(IsFinal(JobState::kQueued));
-  EXPECT_FALSE(IsFinal(JobState::kRunning));
-  EXPECT_TRUE(IsFinal(JobState::kSucceeded));
-  EXPECT_TRUE(IsFinal(JobState::kFailed));
-  EXPECT_TRUE(IsFinal(JobState::kCancelled));
+  EXPECT_FALSE(storage::IsTerminal(JobState::kQueued));
+  EXPECT_FALSE(storage::IsTerminal(JobState::kRunning));
+  EXPECT_TRUE(storage::IsTerminal(JobState::kSucceeded));
+  EXPECT_TRUE(storage::IsTerminal(JobState::kFailed));
+  EXPECT_TRUE(storage::IsTerminal(JobState::kCancelled));
 }
 
 }  // namespace
