@@ -2,6 +2,7 @@
 
 #include <google/protobuf/util/json_util.h>
 
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -393,6 +394,28 @@ absl::Status RunMaps(const GlobalOptions& global) {
   return absl::OkStatus();
 }
 
+// One QueryPlaceStream request per row (as a robot querying every frame
+// would), the answers collected in order.
+absl::StatusOr<std::vector<v1::PlaceList>> StreamQueries(Client& client, int64_t map_id,
+                                                         const DescriptorMatrix& queries, int k,
+                                                         v1::SearchMode mode) {
+  absl::StatusOr<std::unique_ptr<PlaceQueryStream>> stream =
+      client.OpenPlaceQueryStream(map_id, k, mode);
+  if (!stream.ok()) return stream.status();
+  std::vector<v1::PlaceList> results;
+  for (Eigen::Index row = 0; row < queries.rows(); ++row) {
+    absl::StatusOr<v1::QueryPlaceResponse> answer =
+        (*stream)->Query(queries.middleRows(row, 1), static_cast<uint64_t>(row));
+    if (!answer.ok()) return answer.status();
+    if (answer->request_tag() != static_cast<uint64_t>(row) || answer->results_size() != 1) {
+      return absl::DataLossError(absl::StrCat("stream answer ", row, " is out of order"));
+    }
+    results.push_back(answer->results(0));
+  }
+  if (absl::Status finished = (*stream)->Finish(); !finished.ok()) return finished;
+  return results;
+}
+
 absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) {
   absl::StatusOr<v1::SearchMode> mode = ParseMode(options.mode);
   if (!mode.ok()) return mode.status();
@@ -408,7 +431,8 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
   absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
   if (!client.ok()) return client.status();
   absl::StatusOr<std::vector<v1::PlaceList>> results =
-      (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
+      options.stream ? StreamQueries(**client, options.map_id, queries, options.k, *mode)
+                     : (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
   if (!results.ok()) return results.status();
   if (global.json) {
     nlohmann::json out = nlohmann::json::array();
@@ -465,22 +489,116 @@ absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& opt
     PrintJson(ToJson(*result));
     return absl::OkStatus();
   }
-  std::printf("map %lld, database %s, tau %.0f m, k_max %d\n",
+  std::printf("map %lld, database %s, tau %.0f m, k_max %d, dense at %s\n",
               static_cast<long long>(result->map_id()), result->db_session_name().c_str(),
-              result->tau_m(), result->k_max());
+              result->tau_m(), result->k_max(),
+              result->dense_at_source_frames() ? "the source frames" : "every 1 m");
   const std::string columns =
       absl::StrFormat("%6s %6s %6s %6s %6s", "MRR", "R@1", "R@5", "R@10", "R@20");
+  const bool baseline = result->has_baseline();
+  const auto baseline_cell = [baseline](const v1::RetrievalMetrics& metrics) {
+    return baseline ? FormatMetrics(metrics) : std::string("(no source session: no baseline)");
+  };
   std::printf("%-12s %-12s | %-34s | %-34s\n", "", "", "FlatVPR", "baseline (raw interpolation)");
   std::printf("%-12s %-12s | %s | %s\n", "db", "query", columns.c_str(), columns.c_str());
   for (const v1::EvaluationRow& row : result->rows()) {
     std::printf("%-12s %-12s | %s | %s\n", result->db_session_name().c_str(),
                 row.query_session_name().c_str(), FormatMetrics(row.flatvpr()).c_str(),
-                FormatMetrics(row.baseline()).c_str());
+                baseline_cell(row.baseline()).c_str());
   }
   std::printf("%-12s %-12s | %s | %s\n", "mean", "", FormatMetrics(result->mean_flatvpr()).c_str(),
-              FormatMetrics(result->mean_baseline()).c_str());
-  std::printf("win rate %.2f, delta MRR %+.4f, %.2f s\n", result->win_rate(), result->delta_mrr(),
-              result->wall_s());
+              baseline_cell(result->mean_baseline()).c_str());
+  if (baseline) {
+    std::printf("win rate %.2f, delta MRR %+.4f, %.2f s\n", result->win_rate(),
+                result->delta_mrr(), result->wall_s());
+  } else {
+    std::printf("%.2f s\n", result->wall_s());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunReconstruct(const GlobalOptions& global, const ReconstructOptions& options) {
+  const int ways = (options.arc_lengths_m.empty() ? 0 : 1) + (options.every_m > 0 ? 1 : 0) +
+                   (options.positions_xy.empty() ? 0 : 1);
+  if (ways != 1) {
+    return absl::InvalidArgumentError(
+        "give exactly one of --arc-lengths-m, --every-m and --positions");
+  }
+  if (options.positions_xy.size() % 2 != 0) {
+    return absl::InvalidArgumentError("--positions takes x y pairs: an even count of numbers");
+  }
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<Reconstruction> result;
+  if (!options.positions_xy.empty()) {
+    std::vector<Eigen::Vector2d> positions;
+    for (size_t i = 0; i + 1 < options.positions_xy.size(); i += 2) {
+      positions.emplace_back(options.positions_xy[i], options.positions_xy[i + 1]);
+    }
+    result = (*client)->ReconstructAtPositions(options.map_id, positions);
+  } else {
+    std::vector<double> arc_lengths_m = options.arc_lengths_m;
+    if (options.every_m > 0) {
+      absl::StatusOr<v1::MapInfo> map = (*client)->GetMap(options.map_id);
+      if (!map.ok()) return map.status();
+      const int64_t count = static_cast<int64_t>(std::floor(map->length_m() / options.every_m));
+      for (int64_t i = 0; i <= count; ++i) arc_lengths_m.push_back(options.every_m * i);
+    }
+    result = (*client)->Reconstruct(options.map_id, arc_lengths_m);
+  }
+  if (!result.ok()) return result.status();
+  if (!options.out_npy.empty()) {
+    if (absl::Status written = io::WriteNpyMatrix(options.out_npy, result->descriptors);
+        !written.ok()) {
+      return written;
+    }
+  }
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (size_t i = 0; i < result->arc_lengths_m.size(); ++i) {
+      out.push_back({{"arc_length_m", result->arc_lengths_m[i]},
+                     {"x_m", result->poses[i].x_m},
+                     {"y_m", result->poses[i].y_m},
+                     {"theta_rad", result->poses[i].theta_rad},
+                     {"norm", result->descriptors.row(static_cast<Eigen::Index>(i)).norm()}});
+    }
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  std::printf("%12s  %10s  %10s  %9s  %8s\n", "arc_length_m", "x_m", "y_m", "theta_rad", "norm");
+  for (size_t i = 0; i < result->arc_lengths_m.size(); ++i) {
+    std::printf("%12.2f  %10.2f  %10.2f  %9.3f  %8.4f\n", result->arc_lengths_m[i],
+                result->poses[i].x_m, result->poses[i].y_m, result->poses[i].theta_rad,
+                result->descriptors.row(static_cast<Eigen::Index>(i)).norm());
+  }
+  if (!options.out_npy.empty()) {
+    std::printf("%lld x %lld descriptors -> %s\n",
+                static_cast<long long>(result->descriptors.rows()),
+                static_cast<long long>(result->descriptors.cols()), options.out_npy.c_str());
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunDelete(const GlobalOptions& global, const DeleteOptions& options) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::Status deleted;
+  if (options.kind == "session") {
+    deleted = (*client)->DeleteSession(options.id);
+  } else if (options.kind == "adapter") {
+    deleted = (*client)->DeleteAdapter(options.id);
+  } else if (options.kind == "map") {
+    deleted = (*client)->DeleteMap(options.id);
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "cannot delete a '", options.kind, "': give session, adapter or map"));
+  }
+  if (!deleted.ok()) return deleted;
+  if (global.json) {
+    PrintJson({{"deleted", options.kind}, {"id", options.id}});
+  } else {
+    std::printf("deleted %s %lld\n", options.kind.c_str(), static_cast<long long>(options.id));
+  }
   return absl::OkStatus();
 }
 

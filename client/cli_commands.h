@@ -68,6 +68,23 @@ struct QueryOptions {
   int num_rows = 1;
   int k = 5;
   std::string mode = "dense";  // dense | segment | anchors
+  bool stream = false;         // one QueryPlaceStream request per row instead of one batch
+};
+
+// Where `flatvpr reconstruct` asks for pseudo-descriptors: exactly one of
+// the three.
+struct ReconstructOptions {
+  int64_t map_id = 0;
+  std::vector<double> arc_lengths_m;  // explicit arc lengths
+  double every_m = 0.0;               // > 0: every `every_m` metres along the whole map
+  std::vector<double> positions_xy;   // x1 y1 x2 y2 ...: planar positions
+  std::string out_npy;                // optional: write the N x D descriptors here
+};
+
+// `flatvpr delete session|adapter|map ID`.
+struct DeleteOptions {
+  std::string kind;  // session | adapter | map
+  int64_t id = 0;
 };
 
 struct EvaluateOptions {
@@ -100,6 +117,8 @@ absl::Status RunWatch(const GlobalOptions& global, int64_t job_id);
 absl::Status RunCancel(const GlobalOptions& global, int64_t job_id);
 absl::Status RunMaps(const GlobalOptions& global);
 absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options);
+absl::Status RunReconstruct(const GlobalOptions& global, const ReconstructOptions& options);
+absl::Status RunDelete(const GlobalOptions& global, const DeleteOptions& options);
 absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& options);
 absl::Status RunExport(const GlobalOptions& global, int64_t map_id, const std::string& out_path);
 absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,

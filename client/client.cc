@@ -91,6 +91,72 @@ std::string EncodeDescriptors(const DescriptorMatrix& descriptors) {
                      sizeof(float) * static_cast<size_t>(descriptors.size()));
 }
 
+absl::StatusOr<DescriptorMatrix> DecodeDescriptors(const std::string& bytes, int descriptor_dim) {
+  if (descriptor_dim < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("descriptor_dim ", descriptor_dim, " < 1"));
+  }
+  const size_t row_bytes = sizeof(float) * static_cast<size_t>(descriptor_dim);
+  if (bytes.size() % row_bytes != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("descriptor block of ", bytes.size(),
+                                                   " bytes is not a multiple of 4 x ",
+                                                   descriptor_dim));
+  }
+  DescriptorMatrix out(static_cast<Eigen::Index>(bytes.size() / row_bytes), descriptor_dim);
+  if (!bytes.empty()) std::memcpy(out.data(), bytes.data(), bytes.size());
+  return out;
+}
+
+PlaceQueryStream::PlaceQueryStream(
+    std::string target, int64_t map_id, int k, v1::SearchMode mode,
+    std::unique_ptr<grpc::ClientContext> context,
+    std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest, v1::QueryPlaceResponse>> stream)
+    : target_(std::move(target)),
+      map_id_(map_id),
+      k_(k),
+      mode_(mode),
+      context_(std::move(context)),
+      stream_(std::move(stream)) {}
+
+PlaceQueryStream::~PlaceQueryStream() {
+  if (!final_status_.has_value()) {
+    context_->TryCancel();
+    (void)stream_->Finish();
+  }
+}
+
+absl::Status PlaceQueryStream::FinishCall() {
+  if (!final_status_.has_value()) final_status_ = FromGrpcStatus(stream_->Finish(), target_);
+  return *final_status_;
+}
+
+absl::StatusOr<v1::QueryPlaceResponse> PlaceQueryStream::Query(const DescriptorMatrix& descriptors,
+                                                               uint64_t tag) {
+  if (final_status_.has_value()) {
+    return final_status_->ok() ? absl::FailedPreconditionError("the stream is finished")
+                               : *final_status_;
+  }
+  v1::QueryPlaceRequest request;
+  request.set_map_id(map_id_);
+  request.set_mode(mode_);
+  request.set_k(k_);
+  request.set_request_tag(tag);
+  request.set_descriptors_f32(EncodeDescriptors(descriptors));
+  v1::QueryPlaceResponse response;
+  // A failed write or read means the call is over; its status says why.
+  if (!stream_->Write(request) || !stream_->Read(&response)) {
+    const absl::Status status = FinishCall();
+    if (status.ok()) return absl::InternalError("the server ended the stream without an answer");
+    return status;
+  }
+  return response;
+}
+
+absl::Status PlaceQueryStream::Finish() {
+  if (final_status_.has_value()) return *final_status_;
+  stream_->WritesDone();
+  return FinishCall();
+}
+
 Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::Channel> channel)
     : target_(std::move(target)),
       options_(options),
@@ -442,6 +508,57 @@ absl::StatusOr<std::vector<v1::PlaceList>> Client::QueryPlace(int64_t map_id,
   absl::StatusOr<v1::QueryPlaceResponse> response = QueryPlaceRaw(request);
   if (!response.ok()) return response.status();
   return std::vector<v1::PlaceList>(response->results().begin(), response->results().end());
+}
+
+absl::StatusOr<std::unique_ptr<PlaceQueryStream>> Client::OpenPlaceQueryStream(
+    int64_t map_id, int k, v1::SearchMode mode) {
+  auto context = std::make_unique<grpc::ClientContext>();
+  auto stream = queries_->QueryPlaceStream(context.get());
+  if (stream == nullptr) return absl::InternalError("could not open QueryPlaceStream");
+  return std::unique_ptr<PlaceQueryStream>(
+      new PlaceQueryStream(target_, map_id, k, mode, std::move(context), std::move(stream)));
+}
+
+absl::StatusOr<Reconstruction> Client::ReconstructRaw(const v1::ReconstructRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::ReconstructResponse response;
+  const grpc::Status status = queries_->Reconstruct(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  Reconstruction out;
+  absl::StatusOr<DescriptorMatrix> descriptors =
+      DecodeDescriptors(response.descriptors_f32(), response.descriptor_dim());
+  if (!descriptors.ok()) return descriptors.status();
+  out.descriptors = *std::move(descriptors);
+  out.arc_lengths_m.assign(response.arc_lengths_m().begin(), response.arc_lengths_m().end());
+  for (const v1::Pose2& pose : response.poses()) {
+    out.poses.push_back({pose.x_m(), pose.y_m(), pose.theta_rad()});
+  }
+  if (static_cast<size_t>(out.descriptors.rows()) != out.arc_lengths_m.size() ||
+      out.poses.size() != out.arc_lengths_m.size()) {
+    return absl::DataLossError("Reconstruct answered with mismatched list lengths");
+  }
+  return out;
+}
+
+absl::StatusOr<Reconstruction> Client::Reconstruct(int64_t map_id,
+                                                   const std::vector<double>& arc_lengths_m) {
+  v1::ReconstructRequest request;
+  request.set_map_id(map_id);
+  for (double s : arc_lengths_m) request.add_arc_lengths_m(s);
+  return ReconstructRaw(request);
+}
+
+absl::StatusOr<Reconstruction> Client::ReconstructAtPositions(
+    int64_t map_id, const std::vector<Eigen::Vector2d>& positions_m) {
+  v1::ReconstructRequest request;
+  request.set_map_id(map_id);
+  for (const Eigen::Vector2d& p : positions_m) {
+    v1::Point2* point = request.add_positions();
+    point->set_x_m(p.x());
+    point->set_y_m(p.y());
+  }
+  return ReconstructRaw(request);
 }
 
 absl::StatusOr<v1::EvaluateMapResponse> Client::Evaluate(const v1::EvaluateMapRequest& request) {

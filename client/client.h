@@ -20,12 +20,14 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "core/common/types.h"
 #include "core/io/world_folder.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
@@ -57,6 +59,50 @@ struct ClientOptions {
 using UploadProgressFn = std::function<void(int64_t frames_sent, int64_t num_frames)>;
 // Called with every progress message of a watched job.
 using JobProgressFn = std::function<void(const v1::JobProgress& progress)>;
+
+// Pseudo-descriptors reconstructed by the server (Client::Reconstruct).
+struct Reconstruction {
+  DescriptorMatrix descriptors;       // N × D, the map's adapted space
+  std::vector<double> arc_lengths_m;  // where each was reconstructed
+  std::vector<Pose2> poses;           // the pose on the map's polyline there
+};
+
+// A QueryPlaceStream call: one request answered by one response, in order,
+// for a robot that queries every frame. Not thread-safe (one caller drives
+// it); the call ends when Finish is called or the object is destroyed
+// (which cancels it).
+class PlaceQueryStream {
+ public:
+  ~PlaceQueryStream();
+  PlaceQueryStream(const PlaceQueryStream&) = delete;
+  PlaceQueryStream& operator=(const PlaceQueryStream&) = delete;
+
+  // Sends the rows of `descriptors` (raw, the map's dimension) as one
+  // request tagged `tag` and waits for its answer. After an error the stream
+  // is over: the status is the server's (e.g. InvalidArgument for a bad
+  // descriptor) and every later call returns it again.
+  absl::StatusOr<v1::QueryPlaceResponse> Query(const DescriptorMatrix& descriptors, uint64_t tag);
+  // Half-closes the stream and returns the call's final status.
+  absl::Status Finish();
+
+ private:
+  friend class Client;
+  PlaceQueryStream(std::string target, int64_t map_id, int k, v1::SearchMode mode,
+                   std::unique_ptr<grpc::ClientContext> context,
+                   std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest,
+                                                            v1::QueryPlaceResponse>> stream);
+
+  // The call's final status (Finish), with the server's address in errors.
+  absl::Status FinishCall();
+
+  std::string target_;
+  int64_t map_id_;
+  int k_;
+  v1::SearchMode mode_;
+  std::unique_ptr<grpc::ClientContext> context_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest, v1::QueryPlaceResponse>> stream_;
+  std::optional<absl::Status> final_status_;  // set once the call is over
+};
 
 // What an upload needs besides the frames.
 struct UploadSpec {
@@ -125,6 +171,16 @@ class Client {
                                                         v1::SearchMode mode);
   // As above with a prepared request (the load generator reuses one).
   absl::StatusOr<v1::QueryPlaceResponse> QueryPlaceRaw(const v1::QueryPlaceRequest& request);
+  // Opens a QueryPlaceStream on `map_id` (k places per query, `mode`). The
+  // stream has no deadline; errors of the map arrive with the first answer.
+  absl::StatusOr<std::unique_ptr<PlaceQueryStream>> OpenPlaceQueryStream(int64_t map_id, int k,
+                                                                        v1::SearchMode mode);
+  // Pseudo-descriptors of a map at arc lengths (metres along its route) or
+  // at planar positions (projected onto the route first).
+  absl::StatusOr<Reconstruction> Reconstruct(int64_t map_id,
+                                             const std::vector<double>& arc_lengths_m);
+  absl::StatusOr<Reconstruction> ReconstructAtPositions(
+      int64_t map_id, const std::vector<Eigen::Vector2d>& positions_m);
 
   // --- evaluation ---
   absl::StatusOr<v1::EvaluateMapResponse> Evaluate(const v1::EvaluateMapRequest& request);
@@ -138,6 +194,7 @@ class Client {
   // Sets the per-call deadline on `context`.
   void PrepareUnary(grpc::ClientContext* context) const;
   absl::Status Convert(const grpc::Status& status) const;
+  absl::StatusOr<Reconstruction> ReconstructRaw(const v1::ReconstructRequest& request);
 
   std::string target_;
   ClientOptions options_;
@@ -153,6 +210,9 @@ class Client {
 
 // Encodes rows of `descriptors` as the API's little-endian float32 bytes.
 std::string EncodeDescriptors(const DescriptorMatrix& descriptors);
+// The inverse: `bytes` as rows of `descriptor_dim` floats. InvalidArgument
+// when descriptor_dim < 1 or the size is not a multiple of 4·descriptor_dim.
+absl::StatusOr<DescriptorMatrix> DecodeDescriptors(const std::string& bytes, int descriptor_dim);
 
 }  // namespace flatvpr::client
 

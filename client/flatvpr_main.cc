@@ -114,7 +114,33 @@ int main(int argc, char** argv) {
   query_command->add_option("-k", query.k, "Places per query")->capture_default_str();
   query_command->add_option("--mode", query.mode, "dense | segment | anchors")
       ->capture_default_str();
+  query_command->add_flag("--stream", query.stream,
+                          "Send each row as its own request on one QueryPlaceStream");
   query_command->callback([&] { run(cli::RunQuery(global, query)); });
+
+  cli::ReconstructOptions reconstruct;
+  CLI::App* reconstruct_command = app.add_subcommand(
+      "reconstruct", "Pseudo-descriptors of a map along its route (optionally into an NPY file)");
+  reconstruct_command->add_option("--map", reconstruct.map_id, "Map id")->required();
+  reconstruct_command->add_option("--arc-lengths-m", reconstruct.arc_lengths_m,
+                                  "Arc lengths along the route, m (space or comma separated)")
+      ->delimiter(',');
+  reconstruct_command->add_option("--every-m", reconstruct.every_m,
+                                  "Every this many metres along the whole map");
+  reconstruct_command->add_option("--positions", reconstruct.positions_xy,
+                                  "Planar positions x1,y1,x2,y2,... (projected onto the route)")
+      ->delimiter(',');
+  reconstruct_command->add_option("--out", reconstruct.out_npy, "Write the N x D descriptors (NPY)");
+  reconstruct_command->callback([&] { run(cli::RunReconstruct(global, reconstruct)); });
+
+  cli::DeleteOptions to_delete;
+  CLI::App* delete_command = app.add_subcommand(
+      "delete", "Delete a stored session, adapter or map (refused while something uses it)");
+  delete_command->add_option("kind", to_delete.kind, "session | adapter | map")
+      ->required()
+      ->check(CLI::IsMember({"session", "adapter", "map"}));
+  delete_command->add_option("id", to_delete.id, "Its id")->required();
+  delete_command->callback([&] { run(cli::RunDelete(global, to_delete)); });
 
   cli::EvaluateOptions evaluate;
   CLI::App* evaluate_command = app.add_subcommand(

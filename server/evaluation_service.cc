@@ -1,6 +1,7 @@
 #include "server/evaluation_service.h"
 
 #include <chrono>
+#include <functional>
 #include <set>
 
 #include "absl/strings/str_cat.h"
@@ -16,9 +17,13 @@ namespace flatvpr::server {
 namespace {
 
 // The baseline searcher: the map's anchors with the raw descriptors of the
-// source session's anchor frames, interpolated (dense mode, 1 m).
-absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(
-    ServerState* state, const storage::MapInfo& info, const map::SparseMap& adapted_map) {
+// source session's anchor frames, interpolated (dense mode, at the same
+// places as the map's own dense searcher). nullopt when the source session
+// is not in this database (an imported map).
+absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState* state,
+                                                                     const storage::MapInfo& info,
+                                                                     const LoadedMap& loaded) {
+  const map::SparseMap& adapted_map = loaded.sparse_map();
   if (!info.source_session_id.has_value()) return std::optional<query::PlaceSearcher>();
   absl::StatusOr<Session> source = state->repository->LoadSession(*info.source_session_id);
   if (absl::IsNotFound(source.status())) return std::optional<query::PlaceSearcher>();
@@ -38,9 +43,15 @@ absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(
                                                   adapted_map.polyline()));
   query::PlaceSearchOptions options;
   options.mode = query::SearchMode::kDense;
-  FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher searcher,
-                           query::PlaceSearcher::Create(std::move(raw_map), options));
+  options.step_m = LoadedMap::kDenseStepM;
+  FLATVPR_ASSIGN_OR_RETURN(
+      query::PlaceSearcher searcher,
+      query::PlaceSearcher::Create(std::move(raw_map), options, loaded.dense_arc_lengths_m()));
   return std::optional<query::PlaceSearcher>(std::move(searcher));
+}
+
+bool ShouldStop(grpc::ServerContext& context) {
+  return context.IsCancelled() || context.deadline() <= std::chrono::system_clock::now();
 }
 
 absl::Status StoppedStatus(const grpc::ServerContext& context) {
@@ -48,6 +59,12 @@ absl::Status StoppedStatus(const grpc::ServerContext& context) {
     return absl::DeadlineExceededError("deadline exceeded during evaluation");
   }
   return absl::CancelledError("evaluation cancelled");
+}
+
+// Evaluation stopped by the call's deadline or cancellation is reported as
+// such; any other error passes through.
+absl::Status Stopped(const absl::Status& status, const grpc::ServerContext& context) {
+  return absl::IsCancelled(status) ? StoppedStatus(context) : status;
 }
 
 absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
@@ -84,11 +101,12 @@ absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
   FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
                            GetLoadedMap(state, request.map_id()));
   FLATVPR_ASSIGN_OR_RETURN(std::optional<query::PlaceSearcher> baseline,
-                           BaselineSearcher(state, info, loaded->sparse_map()));
+                           BaselineSearcher(state, info, *loaded));
+  const std::function<bool()> should_stop = [context] { return ShouldStop(*context); };
 
   std::vector<query::PairResult> pairs;
   for (const storage::SessionInfo& session_info : sessions) {
-    if (context->IsCancelled()) return StoppedStatus(*context);
+    if (ShouldStop(*context)) return StoppedStatus(*context);
     FLATVPR_ASSIGN_OR_RETURN(Session session, state->repository->LoadSession(session_info.id));
     std::vector<Eigen::Vector2d> truth;
     truth.reserve(session.poses.size());
@@ -96,28 +114,38 @@ absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
     query::PairResult pair;
     pair.db_session = info.name;
     pair.query_session = session.name;
-    FLATVPR_ASSIGN_OR_RETURN(
-        pair.adapted, query::EvaluateSearcher(loaded->searcher(mode),
-                                              loaded->Rectify(session.descriptors), truth, options));
+    absl::StatusOr<query::RetrievalMetrics> adapted = query::EvaluateSearcher(
+        loaded->searcher(mode), loaded->Rectify(session.descriptors), truth, options, should_stop);
+    if (!adapted.ok()) return Stopped(adapted.status(), *context);
+    pair.adapted = *adapted;
     if (baseline.has_value()) {
-      FLATVPR_ASSIGN_OR_RETURN(pair.baseline, query::EvaluateSearcher(*baseline, session.descriptors,
-                                                                      truth, options));
+      absl::StatusOr<query::RetrievalMetrics> raw =
+          query::EvaluateSearcher(*baseline, session.descriptors, truth, options, should_stop);
+      if (!raw.ok()) return Stopped(raw.status(), *context);
+      pair.baseline = *raw;
     }
     v1::EvaluationRow* row = response->add_rows();
     row->set_query_session_id(session_info.id.value);
     row->set_query_session_name(session.name);
     MetricsToProto(pair.adapted, row->mutable_flatvpr());
-    MetricsToProto(pair.baseline, row->mutable_baseline());
+    if (baseline.has_value()) MetricsToProto(pair.baseline, row->mutable_baseline());
     pairs.push_back(std::move(pair));
   }
   FLATVPR_ASSIGN_OR_RETURN(query::PairSummary summary, query::SummarizePairs(pairs));
   PairSummaryToProto(summary, response);
+  if (!baseline.has_value()) {
+    response->clear_mean_baseline();
+    response->clear_win_rate();
+    response->clear_delta_mrr();
+  }
   response->set_map_id(info.id.value);
   if (info.source_session_id.has_value()) {
     response->set_db_session_id(info.source_session_id->value);
     absl::StatusOr<storage::SessionInfo> db = state->repository->GetSessionInfo(*info.source_session_id);
     response->set_db_session_name(db.ok() ? db->name : info.name);
   }
+  response->set_has_baseline(baseline.has_value());
+  response->set_dense_at_source_frames(loaded->dense_arc_lengths_m().has_value());
   response->set_tau_m(options.tau_m);
   response->set_k_max(options.k_max);
   response->set_wall_s(

@@ -7,10 +7,9 @@
 
 namespace flatvpr::server {
 
-absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(int64_t map_id,
-                                                                    learn::Adapter adapter,
-                                                                    map::SparseMap map,
-                                                                    double dense_step_m) {
+absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
+    int64_t map_id, learn::Adapter adapter, map::SparseMap map,
+    std::optional<std::vector<double>> dense_arc_lengths_m) {
   if (adapter.descriptor_dim() != map.descriptor_dim()) {
     return absl::InvalidArgumentError(
         absl::StrCat("map ", map_id, " has descriptor dimension ", map.descriptor_dim(),
@@ -18,19 +17,20 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(int64_t map_i
   }
   query::PlaceSearchOptions dense_options;
   dense_options.mode = query::SearchMode::kDense;
-  dense_options.step_m = dense_step_m;
+  dense_options.step_m = kDenseStepM;
   query::PlaceSearchOptions segment_options;
   segment_options.mode = query::SearchMode::kSegment;
   query::PlaceSearchOptions anchor_options;
   anchor_options.mode = query::SearchMode::kAnchors;
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher dense,
-                           query::PlaceSearcher::Create(map, dense_options));
+                           query::PlaceSearcher::Create(map, dense_options, dense_arc_lengths_m));
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher anchors,
                            query::PlaceSearcher::Create(map, anchor_options));
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher segment,
                            query::PlaceSearcher::Create(std::move(map), segment_options));
-  return std::shared_ptr<const LoadedMap>(new LoadedMap(
-      map_id, std::move(adapter), std::move(dense), std::move(segment), std::move(anchors)));
+  return std::shared_ptr<const LoadedMap>(
+      new LoadedMap(map_id, std::move(adapter), std::move(dense_arc_lengths_m), std::move(dense),
+                    std::move(segment), std::move(anchors)));
 }
 
 const query::PlaceSearcher& LoadedMap::searcher(query::SearchMode mode) const {

@@ -9,6 +9,8 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "core/common/types.h"
@@ -21,18 +23,28 @@ namespace flatvpr::server {
 
 class LoadedMap {
  public:
-  // Builds the searchers over `map` (dense pseudo-descriptors every
-  // `dense_step_m` metres). InvalidArgument when the adapter's descriptor
-  // dimension differs from the map's, or as PlaceSearcher::Create.
-  static absl::StatusOr<std::shared_ptr<const LoadedMap>> Create(int64_t map_id,
-                                                                 learn::Adapter adapter,
-                                                                 map::SparseMap map,
-                                                                 double dense_step_m = 1.0);
+  // Builds the searchers over `map`. Dense pseudo-descriptors are
+  // reconstructed at `dense_arc_lengths_m` when given (the source session's
+  // frames, as the paper does), otherwise every kDenseStepM metres (maps
+  // whose source session is not in this database, e.g. imported ones).
+  // InvalidArgument when the adapter's descriptor dimension differs from the
+  // map's, or as PlaceSearcher::Create.
+  static absl::StatusOr<std::shared_ptr<const LoadedMap>> Create(
+      int64_t map_id, learn::Adapter adapter, map::SparseMap map,
+      std::optional<std::vector<double>> dense_arc_lengths_m = std::nullopt);
+
+  static constexpr double kDenseStepM = 1.0;
 
   int64_t map_id() const { return map_id_; }
   int descriptor_dim() const { return adapter_.descriptor_dim(); }
   const learn::Adapter& adapter() const { return adapter_; }
   const map::SparseMap& sparse_map() const { return segment_.map(); }
+
+  // Where the dense searcher reconstructs: the source frames' arc lengths,
+  // or nullopt for every kDenseStepM metres.
+  const std::optional<std::vector<double>>& dense_arc_lengths_m() const {
+    return dense_arc_lengths_m_;
+  }
 
   // The searcher of `mode` (kDense, kSegment or kAnchors).
   const query::PlaceSearcher& searcher(query::SearchMode mode) const;
@@ -41,16 +53,19 @@ class LoadedMap {
   DescriptorMatrix Rectify(const DescriptorMatrix& raw) const { return adapter_.Forward(raw); }
 
  private:
-  LoadedMap(int64_t map_id, learn::Adapter adapter, query::PlaceSearcher dense,
+  LoadedMap(int64_t map_id, learn::Adapter adapter,
+            std::optional<std::vector<double>> dense_arc_lengths_m, query::PlaceSearcher dense,
             query::PlaceSearcher segment, query::PlaceSearcher anchors)
       : map_id_(map_id),
         adapter_(std::move(adapter)),
+        dense_arc_lengths_m_(std::move(dense_arc_lengths_m)),
         dense_(std::move(dense)),
         segment_(std::move(segment)),
         anchors_(std::move(anchors)) {}
 
   int64_t map_id_;
   learn::Adapter adapter_;
+  std::optional<std::vector<double>> dense_arc_lengths_m_;
   query::PlaceSearcher dense_;
   query::PlaceSearcher segment_;
   query::PlaceSearcher anchors_;

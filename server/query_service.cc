@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 #include "core/learn/adapter_codec.h"
+#include "core/map/route.h"
 #include "server/auth.h"
 #include "server/proto_convert.h"
 #include "proto/status_mapping.h"
@@ -126,6 +127,20 @@ class QueryStreamReactor final
   v1::QueryPlaceResponse response_;
 };
 
+// The arc lengths of the frames of a map's source session (where the
+// paper reconstructs its dense pseudo-descriptors), or nullopt when the map
+// has no source session in this database (an imported map).
+absl::StatusOr<std::optional<std::vector<double>>> SourceFrameArcLengths(ServerState* state,
+                                                                        int64_t map_id) {
+  FLATVPR_ASSIGN_OR_RETURN(storage::MapInfo info,
+                           state->repository->GetMapInfo(storage::MapId{map_id}));
+  if (!info.source_session_id.has_value()) return std::optional<std::vector<double>>();
+  absl::StatusOr<Session> source = state->repository->LoadSessionPoses(*info.source_session_id);
+  if (absl::IsNotFound(source.status())) return std::optional<std::vector<double>>();
+  if (!source.ok()) return source.status();
+  return std::optional<std::vector<double>>(map::ArcLengths(source->poses));
+}
+
 }  // namespace
 
 absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state, int64_t map_id) {
@@ -138,7 +153,10 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state
       return absl::DataLossError(
           absl::StrCat("map ", map_id, ": its adapter is damaged: ", adapter.status().message()));
     }
-    return LoadedMap::Create(map_id, std::move(adapter->adapter), std::move(contents.sparse_map));
+    FLATVPR_ASSIGN_OR_RETURN(std::optional<std::vector<double>> source_arc_lengths_m,
+                             SourceFrameArcLengths(state, map_id));
+    return LoadedMap::Create(map_id, std::move(adapter->adapter), std::move(contents.sparse_map),
+                             std::move(source_arc_lengths_m));
   });
 }
 

@@ -599,6 +599,14 @@ absl::StatusOr<SessionInfo> Repository::GetSessionInfo(SessionId id) {
 }
 
 absl::StatusOr<Session> Repository::LoadSession(SessionId id) {
+  return LoadSessionFrames(id, /*with_descriptors=*/true);
+}
+
+absl::StatusOr<Session> Repository::LoadSessionPoses(SessionId id) {
+  return LoadSessionFrames(id, /*with_descriptors=*/false);
+}
+
+absl::StatusOr<Session> Repository::LoadSessionFrames(SessionId id, bool with_descriptors) {
   const std::string context = absl::StrCat("loading session ", id.value);
   std::lock_guard<std::mutex> lock(mu_);
   Transaction txn(db_);
@@ -607,9 +615,13 @@ absl::StatusOr<Session> Repository::LoadSession(SessionId id) {
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
-                         "SELECT frame_index, timestamp_s, x_m, y_m, theta_rad, odom_x_m, "
-                         "odom_y_m, odom_theta_rad, descriptor FROM frames WHERE session_id = ? "
-                         "ORDER BY frame_index"));
+                         with_descriptors
+                             ? "SELECT frame_index, timestamp_s, x_m, y_m, theta_rad, odom_x_m, "
+                               "odom_y_m, odom_theta_rad, descriptor FROM frames "
+                               "WHERE session_id = ? ORDER BY frame_index"
+                             : "SELECT frame_index, timestamp_s, x_m, y_m, theta_rad, odom_x_m, "
+                               "odom_y_m, odom_theta_rad FROM frames "
+                               "WHERE session_id = ? ORDER BY frame_index"));
   s.BindInt64(1, id.value);
   Session session;
   session.name = info.name;
@@ -617,7 +629,7 @@ absl::StatusOr<Session> Repository::LoadSession(SessionId id) {
   session.timestamps_s.reserve(n);
   session.poses.reserve(n);
   if (info.has_odometry) session.odometry.reserve(n);
-  session.descriptors.resize(n, info.descriptor_dim);
+  if (with_descriptors) session.descriptors.resize(n, info.descriptor_dim);
   const size_t row_bytes = static_cast<size_t>(info.descriptor_dim) * sizeof(float);
   int64_t i = 0;
   while (true) {
@@ -631,6 +643,10 @@ absl::StatusOr<Session> Repository::LoadSession(SessionId id) {
     session.poses.push_back({s.ColumnDouble(2), s.ColumnDouble(3), s.ColumnDouble(4)});
     if (info.has_odometry) {
       session.odometry.push_back({s.ColumnDouble(5), s.ColumnDouble(6), s.ColumnDouble(7)});
+    }
+    if (!with_descriptors) {
+      ++i;
+      continue;
     }
     const std::string_view blob = s.ColumnBlob(8);
     if (blob.size() != row_bytes) {

@@ -244,6 +244,9 @@ class Repository {
   // The frames as a core Session (name = the stored name). NotFound; DataLoss
   // when a stored descriptor blob has the wrong size.
   absl::StatusOr<Session> LoadSession(SessionId id);
+  // As LoadSession without the descriptors (an empty matrix): timestamps,
+  // poses and odometry only, without reading the descriptor blobs.
+  absl::StatusOr<Session> LoadSessionPoses(SessionId id);
   // Deletes the session and its frames. NotFound; FailedPrecondition while a
   // map built from it exists (the message names one).
   absl::Status DeleteSession(SessionId id);
@@ -330,6 +333,7 @@ class Repository {
   Repository(sqlite3* db, RepositoryOptions options);
 
   absl::Status Migrate(int target_version) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<Session> LoadSessionFrames(SessionId id, bool with_descriptors);
   absl::StatusOr<MapId> InsertMapLocked(const MapMetadata& meta,
                                         const map::MapFileContents& contents)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

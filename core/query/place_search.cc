@@ -190,20 +190,30 @@ absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatch(
 absl::StatusOr<RetrievalMetrics> EvaluateSearcher(const PlaceSearcher& searcher,
                                                   const DescriptorMatrix& rectified_queries,
                                                   const std::vector<Eigen::Vector2d>& query_truth,
-                                                  const EvaluationOptions& options) {
+                                                  const EvaluationOptions& options,
+                                                  const std::function<bool()>& should_stop) {
   FLATVPR_RETURN_IF_ERROR(options.Validate());
   if (static_cast<size_t>(rectified_queries.rows()) != query_truth.size()) {
     return absl::InvalidArgumentError(absl::StrCat("queries have ", rectified_queries.rows(),
                                                    " rows but ", query_truth.size(),
                                                    " true positions"));
   }
-  FLATVPR_ASSIGN_OR_RETURN(std::vector<std::vector<Place>> results,
-                           searcher.SearchBatch(rectified_queries, options.k_max));
-  std::vector<std::vector<Eigen::Vector2d>> ranked(results.size());
-  for (size_t i = 0; i < results.size(); ++i) {
-    ranked[i].reserve(results[i].size());
-    for (const Place& place : results[i]) {
-      ranked[i].emplace_back(place.pose.x_m, place.pose.y_m);
+  const int64_t num_queries = rectified_queries.rows();
+  std::vector<std::vector<Eigen::Vector2d>> ranked(num_queries);
+  for (int64_t first = 0; first < num_queries; first += kEvaluationBlockRows) {
+    if (should_stop && should_stop()) {
+      return absl::CancelledError(absl::StrCat("evaluation stopped after ", first, " of ",
+                                               num_queries, " queries"));
+    }
+    const int64_t rows = std::min<int64_t>(kEvaluationBlockRows, num_queries - first);
+    FLATVPR_ASSIGN_OR_RETURN(
+        std::vector<std::vector<Place>> results,
+        searcher.SearchBatch(rectified_queries.middleRows(first, rows), options.k_max));
+    for (int64_t i = 0; i < rows; ++i) {
+      ranked[first + i].reserve(results[i].size());
+      for (const Place& place : results[i]) {
+        ranked[first + i].emplace_back(place.pose.x_m, place.pose.y_m);
+      }
     }
   }
   return EvaluateRankings(ranked, query_truth, options);

@@ -17,6 +17,7 @@
 #ifndef FLATVPR_CORE_QUERY_PLACE_SEARCH_H_
 #define FLATVPR_CORE_QUERY_PLACE_SEARCH_H_
 
+#include <functional>
 #include <memory>
 #include <optional>
 #include <vector>
@@ -111,11 +112,16 @@ class PlaceSearcher {
 };
 
 // Searches every row of `rectified_queries` (top options.k_max) and scores the
-// rankings against the queries' true positions (DESIGN.md §5).
+// rankings against the queries' true positions (DESIGN.md §5). Queries are
+// searched in blocks of kEvaluationBlockRows; `should_stop` (optional) is
+// asked before each block, and Cancelled is returned once it says true (a
+// server honouring a deadline or a cancelled call).
+inline constexpr int kEvaluationBlockRows = 1024;
 absl::StatusOr<RetrievalMetrics> EvaluateSearcher(const PlaceSearcher& searcher,
                                                   const DescriptorMatrix& rectified_queries,
                                                   const std::vector<Eigen::Vector2d>& query_truth,
-                                                  const EvaluationOptions& options);
+                                                  const EvaluationOptions& options,
+                                                  const std::function<bool()>& should_stop = {});
 
 }  // namespace flatvpr::query
 

@@ -19,7 +19,7 @@ target_compile_definitions(flatvpr_integration_harness PRIVATE
   FLATVPR_SIM_BIN="$<TARGET_FILE:flatvpr-sim>")
 add_dependencies(flatvpr_integration_harness flatvpr-server flatvpr flatvpr-sim)
 
-foreach(name service validation)
+foreach(name service validation queries reflection)
   flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
     LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
 endforeach()

@@ -101,6 +101,8 @@ TEST_F(ServiceTest, UploadTrainBuildQueryEvaluateExportImportRoundTrip) {
   ASSERT_TRUE(result.ok()) << result.status();
   ASSERT_EQ(result->rows_size(), 2);
   EXPECT_EQ(result->db_session_name(), world_[0].name);
+  EXPECT_TRUE(result->has_baseline());
+  EXPECT_TRUE(result->dense_at_source_frames());
   EXPECT_DOUBLE_EQ(result->tau_m(), 25.0);
   EXPECT_EQ(result->k_max(), 20);
   double mean_mrr_flat = 0, mean_mrr_base = 0, wins = 0;
@@ -155,17 +157,35 @@ TEST_F(ServiceTest, UploadTrainBuildQueryEvaluateExportImportRoundTrip) {
   EXPECT_EQ(copy->name(), "copy");
   EXPECT_EQ(copy->num_anchors(), map->num_anchors());
   EXPECT_TRUE(MessageDifferencer::Equals(copy->parameters(), map->parameters()));
-  absl::StatusOr<std::vector<v1::PlaceList>> copy_places =
-      client_->QueryPlace(imported_id, queries, 5, v1::SEARCH_MODE_DENSE);
-  ASSERT_TRUE(copy_places.ok()) << copy_places.status();
-  for (size_t q = 0; q < 3; ++q) ExpectPlacesEqual((*copy_places)[q], (*places)[q]);
+  // Segment and anchor modes depend on the map file alone: identical answers.
+  // Dense mode reconstructs at the source session's frames, which the copy
+  // has no session for: it samples every 1 m, and has no baseline.
+  for (v1::SearchMode mode : {v1::SEARCH_MODE_SEGMENT, v1::SEARCH_MODE_ANCHORS}) {
+    absl::StatusOr<std::vector<v1::PlaceList>> original =
+        client_->QueryPlace(map_id, queries, 5, mode);
+    absl::StatusOr<std::vector<v1::PlaceList>> copy_places =
+        client_->QueryPlace(imported_id, queries, 5, mode);
+    ASSERT_TRUE(original.ok() && copy_places.ok());
+    for (size_t q = 0; q < 3; ++q) ExpectPlacesEqual((*copy_places)[q], (*original)[q]);
+  }
+  evaluate.set_mode(v1::SEARCH_MODE_SEGMENT);
+  absl::StatusOr<v1::EvaluateMapResponse> segment_result = client_->Evaluate(evaluate);
   evaluate.set_map_id(imported_id);
   absl::StatusOr<v1::EvaluateMapResponse> copy_result = client_->Evaluate(evaluate);
+  ASSERT_TRUE(segment_result.ok()) << segment_result.status();
   ASSERT_TRUE(copy_result.ok()) << copy_result.status();
+  EXPECT_FALSE(copy_result->has_baseline());
+  EXPECT_FALSE(copy_result->dense_at_source_frames());
+  EXPECT_EQ(copy_result->win_rate(), 0.0);
   for (int r = 0; r < 2; ++r) {
-    EXPECT_TRUE(
-        MessageDifferencer::Equals(copy_result->rows(r).flatvpr(), result->rows(r).flatvpr()));
+    EXPECT_TRUE(MessageDifferencer::Equals(copy_result->rows(r).flatvpr(),
+                                           segment_result->rows(r).flatvpr()));
+    EXPECT_FALSE(copy_result->rows(r).has_baseline());
   }
+  CommandResult copy_table = RunCli(target, {"evaluate", "--map", std::to_string(imported_id)});
+  ASSERT_EQ(copy_table.exit_code, 0) << copy_table.err;
+  EXPECT_NE(copy_table.out.find("no baseline"), std::string::npos) << copy_table.out;
+  EXPECT_NE(copy_table.out.find("every 1 m"), std::string::npos) << copy_table.out;
 
   // The CLI's listings show what was stored.
   CommandResult maps = RunCli(target, {"--json", "maps"});

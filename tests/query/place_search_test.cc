@@ -176,5 +176,35 @@ TEST(PlaceSearch, EvaluateSearcherScoresAgainstTruth) {
   EXPECT_DOUBLE_EQ(metrics->mrr, 0.5);
 }
 
+TEST(PlaceSearch, EvaluateSearcherInBlocksAndStoppable) {
+  const map::SparseMap m = StraightMap(8, 10);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok());
+  // 2.5 blocks of queries, each taken at its own (known) place.
+  const int num_queries = 2 * kEvaluationBlockRows + kEvaluationBlockRows / 2;
+  DescriptorMatrix queries(num_queries, 8);
+  std::vector<Eigen::Vector2d> truth;
+  for (int i = 0; i < num_queries; ++i) {
+    const double s = 400.0 * i / (num_queries - 1);
+    queries.row(i) = m.InterpolateAt(s).transpose();
+    truth.emplace_back(s, 0.0);
+  }
+  EvaluationOptions eval;
+  eval.k_max = 5;
+  int asked = 0;
+  auto all = EvaluateSearcher(*searcher, queries, truth, eval, [&] { return ++asked > 99; });
+  ASSERT_TRUE(all.ok()) << all.status();
+  EXPECT_EQ(asked, 3);  // once per block
+  EXPECT_EQ(all->num_queries, num_queries);
+  EXPECT_DOUBLE_EQ(all->recall_at_1, 1.0);
+
+  asked = 0;
+  auto stopped = EvaluateSearcher(*searcher, queries, truth, eval, [&] { return ++asked > 1; });
+  EXPECT_EQ(stopped.status().code(), absl::StatusCode::kCancelled);
+  EXPECT_EQ(asked, 2);
+  EXPECT_NE(stopped.status().message().find("after 1024 of 2560"), std::string::npos)
+      << stopped.status();
+}
+
 }  // namespace
 }  // namespace flatvpr::query

@@ -301,6 +301,25 @@ TEST_F(RepositoryTest, SessionRoundTripIsBitExactWithStats) {
   EXPECT_TRUE(repo->LoadSession(bare)->odometry.empty());
 }
 
+TEST_F(RepositoryTest, LoadSessionPosesSkipsTheDescriptors) {
+  auto repo = OpenOrDie();
+  const Session session = MakeSession(25, 16, 5);
+  const SessionId id = *repo->CreateSession(Meta("poses", 16), session);
+  absl::StatusOr<Session> poses = repo->LoadSessionPoses(id);
+  ASSERT_TRUE(poses.ok()) << poses.status();
+  EXPECT_EQ(poses->name, "poses");
+  EXPECT_EQ(poses->descriptors.size(), 0);
+  ASSERT_EQ(poses->num_frames(), 25);
+  ASSERT_EQ(poses->odometry.size(), 25u);
+  for (int i = 0; i < 25; ++i) {
+    EXPECT_EQ(poses->timestamps_s[i], session.timestamps_s[i]);
+    EXPECT_EQ(poses->poses[i].x_m, session.poses[i].x_m);
+    EXPECT_EQ(poses->poses[i].theta_rad, session.poses[i].theta_rad);
+    EXPECT_EQ(poses->odometry[i].x_m, session.odometry[i].x_m);
+  }
+  EXPECT_EQ(repo->LoadSessionPoses(SessionId{999}).status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(RepositoryTest, InvalidSessionsAreRejectedAndNothingIsStored) {
   auto repo = OpenOrDie();
   const Session good = MakeSession(10, 4, 1);

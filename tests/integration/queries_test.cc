@@ -1,0 +1,227 @@
+// End-to-end tests of the query side of the service beyond the round trip:
+// QueryPlaceStream and Reconstruct through the client library and the CLI,
+// deletes through the CLI, and EvaluateMap honouring the call's deadline.
+#include <chrono>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "core/io/npy.h"
+#include "tests/integration/service_fixture.h"
+
+namespace flatvpr::integration {
+namespace {
+
+// Arc length of every frame of `session` (cumulative planar distance).
+std::vector<double> FrameArcLengths(const Session& session) {
+  std::vector<double> s = {0.0};
+  for (int i = 1; i < session.num_frames(); ++i) {
+    s.push_back(s.back() + std::hypot(session.poses[i].x_m - session.poses[i - 1].x_m,
+                                      session.poses[i].y_m - session.poses[i - 1].y_m));
+  }
+  return s;
+}
+
+class QueriesTest : public ServiceTest {
+ protected:
+  void SetUp() override {
+    ServiceTest::SetUp();
+    StartServer();
+    session_ids_ = UploadWorld();
+    ASSERT_EQ(session_ids_.size(), world_.size());
+    map_id_ = BuildMapWithTraining(session_ids_[0]);
+    ASSERT_GT(map_id_, 0);
+  }
+
+  std::vector<int64_t> session_ids_;
+  int64_t map_id_ = 0;
+};
+
+TEST_F(QueriesTest, StreamAnswersEachFrameAsTheBatchDoes) {
+  const DescriptorMatrix queries = world_[1].descriptors.middleRows(200, 6);
+  absl::StatusOr<std::vector<v1::PlaceList>> batch =
+      client_->QueryPlace(map_id_, queries, 4, v1::SEARCH_MODE_DENSE);
+  ASSERT_TRUE(batch.ok()) << batch.status();
+
+  // Dense mode reconstructs at the source session's frames: every place is one.
+  const std::vector<double> frame_s = FrameArcLengths(world_[0]);
+  for (const v1::PlaceList& list : *batch) {
+    for (const v1::Place& place : list.places()) {
+      const auto nearest = std::lower_bound(frame_s.begin(), frame_s.end(),
+                                            place.arc_length_m() - 1e-9);
+      ASSERT_NE(nearest, frame_s.end());
+      EXPECT_NEAR(*nearest, place.arc_length_m(), 1e-9);
+    }
+  }
+
+  absl::StatusOr<std::unique_ptr<client::PlaceQueryStream>> stream =
+      client_->OpenPlaceQueryStream(map_id_, 4, v1::SEARCH_MODE_DENSE);
+  ASSERT_TRUE(stream.ok()) << stream.status();
+  for (int row = 0; row < queries.rows(); ++row) {
+    absl::StatusOr<v1::QueryPlaceResponse> answer =
+        (*stream)->Query(queries.middleRows(row, 1), 1000 + row);
+    ASSERT_TRUE(answer.ok()) << answer.status();
+    EXPECT_EQ(answer->request_tag(), 1000u + row);
+    ASSERT_EQ(answer->results_size(), 1);
+    ExpectPlacesEqual(answer->results(0), (*batch)[row]);
+  }
+  EXPECT_TRUE((*stream)->Finish().ok());
+
+  // A malformed request ends that stream with its code; a new stream works.
+  absl::StatusOr<std::unique_ptr<client::PlaceQueryStream>> bad =
+      client_->OpenPlaceQueryStream(map_id_, 4, v1::SEARCH_MODE_DENSE);
+  ASSERT_TRUE(bad.ok());
+  const DescriptorMatrix wrong_dim = DescriptorMatrix::Zero(1, kDim + 1);
+  absl::StatusOr<v1::QueryPlaceResponse> refused = (*bad)->Query(wrong_dim, 1);
+  EXPECT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument) << refused.status();
+  EXPECT_EQ((*bad)->Query(queries.middleRows(0, 1), 2).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  absl::StatusOr<std::unique_ptr<client::PlaceQueryStream>> again =
+      client_->OpenPlaceQueryStream(map_id_, 4, v1::SEARCH_MODE_DENSE);
+  ASSERT_TRUE(again.ok());
+  absl::StatusOr<v1::QueryPlaceResponse> fine = (*again)->Query(queries.middleRows(0, 1), 3);
+  ASSERT_TRUE(fine.ok()) << fine.status();
+  ExpectPlacesEqual(fine->results(0), (*batch)[0]);
+
+  // The CLI's --stream sends one request per row and prints what the batch does.
+  const std::string npy = world_dir_ + "/" + world_[1].name + "/descriptors.npy";
+  CommandResult streamed =
+      RunCli(server_->target(), {"--json", "query", "--map", std::to_string(map_id_), "--npy", npy,
+                                 "--row", "200", "--rows", "6", "-k", "4", "--stream"});
+  ASSERT_EQ(streamed.exit_code, 0) << streamed.err;
+  const nlohmann::json printed = ParseJson(streamed);
+  ASSERT_EQ(printed.size(), 6u);
+  for (size_t q = 0; q < 6; ++q) {
+    ASSERT_EQ(printed[q]["places"].size(), 4u);
+    for (size_t r = 0; r < 4; ++r) {
+      EXPECT_DOUBLE_EQ(printed[q]["places"][r]["arc_length_m"].get<double>(),
+                       (*batch)[q].places(r).arc_length_m());
+    }
+  }
+}
+
+TEST_F(QueriesTest, ReconstructByArcLengthAndPositionThroughLibraryAndCli) {
+  absl::StatusOr<v1::MapInfo> map = client_->GetMap(map_id_);
+  ASSERT_TRUE(map.ok());
+  const std::vector<double> arc_lengths_m = {0.0, 50.0, 100.0, 333.3, map->length_m()};
+  absl::StatusOr<client::Reconstruction> by_arc = client_->Reconstruct(map_id_, arc_lengths_m);
+  ASSERT_TRUE(by_arc.ok()) << by_arc.status();
+  ASSERT_EQ(by_arc->descriptors.rows(), 5);
+  ASSERT_EQ(by_arc->descriptors.cols(), kDim);
+  for (size_t i = 0; i < arc_lengths_m.size(); ++i) {
+    EXPECT_DOUBLE_EQ(by_arc->arc_lengths_m[i], arc_lengths_m[i]);
+  }
+  // Linear between anchors: the midpoint of the first 100 m segment is the
+  // mean of its ends (anchors sit at the first frame reaching each 100 m, so
+  // s = 0 and s ≈ 100 are within a frame spacing of the anchors).
+  const Eigen::VectorXf mid = by_arc->descriptors.row(1).transpose();
+  const Eigen::VectorXf ends =
+      0.5f * (by_arc->descriptors.row(0) + by_arc->descriptors.row(2)).transpose();
+  EXPECT_LT((mid - ends).norm(), 0.1f * ends.norm());
+
+  // Positions on the route are projected onto it: the pose of s = 333.3 m
+  // maps back to (almost) the same arc length and the same descriptor.
+  const Pose2 at = by_arc->poses[3];
+  absl::StatusOr<client::Reconstruction> by_position =
+      client_->ReconstructAtPositions(map_id_, {{at.x_m, at.y_m}});
+  ASSERT_TRUE(by_position.ok()) << by_position.status();
+  EXPECT_NEAR(by_position->arc_lengths_m[0], 333.3, 1e-6);
+  EXPECT_LT((by_position->descriptors.row(0) - by_arc->descriptors.row(3)).norm(), 1e-5f);
+
+  EXPECT_EQ(client_->Reconstruct(map_id_, {map->length_m() + 10.0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(client_->Reconstruct(map_id_ + 100, {1.0}).status().code(),
+            absl::StatusCode::kNotFound);
+
+  // The CLI writes the same descriptors to an NPY file.
+  const std::string out = dir_.File("every100.npy");
+  CommandResult cli = RunCli(server_->target(), {"reconstruct", "--map", std::to_string(map_id_),
+                                                 "--every-m", "100", "--out", out});
+  ASSERT_EQ(cli.exit_code, 0) << cli.err;
+  absl::StatusOr<DescriptorMatrix> written = io::ReadNpyMatrix(out);
+  ASSERT_TRUE(written.ok()) << written.status();
+  const int expected_rows = static_cast<int>(std::floor(map->length_m() / 100.0)) + 1;
+  ASSERT_EQ(written->rows(), expected_rows);
+  EXPECT_EQ(written->row(0), by_arc->descriptors.row(0));
+  EXPECT_EQ(written->row(1), by_arc->descriptors.row(2));
+  CommandResult listed = RunCli(server_->target(), {"--json", "reconstruct", "--map",
+                                                    std::to_string(map_id_), "--arc-lengths-m",
+                                                    "50,100"});
+  ASSERT_EQ(listed.exit_code, 0) << listed.err;
+  EXPECT_EQ(ParseJson(listed).size(), 2u);
+  CommandResult neither =
+      RunCli(server_->target(), {"reconstruct", "--map", std::to_string(map_id_)});
+  EXPECT_NE(neither.exit_code, 0);
+  EXPECT_NE(neither.err.find("exactly one of"), std::string::npos) << neither.err;
+}
+
+TEST_F(QueriesTest, CliDeletesWhatNothingUsesAndRefusesTheRest) {
+  absl::StatusOr<v1::MapInfo> map = client_->GetMap(map_id_);
+  ASSERT_TRUE(map.ok());
+  const std::string target = server_->target();
+  const std::string before = Snapshot();
+
+  // Refused while in use: the map's source session and its adapter.
+  CommandResult session_in_use = RunCli(target, {"delete", "session", std::to_string(session_ids_[0])});
+  EXPECT_NE(session_in_use.exit_code, 0);
+  EXPECT_NE(session_in_use.err.find("FAILED_PRECONDITION"), std::string::npos)
+      << session_in_use.err;
+  CommandResult adapter_in_use =
+      RunCli(target, {"delete", "adapter", std::to_string(map->adapter_id())});
+  EXPECT_NE(adapter_in_use.exit_code, 0);
+  EXPECT_NE(adapter_in_use.err.find("FAILED_PRECONDITION"), std::string::npos)
+      << adapter_in_use.err;
+  CommandResult unknown = RunCli(target, {"delete", "map", "999"});
+  EXPECT_NE(unknown.exit_code, 0);
+  EXPECT_NE(unknown.err.find("NOT_FOUND"), std::string::npos) << unknown.err;
+  CommandResult bad_kind = RunCli(target, {"delete", "robot", "1"});
+  EXPECT_NE(bad_kind.exit_code, 0);
+  EXPECT_EQ(Snapshot(), before);
+
+  // In order: the map, then its adapter and its session.
+  CommandResult map_deleted = RunCli(target, {"--json", "delete", "map", std::to_string(map_id_)});
+  ASSERT_EQ(map_deleted.exit_code, 0) << map_deleted.err;
+  EXPECT_EQ(ParseJson(map_deleted)["deleted"], "map");
+  EXPECT_EQ(client_->GetMap(map_id_).status().code(), absl::StatusCode::kNotFound);
+  CommandResult adapter_deleted =
+      RunCli(target, {"delete", "adapter", std::to_string(map->adapter_id())});
+  ASSERT_EQ(adapter_deleted.exit_code, 0) << adapter_deleted.err;
+  CommandResult session_deleted =
+      RunCli(target, {"delete", "session", std::to_string(session_ids_[0])});
+  ASSERT_EQ(session_deleted.exit_code, 0) << session_deleted.err;
+  absl::StatusOr<std::vector<v1::SessionInfo>> sessions = client_->ListSessions();
+  ASSERT_TRUE(sessions.ok());
+  EXPECT_EQ(sessions->size(), world_.size() - 1);
+}
+
+TEST_F(QueriesTest, EvaluateMapHonoursTheCallDeadline) {
+  client::ClientOptions hurried;
+  hurried.call_timeout = absl::Milliseconds(1);
+  absl::StatusOr<std::unique_ptr<Client>> client = Client::Connect(server_->target(), hurried);
+  ASSERT_TRUE(client.ok()) << client.status();
+  v1::EvaluateMapRequest request;
+  request.set_map_id(map_id_);
+  request.add_query_session_ids(session_ids_[1]);
+  request.add_query_session_ids(session_ids_[2]);
+  absl::StatusOr<v1::EvaluateMapResponse> late = (*client)->Evaluate(request);
+  EXPECT_EQ(late.status().code(), absl::StatusCode::kDeadlineExceeded) << late.status();
+
+  // The server stopped the work itself (its own status, in its request log),
+  // rather than finishing an evaluation nobody waits for.
+  const std::string expected =
+      "method=/flatvpr.v1.EvaluationService/EvaluateMap status=DEADLINE_EXCEEDED";
+  bool logged = false;
+  for (int attempt = 0; attempt < 100 && !logged; ++attempt) {
+    logged = server_->Log().find(expected) != std::string::npos;
+    if (!logged) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(logged) << server_->Log();
+
+  // And it still serves: the same evaluation with time to run succeeds.
+  absl::StatusOr<v1::EvaluateMapResponse> on_time = client_->Evaluate(request);
+  ASSERT_TRUE(on_time.ok()) << on_time.status();
+  EXPECT_EQ(on_time->rows_size(), 2);
+}
+
+}  // namespace
+}  // namespace flatvpr::integration
