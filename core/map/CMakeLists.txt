@@ -1,2 +1,2 @@
 flatvpr_library(NAME map
-  SOURCES route.cc anchors.cc sparse_map.cc map_codec.cc)
+  SOURCES route.cc anchors.cc anchor_selection.cc sparse_map.cc map_codec.cc)
