@@ -1,0 +1,174 @@
+// Speed of one MCL update (issue 6 target: motion + 3 Langevin steps +
+// weighting + resampling of 2,000 particles on a 5 km map, anchors every
+// 100 m, D = 384, ≤ 0.5 ms), classical and diffusion, reported as
+// particles·updates per second.
+//
+// The map is session 0 of the default synthetic world (core/sim, 5 km,
+// D = 384), anchors every 100 m, polyline simplified at 0.25 m as in
+// tools/bench/season_table.cc. Descriptors are the raw ones (an adapter does
+// not change the cost). Frames are replayed in order (odometry + descriptor
+// per update), from a uniform start ("global": particles spread over the map)
+// or from a prior at the true pose ("tracking").
+//
+//   build/bench/mcl/bench_mcl --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "core/map/anchors.h"
+#include "core/map/route.h"
+#include "core/map/sparse_map.h"
+#include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/route_observation_model.h"
+#include "core/query/spatial_index.h"
+#include "core/sim/world.h"
+
+namespace flatvpr::mcl {
+namespace {
+
+struct Fixture {
+  Session session;
+  std::shared_ptr<const RouteObservationModel> model;
+};
+
+const Fixture& GetFixture() {
+  static const Fixture* const fixture = [] {
+    sim::WorldOptions world_options;
+    world_options.num_sessions = 1;
+    world_options.num_sessions_with_gap = 0;
+    sim::World world = *sim::GenerateWorld(world_options);
+    auto* f = new Fixture;
+    f->session = std::move(world.sessions[0]);
+    const std::vector<int> anchors =
+        *map::SelectUniformAnchors(map::ArcLengths(f->session.poses), 100.0);
+    map::SparseMap sparse =
+        *map::BuildSparseMap(f->session.poses, f->session.descriptors, anchors, 0.25);
+    f->model = std::make_shared<const RouteObservationModel>(
+        *RouteObservationModel::Create(std::move(sparse)));
+    return f;
+  }();
+  return *fixture;
+}
+
+// range(0): 0 classical, 1 diffusion; range(1): 0 global start, 1 tracking.
+void BM_Update(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  MclOptions options;
+  options.mode = state.range(0) == 0 ? MclMode::kClassical : MclMode::kDiffusion;
+  MonteCarloLocalizer filter = *MonteCarloLocalizer::Create(fixture.model, options);
+  const Session& session = fixture.session;
+  const auto start = [&] {
+    if (state.range(1) == 0) {
+      filter.InitializeUniform(session.poses[0].theta_rad);
+    } else {
+      (void)filter.InitializeGaussian(session.poses[0], Eigen::Matrix3d::Identity());
+    }
+  };
+  start();
+  int frame = 1;
+  int64_t resampled = 0;
+  for (auto _ : state) {
+    absl::StatusOr<MclUpdateStats> stats =
+        filter.Update(session.odometry[frame], session.descriptors.row(frame).transpose());
+    resampled += stats->resampled;
+    if (++frame == session.num_frames()) {
+      state.PauseTiming();
+      start();
+      frame = 1;
+      state.ResumeTiming();
+    }
+  }
+  state.counters["particle_updates_per_s"] = benchmark::Counter(
+      static_cast<double>(state.iterations()) * options.num_particles, benchmark::Counter::kIsRate);
+  state.counters["resampled_fraction"] =
+      static_cast<double>(resampled) / static_cast<double>(state.iterations());
+  state.SetLabel(absl::StrCat(state.range(0) == 0 ? "classical" : "diffusion", "/",
+                              state.range(1) == 0 ? "global" : "tracking", ", ",
+                              fixture.model->map().num_anchors(), " anchors, ",
+                              fixture.model->map().polyline().num_vertices(), " vertices"));
+}
+BENCHMARK(BM_Update)
+    ->ArgsProduct({{0, 1}, {0, 1}})
+    ->ArgNames({"diffusion", "tracking"})
+    ->Unit(benchmark::kMicrosecond);
+
+// The per-observation precomputation alone (N_a·D).
+void BM_PrepareObservation(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  const Eigen::VectorXf z = fixture.session.descriptors.row(100).transpose();
+  for (auto _ : state) {
+    absl::StatusOr<ObservationTerms> terms = fixture.model->PrepareObservation(z);
+    benchmark::DoNotOptimize(terms->a.data());
+  }
+}
+BENCHMARK(BM_PrepareObservation)->Unit(benchmark::kMicrosecond);
+
+// One residual and gradient (projection + anchor look-up) at 2000 positions
+// uniform over the map's extent; range(0) = grid cell edge in decimetres.
+void BM_SquaredResidualWithGradient(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  RouteObservationModelOptions model_options;
+  model_options.grid_cell_m = 0.1 * static_cast<double>(state.range(0));
+  const RouteObservationModel model =
+      *RouteObservationModel::Create(fixture.model->map(), model_options);
+  const ObservationTerms terms =
+      *model.PrepareObservation(fixture.session.descriptors.row(100).transpose());
+  Rng rng(3);
+  std::vector<Eigen::Vector2d> positions(2000);
+  for (Eigen::Vector2d& p : positions) {
+    p = {rng.Uniform(model.extent_min_m().x(), model.extent_max_m().x()),
+         rng.Uniform(model.extent_min_m().y(), model.extent_max_m().y())};
+  }
+  for (auto _ : state) {
+    double sum = 0.0;
+    for (const Eigen::Vector2d& p : positions) {
+      Eigen::Vector2d gradient;
+      sum += model.SquaredResidual(terms, p, &gradient) + gradient.x();
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(state.iterations() * static_cast<int64_t>(positions.size()));
+}
+BENCHMARK(BM_SquaredResidualWithGradient)->Arg(20)->Arg(40)->Arg(80)->Unit(benchmark::kMicrosecond);
+
+// For comparison with the grid: FLANN's exact kd-tree (core/query) asked for
+// the one nearest polyline vertex at the same positions — a lower bound on
+// what a kd-tree-based projection would cost (it would still have to test
+// the segments around that vertex).
+void BM_SpatialIndexNearestVertex(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  const query::SpatialIndex index =
+      *query::SpatialIndex::BuildFromPoses(fixture.model->map().polyline().vertices());
+  Rng rng(3);
+  std::vector<Eigen::Vector2d> positions(2000);
+  for (Eigen::Vector2d& p : positions) {
+    p = {rng.Uniform(fixture.model->extent_min_m().x(), fixture.model->extent_max_m().x()),
+         rng.Uniform(fixture.model->extent_min_m().y(), fixture.model->extent_max_m().y())};
+  }
+  for (auto _ : state) {
+    int sum = 0;
+    for (const Eigen::Vector2d& p : positions) sum += index.Nearest(p.x(), p.y(), 1)->front().id;
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(state.iterations() * static_cast<int64_t>(positions.size()));
+}
+BENCHMARK(BM_SpatialIndexNearestVertex)->Unit(benchmark::kMicrosecond);
+
+// Building the model (grid of candidate segments), once per map.
+void BM_CreateModel(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  for (auto _ : state) {
+    absl::StatusOr<RouteObservationModel> model =
+        RouteObservationModel::Create(fixture.model->map());
+    benchmark::DoNotOptimize(&model);
+  }
+}
+BENCHMARK(BM_CreateModel)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace flatvpr::mcl
+
+BENCHMARK_MAIN();

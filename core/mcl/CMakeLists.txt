@@ -1,0 +1,4 @@
+# Monte Carlo localization on sparse FlatVPR maps (DESIGN.md §6, issue 6).
+flatvpr_library(NAME mcl
+  SOURCES random.cc route_observation_model.cc resampling.cc monte_carlo_localizer.cc
+  PUBLIC_DEPS flatvpr::map)

@@ -1,0 +1,407 @@
+#include "core/mcl/monte_carlo_localizer.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "core/map/route.h"
+#include "core/mcl/resampling.h"
+
+namespace flatvpr::mcl {
+namespace {
+
+constexpr double kNegativeInfinity = -std::numeric_limits<double>::infinity();
+
+bool IsFinite(const Pose2& pose) {
+  return std::isfinite(pose.x_m) && std::isfinite(pose.y_m) && std::isfinite(pose.theta_rad);
+}
+
+absl::Status NotFiniteAndPositive(const char* field, double value) {
+  return absl::InvalidArgumentError(
+      absl::StrCat("mcl options: ", field, " must be finite and > 0, got ", value));
+}
+
+absl::Status NotFiniteAndNonNegative(const char* field, double value) {
+  return absl::InvalidArgumentError(
+      absl::StrCat("mcl options: ", field, " must be finite and >= 0, got ", value));
+}
+
+bool PositiveFinite(double value) { return std::isfinite(value) && value > 0.0; }
+bool NonNegativeFinite(double value) { return std::isfinite(value) && value >= 0.0; }
+
+// log(exp(a) + exp(b)) for a, b possibly −∞.
+double LogAddExp(double a, double b) {
+  if (a == kNegativeInfinity) return b;
+  if (b == kNegativeInfinity) return a;
+  const double high = std::max(a, b);
+  return high + std::log1p(std::exp(-std::abs(a - b)));
+}
+
+// A histogram bin of the KLD count: three 21-bit signed cell indices.
+uint64_t BinKey(double x, double y, double theta, double bin_xy, double bin_theta) {
+  const auto cell = [](double value, double edge) {
+    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(value / edge))) & 0x1FFFFF;
+  };
+  return (cell(x, bin_xy) << 42) | (cell(y, bin_xy) << 21) | cell(theta, bin_theta);
+}
+
+}  // namespace
+
+absl::Status MclOptions::Validate() const {
+  if (num_particles < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mcl options: num_particles must be >= 1, got ", num_particles));
+  }
+  if (!NonNegativeFinite(motion_noise_std_m)) {
+    return NotFiniteAndNonNegative("motion_noise_std_m", motion_noise_std_m);
+  }
+  if (!NonNegativeFinite(heading_noise_std_rad)) {
+    return NotFiniteAndNonNegative("heading_noise_std_rad", heading_noise_std_rad);
+  }
+  if (!PositiveFinite(sigma_obs)) return NotFiniteAndPositive("sigma_obs", sigma_obs);
+  if (langevin_steps < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mcl options: langevin_steps must be >= 0, got ", langevin_steps));
+  }
+  if (!NonNegativeFinite(langevin_step_size)) {
+    return NotFiniteAndNonNegative("langevin_step_size", langevin_step_size);
+  }
+  if (!NonNegativeFinite(langevin_noise_std)) {
+    return NotFiniteAndNonNegative("langevin_noise_std", langevin_noise_std);
+  }
+  if (!(resample_threshold >= 0.0 && resample_threshold <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mcl options: resample_threshold must be in [0, 1], got ", resample_threshold));
+  }
+  if (!NonNegativeFinite(extent_padding_m)) {
+    return NotFiniteAndNonNegative("extent_padding_m", extent_padding_m);
+  }
+  if (kld_adaptive) {
+    if (!PositiveFinite(kld_epsilon)) return NotFiniteAndPositive("kld_epsilon", kld_epsilon);
+    if (!PositiveFinite(kld_z)) return NotFiniteAndPositive("kld_z", kld_z);
+    if (!PositiveFinite(kld_bin_xy_m)) return NotFiniteAndPositive("kld_bin_xy_m", kld_bin_xy_m);
+    if (!PositiveFinite(kld_bin_heading_rad)) {
+      return NotFiniteAndPositive("kld_bin_heading_rad", kld_bin_heading_rad);
+    }
+    if (min_particles < 1 || min_particles > num_particles || num_particles > max_particles) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "mcl options: need 1 <= min_particles <= num_particles <= max_particles, got ",
+          min_particles, ", ", num_particles, ", ", max_particles));
+    }
+  }
+  const bool recovery_off = alpha_slow == 0.0 && alpha_fast == 0.0;
+  if (!recovery_off && !(alpha_slow > 0.0 && alpha_slow < alpha_fast && alpha_fast <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mcl options: need alpha_slow = alpha_fast = 0 (off) or 0 < alpha_slow < alpha_fast <= 1, "
+        "got ",
+        alpha_slow, ", ", alpha_fast));
+  }
+  if (!PositiveFinite(converged_std_m)) {
+    return NotFiniteAndPositive("converged_std_m", converged_std_m);
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MonteCarloLocalizer> MonteCarloLocalizer::Create(
+    std::shared_ptr<const RouteObservationModel> model, const MclOptions& options) {
+  if (model == nullptr) return absl::InvalidArgumentError("mcl: the observation model is null");
+  if (absl::Status status = options.Validate(); !status.ok()) return status;
+  return MonteCarloLocalizer(std::move(model), options);
+}
+
+MonteCarloLocalizer::MonteCarloLocalizer(std::shared_ptr<const RouteObservationModel> model,
+                                         const MclOptions& options)
+    : model_(std::move(model)),
+      options_(options),
+      rng_(options.seed),
+      log_w_slow_(kNegativeInfinity),
+      log_w_fast_(kNegativeInfinity) {
+  const Eigen::Vector2d padding = Eigen::Vector2d::Constant(options_.extent_padding_m);
+  extent_min_m_ = model_->extent_min_m() - padding;
+  extent_max_m_ = model_->extent_max_m() + padding;
+  InitializeUniform(0.0);
+}
+
+void MonteCarloLocalizer::Resize(int n) {
+  x_m_.resize(n);
+  y_m_.resize(n);
+  if (options_.estimate_heading) theta_rad_.resize(n);
+  log_weight_.assign(n, -std::log(static_cast<double>(n)));
+  weight_.assign(n, 1.0 / n);
+}
+
+void MonteCarloLocalizer::DrawUniformParticle(int i) {
+  x_m_[i] = rng_.Uniform(extent_min_m_.x(), extent_max_m_.x());
+  y_m_[i] = rng_.Uniform(extent_min_m_.y(), extent_max_m_.y());
+  if (options_.estimate_heading) {
+    theta_rad_[i] = map::NormalizeAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi));
+  }
+}
+
+void MonteCarloLocalizer::InitializeUniform(double heading_rad) {
+  Resize(options_.num_particles);
+  for (int i = 0; i < options_.num_particles; ++i) DrawUniformParticle(i);
+  heading_rad_ = map::NormalizeAngle(heading_rad);
+  log_w_slow_ = log_w_fast_ = kNegativeInfinity;
+}
+
+absl::Status MonteCarloLocalizer::InitializeGaussian(const Pose2& mean,
+                                                     const Eigen::Matrix3d& covariance) {
+  if (!IsFinite(mean) || !covariance.allFinite()) {
+    return absl::InvalidArgumentError("mcl: the prior mean or covariance is not finite");
+  }
+  const int dim = options_.estimate_heading ? 3 : 2;
+  const Eigen::MatrixXd block = covariance.topLeftCorner(dim, dim);
+  const double scale = std::max(1.0, block.cwiseAbs().maxCoeff());
+  if ((block - block.transpose()).cwiseAbs().maxCoeff() > 1e-12 * scale) {
+    return absl::InvalidArgumentError("mcl: the prior covariance is not symmetric");
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(block);
+  if (eigen.eigenvalues().minCoeff() < -1e-12 * scale) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mcl: the prior covariance is not positive semi-definite (eigenvalue ",
+                     eigen.eigenvalues().minCoeff(), ")"));
+  }
+  // covariance = V·Λ·Vᵀ; samples mean + V·sqrt(Λ)·ξ.
+  const Eigen::MatrixXd root =
+      eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+  Resize(options_.num_particles);
+  Eigen::VectorXd xi(dim);
+  for (int i = 0; i < options_.num_particles; ++i) {
+    for (int k = 0; k < dim; ++k) xi[k] = rng_.Normal();
+    const Eigen::VectorXd delta = root * xi;
+    x_m_[i] = mean.x_m + delta[0];
+    y_m_[i] = mean.y_m + delta[1];
+    if (options_.estimate_heading) theta_rad_[i] = map::NormalizeAngle(mean.theta_rad + delta[2]);
+  }
+  heading_rad_ = map::NormalizeAngle(mean.theta_rad);
+  log_w_slow_ = log_w_fast_ = kNegativeInfinity;
+  return absl::OkStatus();
+}
+
+void MonteCarloLocalizer::SetHeading(double heading_rad) {
+  heading_rad_ = map::NormalizeAngle(heading_rad);
+}
+
+absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Predict(const Pose2& odometry_increment) {
+  if (!IsFinite(odometry_increment)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mcl: odometry increment is not finite: (", odometry_increment.x_m, ", ",
+                     odometry_increment.y_m, ", ", odometry_increment.theta_rad, ")"));
+  }
+  const int n = num_particles();
+  const double sigma = options_.motion_noise_std_m;
+  const double dx = odometry_increment.x_m;
+  const double dy = odometry_increment.y_m;
+  if (options_.estimate_heading) {
+    const double sigma_theta = options_.heading_noise_std_rad;
+    for (int i = 0; i < n; ++i) {
+      const double mx = dx + sigma * rng_.Normal();
+      const double my = dy + sigma * rng_.Normal();
+      const double c = std::cos(theta_rad_[i]);
+      const double s = std::sin(theta_rad_[i]);
+      x_m_[i] += c * mx - s * my;
+      y_m_[i] += s * mx + c * my;
+      theta_rad_[i] = map::NormalizeAngle(theta_rad_[i] + odometry_increment.theta_rad +
+                                          sigma_theta * rng_.Normal());
+    }
+  } else {
+    // The noise is isotropic, so it is added in the map frame directly.
+    const double c = std::cos(heading_rad_);
+    const double s = std::sin(heading_rad_);
+    const double world_dx = c * dx - s * dy;
+    const double world_dy = s * dx + c * dy;
+    for (int i = 0; i < n; ++i) {
+      x_m_[i] += world_dx + sigma * rng_.Normal();
+      y_m_[i] += world_dy + sigma * rng_.Normal();
+    }
+    heading_rad_ = map::NormalizeAngle(heading_rad_ + odometry_increment.theta_rad);
+  }
+  MclUpdateStats stats;
+  stats.effective_sample_size = EffectiveSampleSize(weight_);
+  stats.num_particles = n;
+  stats.estimate = Estimate();
+  return stats;
+}
+
+void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms) {
+  const int n = num_particles();
+  const double eta = options_.langevin_step_size;
+  // score = −∇‖z − ẑ‖² / (2σ²); η·score = gradient_scale · ∇‖z − ẑ‖².
+  const double gradient_scale = -eta / (2.0 * options_.sigma_obs * options_.sigma_obs);
+  const double noise = std::sqrt(2.0 * eta) * options_.langevin_noise_std;
+  for (int i = 0; i < n; ++i) {
+    Eigen::Vector2d position(x_m_[i], y_m_[i]);
+    for (int m = 0; m < options_.langevin_steps; ++m) {
+      Eigen::Vector2d gradient;
+      (void)model_->SquaredResidual(terms, position, &gradient);
+      position += gradient_scale * gradient;
+      position.x() += noise * rng_.Normal();
+      position.y() += noise * rng_.Normal();
+    }
+    x_m_[i] = position.x();
+    y_m_[i] = position.y();
+  }
+}
+
+double MonteCarloLocalizer::Weight(const ObservationTerms& terms) {
+  const int n = num_particles();
+  const double inv_two_sigma_sq = 1.0 / (2.0 * options_.sigma_obs * options_.sigma_obs);
+  double max_log_weight = kNegativeInfinity;
+  for (int i = 0; i < n; ++i) {
+    log_weight_[i] -=
+        model_->SquaredResidual(terms, Eigen::Vector2d(x_m_[i], y_m_[i])) * inv_two_sigma_sq;
+    max_log_weight = std::max(max_log_weight, log_weight_[i]);
+  }
+  // log Σ w_prev·p = log Σ exp(log w_new) since log_weight_ was normalised;
+  // shifted by the maximum so that no term underflows to an all-zero sum.
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    weight_[i] = std::exp(log_weight_[i] - max_log_weight);
+    sum += weight_[i];
+  }
+  const double log_normalizer = max_log_weight + std::log(sum);
+  const double inv_sum = 1.0 / sum;
+  for (int i = 0; i < n; ++i) {
+    log_weight_[i] -= log_normalizer;
+    weight_[i] *= inv_sum;
+  }
+  return log_normalizer;
+}
+
+void MonteCarloLocalizer::UpdateRecoveryAverages(double log_mean_likelihood) {
+  if (options_.alpha_fast == 0.0) return;
+  // log((1 − α)·w + α·w_avg) for each average.
+  const auto update = [&](double log_w, double alpha) {
+    return LogAddExp(log_w + std::log1p(-alpha), std::log(alpha) + log_mean_likelihood);
+  };
+  log_w_slow_ = update(log_w_slow_, options_.alpha_slow);
+  log_w_fast_ = update(log_w_fast_, options_.alpha_fast);
+}
+
+int MonteCarloLocalizer::Resample() {
+  const int n = num_particles();
+  int new_count = n;
+  if (options_.kld_adaptive) {
+    SystematicResample(weight_, options_.max_particles, rng_.Uniform(), &indices_);
+    bin_keys_.clear();
+    int previous = -1;
+    for (const int i : indices_) {
+      if (i == previous) continue;  // copies of one particle share its bin
+      previous = i;
+      bin_keys_.push_back(BinKey(x_m_[i], y_m_[i], options_.estimate_heading ? theta_rad_[i] : 0.0,
+                                 options_.kld_bin_xy_m, options_.kld_bin_heading_rad));
+    }
+    std::sort(bin_keys_.begin(), bin_keys_.end());
+    const int occupied =
+        static_cast<int>(std::unique(bin_keys_.begin(), bin_keys_.end()) - bin_keys_.begin());
+    new_count = std::clamp(KldSampleCount(occupied, options_.kld_epsilon, options_.kld_z),
+                           options_.min_particles, options_.max_particles);
+  }
+  SystematicResample(weight_, new_count, rng_.Uniform(), &indices_);
+
+  double inject_probability = 0.0;
+  if (options_.alpha_fast > 0.0 && log_w_slow_ > kNegativeInfinity) {
+    inject_probability = std::max(0.0, 1.0 - std::exp(log_w_fast_ - log_w_slow_));
+  }
+  scratch_x_.resize(new_count);
+  scratch_y_.resize(new_count);
+  if (options_.estimate_heading) scratch_theta_.resize(new_count);
+  for (int m = 0; m < new_count; ++m) {
+    const int i = indices_[m];
+    scratch_x_[m] = x_m_[i];
+    scratch_y_[m] = y_m_[i];
+    if (options_.estimate_heading) scratch_theta_[m] = theta_rad_[i];
+  }
+  x_m_.swap(scratch_x_);
+  y_m_.swap(scratch_y_);
+  if (options_.estimate_heading) theta_rad_.swap(scratch_theta_);
+  log_weight_.assign(new_count, -std::log(static_cast<double>(new_count)));
+  weight_.assign(new_count, 1.0 / new_count);
+
+  int injected = 0;
+  if (inject_probability > 0.0) {
+    for (int m = 0; m < new_count; ++m) {
+      if (rng_.Uniform() < inject_probability) {
+        DrawUniformParticle(m);
+        ++injected;
+      }
+    }
+    if (injected > 0) log_w_slow_ = log_w_fast_ = kNegativeInfinity;
+  }
+  return injected;
+}
+
+absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Correct(const Eigen::VectorXf& z_obs) {
+  absl::StatusOr<ObservationTerms> terms = model_->PrepareObservation(z_obs);
+  if (!terms.ok()) return terms.status();
+  if (options_.mode == MclMode::kDiffusion && options_.langevin_steps > 0) LangevinSteps(*terms);
+  MclUpdateStats stats;
+  stats.log_mean_likelihood = Weight(*terms);
+  UpdateRecoveryAverages(stats.log_mean_likelihood);
+  stats.effective_sample_size = EffectiveSampleSize(weight_);
+  if (stats.effective_sample_size < options_.resample_threshold * num_particles() ||
+      options_.resample_threshold == 1.0) {
+    stats.num_injected = Resample();
+    stats.resampled = true;
+  }
+  stats.num_particles = num_particles();
+  stats.estimate = Estimate();
+  return stats;
+}
+
+absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry_increment,
+                                                           const Eigen::VectorXf& z_obs) {
+  // Check the observation first so that a bad one leaves the filter untouched.
+  if (z_obs.size() != model_->descriptor_dim() || !z_obs.allFinite()) {
+    return model_->PrepareObservation(z_obs).status();
+  }
+  absl::StatusOr<MclUpdateStats> predicted = Predict(odometry_increment);
+  if (!predicted.ok()) return predicted.status();
+  return Correct(z_obs);
+}
+
+MclEstimate MonteCarloLocalizer::Estimate() const {
+  const int n = num_particles();
+  MclEstimate estimate;
+  double mean_x = 0.0;
+  double mean_y = 0.0;
+  double sum_cos = 0.0;
+  double sum_sin = 0.0;
+  for (int i = 0; i < n; ++i) {
+    mean_x += weight_[i] * x_m_[i];
+    mean_y += weight_[i] * y_m_[i];
+    if (options_.estimate_heading) {
+      sum_cos += weight_[i] * std::cos(theta_rad_[i]);
+      sum_sin += weight_[i] * std::sin(theta_rad_[i]);
+    }
+  }
+  const double mean_theta = options_.estimate_heading ? std::atan2(sum_sin, sum_cos) : heading_rad_;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d d(
+        x_m_[i] - mean_x, y_m_[i] - mean_y,
+        options_.estimate_heading ? map::NormalizeAngle(theta_rad_[i] - mean_theta) : 0.0);
+    covariance.noalias() += weight_[i] * d * d.transpose();
+  }
+  estimate.pose = {mean_x, mean_y, mean_theta};
+  estimate.covariance = covariance;
+  estimate.converged = std::sqrt(covariance(0, 0) + covariance(1, 1)) <= options_.converged_std_m;
+  return estimate;
+}
+
+std::vector<Particle> MonteCarloLocalizer::Particles() const {
+  std::vector<Particle> particles(num_particles());
+  for (int i = 0; i < num_particles(); ++i) {
+    particles[i].pose = {x_m_[i], y_m_[i],
+                         options_.estimate_heading ? theta_rad_[i] : heading_rad_};
+    particles[i].weight = weight_[i];
+  }
+  return particles;
+}
+
+}  // namespace flatvpr::mcl

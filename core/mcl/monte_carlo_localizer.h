@@ -1,0 +1,241 @@
+// Monte Carlo localization on a sparse FlatVPR map (DESIGN.md §6, paper
+// Supplementary B), classical and diffusion, with the options a user of nav2's
+// AMCL looks for (KLD-adaptive particle count, random-particle injection,
+// an estimate with covariance and a convergence flag).
+//
+// State per particle: position x = (x, y) in the map frame, metres, and — with
+// MclOptions::estimate_heading — a heading θ. Without it every particle uses
+// one heading ψ, integrated from the odometry (ψ ← ψ + Δθ) from the value
+// given at initialisation or by SetHeading (e.g. a compass); the choice keeps
+// the paper's 2-D state.
+//
+// Motion (Predict), odometry increment (Δx, Δy, Δθ) in the previous robot frame:
+//
+//   x ← x + R(φ)·((Δx, Δy) + n),   n ~ N(0, σ_m²·I₂),  σ_m = 0.10 m,
+//   φ = θ_i (estimated, then θ_i ← θ_i + Δθ + N(0, σ_θ²)) or ψ (shared).
+//
+// Observation (Correct), z_obs an adapted descriptor, ẑ from RouteObservationModel:
+//
+//   log w_i ← log w_i − ‖z_obs − ẑ(x_i)‖² / (2σ_obs²),   σ_obs = 0.20,
+//
+// then normalisation, N_eff = 1/Σw_i², and low-variance systematic resampling
+// when N_eff < resample_threshold·N (weights become uniform).
+//
+// Diffusion MCL: before the weighting, M = 3 unadjusted Langevin steps on the
+// observation log-likelihood, each
+//
+//   x ← x + η·∇_x log p(z_obs | x) + sqrt(2η)·σ_diff·ξ,   ξ ~ N(0, I₂),
+//   ∇_x log p = (1/σ_obs²)(z_obs − ẑ(x))ᵀ ∇_x ẑ(x) = −∇_x‖z_obs − ẑ(x)‖² / (2σ_obs²),
+//
+// η = 0.05, σ_diff = 0.01; the weights are then computed at the moved
+// particles, as in the paper (no proposal correction).
+//
+// Random-particle injection (Thrun, Burgard & Fox, Probabilistic Robotics,
+// Table 8.3, Augmented MCL; AMCL's recovery_alpha_slow/fast): with
+// w_avg = Σ_i w_i·p(z_obs | x_i) (previous normalised weights),
+//
+//   w_slow ← w_slow + α_slow (w_avg − w_slow),  w_fast ← w_fast + α_fast (w_avg − w_fast),
+//
+// kept in log space, each resampled particle is replaced with probability
+// max(0, 1 − w_fast/w_slow) by one drawn uniformly over the map's extent
+// (both averages reset to 0 after an injection, as AMCL does).
+//
+// KLD-adaptive count (Fox 2003, see resampling.h): at a resampling, a
+// systematic draw of max_particles is binned (bin_xy_m, bin_heading_rad);
+// its k occupied bins give n = clamp(KldSampleCount(k, ε, z), min, max) and
+// the particles are resampled systematically to n.
+//
+// Seeded: the same options, model and calls give bit-identical results.
+// A filter is a value owning its particles and random stream; not
+// thread-safe; filters sharing one model may run on different threads.
+#ifndef FLATVPR_CORE_MCL_MONTE_CARLO_LOCALIZER_H_
+#define FLATVPR_CORE_MCL_MONTE_CARLO_LOCALIZER_H_
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/mcl/random.h"
+#include "core/mcl/route_observation_model.h"
+
+namespace flatvpr::mcl {
+
+enum class MclMode {
+  kClassical,  // motion, weighting, resampling
+  kDiffusion,  // plus langevin_steps Langevin steps before the weighting
+};
+
+struct MclOptions {
+  MclMode mode = MclMode::kDiffusion;
+  // Particles at initialisation (and always, unless KLD is enabled). Paper: 2000.
+  int num_particles = 2000;
+  // Seed of the filter's own random stream.
+  uint64_t seed = 1;
+
+  // --- Motion. ---
+  // σ_m: standard deviation of each translation component added to every
+  // odometry increment, metres (Σ = diag(0.10², 0.10²)).
+  double motion_noise_std_m = 0.10;
+  // Estimate a heading per particle (3-D state) instead of sharing the
+  // odometry-integrated heading ψ.
+  bool estimate_heading = false;
+  // σ_θ: heading noise per increment when estimate_heading, radians.
+  double heading_noise_std_rad = 0.02;
+
+  // --- Observation. ---
+  // σ_obs of the likelihood exp(−‖z_obs − ẑ(x)‖² / (2σ_obs²)).
+  double sigma_obs = 0.20;
+
+  // --- Diffusion MCL (mode kDiffusion). ---
+  // M: Langevin steps per observation.
+  int langevin_steps = 3;
+  // η: step size of the score term (m² per unit of log-likelihood gradient).
+  double langevin_step_size = 0.05;
+  // σ_diff: scale of the sqrt(2η)·σ_diff·ξ noise term.
+  double langevin_noise_std = 0.01;
+
+  // --- Resampling. ---
+  // Resample when N_eff < resample_threshold · N. 0 never resamples, 1 always.
+  double resample_threshold = 0.5;
+
+  // --- Global initialisation and injected particles. ---
+  // The polyline's bounding box grown by this much on every side, metres.
+  double extent_padding_m = 0.0;
+
+  // --- KLD-adaptive particle count (off: the count stays num_particles). ---
+  bool kld_adaptive = false;
+  // ε: bound on the K–L divergence (AMCL pf_err).
+  double kld_epsilon = 0.05;
+  // z_{1−δ}: standard normal upper quantile; 2.326 for δ = 0.01 (AMCL pf_z = 0.99).
+  double kld_z = 2.326;
+  // Histogram bins: position edge in metres, heading edge in radians (10°).
+  double kld_bin_xy_m = 0.5;
+  double kld_bin_heading_rad = 0.17453292519943295;
+  int min_particles = 500;
+  int max_particles = 5000;
+
+  // --- Random-particle injection (off when both are 0; AMCL suggests 0.001, 0.1). ---
+  double alpha_slow = 0.0;
+  double alpha_fast = 0.0;
+
+  // --- Estimate. ---
+  // Converged when sqrt(trace of the position covariance) ≤ this, metres.
+  double converged_std_m = 5.0;
+
+  // InvalidArgument naming the first field out of range.
+  absl::Status Validate() const;
+};
+
+// Weighted mean pose and covariance of the particles. Without
+// estimate_heading, theta_rad is the shared heading ψ and the θ row and
+// column of the covariance are 0.
+struct MclEstimate {
+  Pose2 pose;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // over (x_m, y_m, θ_rad)
+  bool converged = false;
+};
+
+// What one Predict or Correct did.
+struct [[nodiscard]] MclUpdateStats {
+  double effective_sample_size = 0.0;  // before any resampling
+  bool resampled = false;
+  int num_particles = 0;  // after the update
+  int num_injected = 0;   // random particles injected at this resampling
+  // log Σ_i w_i·p(z_obs | x_i) (Correct only; 0 for Predict): the
+  // observation's log marginal likelihood under the filter, up to a constant.
+  double log_mean_likelihood = 0.0;
+  MclEstimate estimate;
+};
+
+// One particle, for snapshots (visualisation).
+struct Particle {
+  Pose2 pose;
+  double weight = 0.0;  // normalised
+};
+
+class MonteCarloLocalizer {
+ public:
+  // A filter on `model` (not null), initialised by InitializeUniform(0).
+  // InvalidArgument from options.Validate() or a null model.
+  static absl::StatusOr<MonteCarloLocalizer> Create(
+      std::shared_ptr<const RouteObservationModel> model, const MclOptions& options = {});
+
+  // Global initialisation: options.num_particles positions uniform over the
+  // map's padded extent, equal weights; headings uniform in (−π, π] when
+  // estimated, else ψ = heading_rad.
+  void InitializeUniform(double heading_rad = 0.0);
+
+  // options.num_particles poses drawn from N(mean, covariance) over (x, y, θ)
+  // (without estimate_heading only the 2×2 position block is used and
+  // ψ = mean.theta_rad). InvalidArgument when a value is not finite or the
+  // covariance is not symmetric positive semi-definite.
+  absl::Status InitializeGaussian(const Pose2& mean, const Eigen::Matrix3d& covariance);
+
+  // The motion update with an odometry increment (Δx_m, Δy_m, Δθ_rad in the
+  // previous robot frame, as Session::odometry). InvalidArgument (nothing
+  // changed) when a value is not finite.
+  absl::StatusOr<MclUpdateStats> Predict(const Pose2& odometry_increment);
+
+  // The observation update with `z_obs` (an adapted descriptor): Langevin
+  // steps (diffusion), weighting, resampling. InvalidArgument (nothing
+  // changed) when its dimension is not the map's or a value is not finite.
+  absl::StatusOr<MclUpdateStats> Correct(const Eigen::VectorXf& z_obs);
+
+  // Predict then Correct (one frame). Errors as those; the odometry is
+  // checked before anything changes.
+  absl::StatusOr<MclUpdateStats> Update(const Pose2& odometry_increment,
+                                        const Eigen::VectorXf& z_obs);
+
+  // Sets the shared heading ψ (ignored with estimate_heading).
+  void SetHeading(double heading_rad);
+  double heading_rad() const { return heading_rad_; }
+
+  MclEstimate Estimate() const;
+  int num_particles() const { return static_cast<int>(x_m_.size()); }
+  std::vector<Particle> Particles() const;
+  const MclOptions& options() const { return options_; }
+
+ private:
+  MonteCarloLocalizer(std::shared_ptr<const RouteObservationModel> model,
+                      const MclOptions& options);
+
+  // Steps of Correct.
+  void LangevinSteps(const ObservationTerms& terms);
+  double Weight(const ObservationTerms& terms);  // returns log_mean_likelihood
+  void UpdateRecoveryAverages(double log_mean_likelihood);
+  int Resample();  // returns the number of injected particles
+
+  void Resize(int n);
+  void DrawUniformParticle(int i);
+
+  std::shared_ptr<const RouteObservationModel> model_;
+  MclOptions options_;
+  Rng rng_;
+  Eigen::Vector2d extent_min_m_;
+  Eigen::Vector2d extent_max_m_;
+  double heading_rad_ = 0.0;  // ψ, without estimate_heading
+
+  // Particles, structure of arrays; theta_rad_ is empty without estimate_heading.
+  std::vector<double> x_m_;
+  std::vector<double> y_m_;
+  std::vector<double> theta_rad_;
+  std::vector<double> log_weight_;  // normalised: log Σ exp = 0
+  std::vector<double> weight_;      // exp(log_weight_)
+
+  // log w_slow, log w_fast; −∞ for 0.
+  double log_w_slow_;
+  double log_w_fast_;
+
+  // Scratch buffers, kept to avoid allocation per update.
+  std::vector<int> indices_;
+  std::vector<double> scratch_x_, scratch_y_, scratch_theta_;
+  std::vector<uint64_t> bin_keys_;
+};
+
+}  // namespace flatvpr::mcl
+
+#endif  // FLATVPR_CORE_MCL_MONTE_CARLO_LOCALIZER_H_

@@ -1,0 +1,161 @@
+// The MCL observation model on a sparse FlatVPR map (DESIGN.md §6, paper
+// Supplementary B): the descriptor expected at a planar position x = (x, y),
+//
+//   ẑ(x) = (1 − t)·z_A + t·z_B,   t = (s(x) − s_A) / (s_B − s_A),
+//
+// where s(x) is the arc length of the point of the route polyline nearest to x
+// and A, B are the two anchors bracketing s (K = 2 nearest anchors along the
+// route; s clamped to the anchors' extent). On polyline segment k from vertex
+// p_k (arc length s_k) to p_{k+1}, with e = p_{k+1} − p_k and Δs_k = s_{k+1} − s_k,
+//
+//   u(x) = clamp((x − p_k)·e / ‖e‖², 0, 1),   s(x) = s_k + u·Δs_k,
+//   ds/dx = (Δs_k / ‖e‖²)·eᵀ   when 0 < u < 1 (the projection is interior),
+//         = 0                  when it lands on a vertex,
+//
+// (Δs_k / ‖e‖ ≥ 1 on a simplified polyline, whose vertices keep the arc
+// lengths of the original route), and dẑ/ds = (z_B − z_A)/(s_B − s_A), so
+//
+//   ∇_x ẑ(x) = (z_B − z_A)/(s_B − s_A) · ds/dx        (D × 2).
+//
+// The filter never materialises ẑ: for an observation q and anchor segment j,
+// with r_j = q − z_A and Δ_j = z_B − z_A, the residual is a quadratic in t,
+//
+//   ‖q − ẑ‖² = a_j − 2t·b_j + t²·c_j,   a_j = ‖r_j‖², b_j = r_j·Δ_j, c_j = ‖Δ_j‖²,
+//   ∇_x ‖q − ẑ‖² = 2(t·c_j − b_j)/(s_B − s_A) · ds/dx,
+//
+// so that one observation costs O(N_a·D) once (ObservationTerms) and each
+// particle O(1) after its projection. The nearest polyline segment is found on
+// a uniform grid whose cells list every segment that can be nearest to a point
+// of the cell (exact; points outside the grid fall back to a scan).
+//
+// Immutable after Create; const methods are safe to call concurrently. Share
+// one model between the filters of a map (std::shared_ptr<const …>).
+#ifndef FLATVPR_CORE_MCL_ROUTE_OBSERVATION_MODEL_H_
+#define FLATVPR_CORE_MCL_ROUTE_OBSERVATION_MODEL_H_
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/map/sparse_map.h"
+
+namespace flatvpr::mcl {
+
+struct RouteObservationModelOptions {
+  // Edge of a cell of the nearest-segment grid, metres. Smaller cells list
+  // fewer candidate segments but cost memory and build time.
+  double grid_cell_m = 4.0;
+  // The grid covers the polyline's bounding box grown by this much, metres;
+  // positions outside it are projected by scanning every segment.
+  double grid_padding_m = 100.0;
+  // Upper bound on the number of grid cells; the cell edge grows to respect it.
+  int max_grid_cells = 1 << 20;
+
+  // InvalidArgument naming the first field out of range.
+  absl::Status Validate() const;
+};
+
+// The point of the route polyline nearest to a position.
+struct RouteProjection {
+  int polyline_segment = 0;  // from vertex polyline_segment to polyline_segment + 1
+  double u = 0.0;            // position along it, [0, 1]
+  double arc_length_m = 0.0;
+  double distance_m = 0.0;  // from the position to the route
+  // ds/dx, zero when the projection lands on a vertex (u = 0 or 1).
+  Eigen::Vector2d arc_length_gradient = Eigen::Vector2d::Zero();
+};
+
+// Per-observation scalars of every anchor segment (see the header comment).
+// Built by RouteObservationModel::PrepareObservation; tied to that model.
+struct ObservationTerms {
+  std::vector<double> a;  // ‖q − z_A‖²
+  std::vector<double> b;  // (q − z_A)·(z_B − z_A)
+  std::vector<double> c;  // ‖z_B − z_A‖²
+};
+
+class RouteObservationModel {
+ public:
+  // A model over `map` (copied). InvalidArgument from options.Validate().
+  static absl::StatusOr<RouteObservationModel> Create(
+      map::SparseMap map, const RouteObservationModelOptions& options = {});
+
+  const map::SparseMap& map() const { return map_; }
+  int descriptor_dim() const { return map_.descriptor_dim(); }
+  // Bounding box of the polyline's vertices, metres (not padded).
+  const Eigen::Vector2d& extent_min_m() const { return extent_min_m_; }
+  const Eigen::Vector2d& extent_max_m() const { return extent_max_m_; }
+
+  // Nearest point of the polyline to `position_m`; ties go to the lower
+  // segment index. `position_m` must be finite (asserted in debug builds).
+  RouteProjection Project(const Eigen::Vector2d& position_m) const;
+
+  // ẑ(x) in double precision, and ∇_x ẑ(x) (D × 2) into *jacobian when not null.
+  Eigen::VectorXd PredictDescriptor(const Eigen::Vector2d& position_m,
+                                    Eigen::MatrixX2d* jacobian = nullptr) const;
+
+  // The terms of observation `z_obs` (an adapted descriptor). InvalidArgument
+  // when its dimension is not descriptor_dim() or a value is not finite.
+  absl::StatusOr<ObservationTerms> PrepareObservation(const Eigen::VectorXf& z_obs) const;
+
+  // ‖z_obs − ẑ(x)‖² from the terms, and its gradient with respect to x into
+  // *gradient when not null. Equals (z_obs − PredictDescriptor(x)).squaredNorm()
+  // up to rounding. O(candidate segments of x's grid cell).
+  double SquaredResidual(const ObservationTerms& terms, const Eigen::Vector2d& position_m,
+                         Eigen::Vector2d* gradient = nullptr) const;
+
+ private:
+  // One polyline segment, laid out for the projection loop.
+  struct PolylineSegment {
+    double x0 = 0.0, y0 = 0.0;     // p_k
+    double ex = 0.0, ey = 0.0;     // e = p_{k+1} − p_k
+    double inv_length_sq = 0.0;    // 1 / ‖e‖², 0 for a zero-length segment
+    double s0_m = 0.0;             // s_k
+    double ds_m = 0.0;             // Δs_k
+    int first_anchor_segment = 0;  // anchor segment that contains s_k
+  };
+
+  // A candidate of a grid cell: the segment's geometry, copied so that the
+  // projection loop reads one contiguous array.
+  struct Candidate {
+    double x0 = 0.0, y0 = 0.0, ex = 0.0, ey = 0.0, inv_length_sq = 0.0;
+    int segment = 0;
+  };
+
+  // Where an arc length lies among the anchors.
+  struct AnchorCoordinate {
+    int segment = 0;
+    double t = 0.0;
+    double dt_ds = 0.0;  // 1/(s_B − s_A), or 0 when s is clamped to the extent
+  };
+
+  RouteObservationModel(map::SparseMap map, const RouteObservationModelOptions& options);
+
+  void BuildGrid(const RouteObservationModelOptions& options);
+  // Squared distance from (x, y) to segment k and the clamped u.
+  double SegmentDistanceSq(int k, double x, double y, double* u) const;
+  void ProjectInto(double x, double y, int* segment, double* u, double* distance_sq) const;
+  AnchorCoordinate AnchorAt(const PolylineSegment& segment, double s_m) const;
+
+  map::SparseMap map_;
+  std::vector<PolylineSegment> segments_;
+  std::vector<double> anchor_s_m_;     // anchor arc lengths
+  DescriptorMatrixD anchors_;          // N_a × D, double
+  DescriptorMatrixD anchor_deltas_;    // (N_a − 1) × D: z_B − z_A
+  std::vector<double> delta_sq_norm_;  // c_j
+  Eigen::Vector2d extent_min_m_;
+  Eigen::Vector2d extent_max_m_;
+
+  // Grid: cell (i, j) covers [origin + (i, j)·cell, origin + (i+1, j+1)·cell).
+  Eigen::Vector2d grid_origin_m_;
+  double grid_cell_m_ = 1.0;
+  double inv_grid_cell_ = 1.0;
+  int grid_nx_ = 0;
+  int grid_ny_ = 0;
+  std::vector<int> cell_begin_;             // CSR offsets, grid_nx_·grid_ny_ + 1
+  std::vector<Candidate> cell_candidates_;  // candidates of every cell, by segment id
+};
+
+}  // namespace flatvpr::mcl
+
+#endif  // FLATVPR_CORE_MCL_ROUTE_OBSERVATION_MODEL_H_
