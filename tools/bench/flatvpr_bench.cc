@@ -2,6 +2,8 @@
 //
 //   flatvpr-bench table [--data DIR] [--train NAME] [--spacing M] [--tau M]
 //                       [--length-m M] [--epochs N] [--json FILE]
+//   flatvpr-bench em    (the same) [--iterations K] [--epochs-per-iteration N]
+//                       [--curve-spacings 25,50,100,200,400]
 //
 // Without --data, a synthetic world (docs/WORLD.md) of one training traversal
 // plus --seasons evaluation seasons is generated in memory.
@@ -20,6 +22,7 @@
 #include "core/io/world_folder.h"
 #include "core/learn/adapter_codec.h"
 #include "core/sim/world.h"
+#include "tools/bench/em_experiment.h"
 #include "tools/bench/season_table.h"
 
 namespace {
@@ -41,34 +44,44 @@ struct TableFlags {
   int threads = 0;
 };
 
+struct EmFlags {
+  int iterations = 5;
+  int epochs_per_iteration = 100;
+  double keep_ratio = 0.4;
+  double linearity_weight = 1.0;
+  double curvature_weight = 0.5;
+  std::vector<double> curve_spacings_m = {25.0, 50.0, 100.0, 200.0, 400.0};
+};
+
 int Fail(const std::string& what, const absl::Status& status) {
   std::cerr << "flatvpr-bench: " << what << ": " << status.ToString() << "\n";
   return 1;
 }
 
-int RunTable(const TableFlags& flags) {
+// The training session and the evaluation seasons: from --data, or a
+// synthetic world of one training traversal plus --seasons seasons.
+absl::Status LoadSessions(const TableFlags& flags, flatvpr::Session* training,
+                          std::vector<flatvpr::Session>* seasons) {
   using flatvpr::Session;
-  const auto start = std::chrono::steady_clock::now();
-  Session training;
-  std::vector<Session> seasons;
+  const auto FailStatus = [](const std::string& what, const absl::Status& status) {
+    return absl::Status(status.code(), what + ": " + std::string(status.message()));
+  };
   if (!flags.data_dir.empty()) {
     auto sessions = flatvpr::io::ReadWorldFolder(flags.data_dir);
-    if (!sessions.ok()) return Fail("reading " + flags.data_dir, sessions.status());
+    if (!sessions.ok()) return FailStatus("reading " + flags.data_dir, sessions.status());
     const std::string train_name =
         flags.train_name.empty() ? sessions->front().name : flags.train_name;
     bool found = false;
     for (Session& s : *sessions) {
       if (s.name == train_name) {
-        training = s;
+        *training = s;
         found = true;
       } else {
-        seasons.push_back(std::move(s));
+        seasons->push_back(std::move(s));
       }
     }
     if (!found) {
-      std::cerr << "flatvpr-bench: no session named '" << train_name << "' in " << flags.data_dir
-                << "\n";
-      return 1;
+      return absl::NotFoundError("no session named '" + train_name + "' in " + flags.data_dir);
     }
   } else {
     flatvpr::sim::WorldOptions world_options;
@@ -79,15 +92,18 @@ int RunTable(const TableFlags& flags) {
     std::cerr << absl::StrFormat("generating the synthetic world: %d sessions, %.0f m, D = %d\n",
                                  world_options.num_sessions, flags.length_m, flags.dim);
     auto world = flatvpr::sim::GenerateWorld(world_options);
-    if (!world.ok()) return Fail("generating the world", world.status());
-    training = world->sessions.front();
-    seasons.assign(world->sessions.begin() + 1, world->sessions.end());
+    if (!world.ok()) return FailStatus("generating the world", world.status());
+    *training = world->sessions.front();
+    seasons->assign(world->sessions.begin() + 1, world->sessions.end());
     if (!flags.train_name.empty()) {
-      std::cerr << "flatvpr-bench: --train applies to --data only\n";
-      return 1;
+      return absl::InvalidArgumentError("--train applies to --data only");
     }
   }
 
+  return absl::OkStatus();
+}
+
+flatvpr::tools::SeasonTableOptions TableOptions(const TableFlags& flags) {
   flatvpr::tools::SeasonTableOptions options;
   options.anchor_spacing_m = flags.spacing_m;
   options.adapter.hidden_dim = flags.hidden;
@@ -96,6 +112,19 @@ int RunTable(const TableFlags& flags) {
   options.trainer.num_threads = flags.threads;
   options.adapter_seed = flags.seed;
   options.evaluation.tau_m = flags.tau_m;
+  return options;
+}
+
+int RunTable(const TableFlags& flags) {
+  using flatvpr::Session;
+  const auto start = std::chrono::steady_clock::now();
+  Session training;
+  std::vector<Session> seasons;
+  if (absl::Status loaded = LoadSessions(flags, &training, &seasons); !loaded.ok()) {
+    return Fail("loading the sessions", loaded);
+  }
+
+  const flatvpr::tools::SeasonTableOptions options = TableOptions(flags);
   auto table = flatvpr::tools::RunSeasonTable(
       training, seasons, options, [](const std::string& line) { std::cerr << line << "\n"; });
   if (!table.ok()) return Fail("table", table.status());
@@ -132,6 +161,77 @@ int RunTable(const TableFlags& flags) {
   return 0;
 }
 
+int RunEmBench(const TableFlags& flags, const EmFlags& em_flags) {
+  const auto start = std::chrono::steady_clock::now();
+  flatvpr::Session training;
+  std::vector<flatvpr::Session> seasons;
+  if (absl::Status loaded = LoadSessions(flags, &training, &seasons); !loaded.ok()) {
+    return Fail("loading the sessions", loaded);
+  }
+  flatvpr::tools::EmExperimentOptions options;
+  options.table = TableOptions(flags);
+  options.em.iterations = em_flags.iterations;
+  options.em.epochs_per_iteration = em_flags.epochs_per_iteration;
+  options.em.e_step.keep_ratio = em_flags.keep_ratio;
+  options.em.e_step.linearity_weight = em_flags.linearity_weight;
+  options.em.e_step.curvature_weight = em_flags.curvature_weight;
+  options.curve_spacings_m = em_flags.curve_spacings_m;
+  auto result = flatvpr::tools::RunEmExperiment(
+      training, seasons, options, std::cout,
+      [](const std::string& line) { std::cerr << line << "\n"; });
+  if (!result.ok()) return Fail("em", result.status());
+  const double total_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::cout << absl::StrFormat("\nTotal wall time: %.1f s\n", total_s);
+  if (!flags.json_path.empty()) {
+    (*result)["total_wall_s"] = total_s;
+    (*result)["data"] = flags.data_dir.empty() ? "synthetic" : flags.data_dir;
+    std::ofstream out(flags.json_path);
+    out << result->dump(2) << "\n";
+    if (!out) {
+      std::cerr << "flatvpr-bench: cannot write " << flags.json_path << "\n";
+      return 1;
+    }
+  }
+  return 0;
+}
+
+// The options `table` and `em` share: data, world, training, evaluation.
+void AddCommonFlags(CLI::App* command, TableFlags* flags) {
+  command->add_option("--data", flags->data_dir, "world folder (default: synthetic world)")
+      ->check(CLI::ExistingDirectory);
+  command->add_option("--train", flags->train_name,
+                      "training session's name in --data (default: the first)");
+  command->add_option("--spacing", flags->spacing_m, "anchor spacing, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command->add_option("--tau", flags->tau_m, "correctness radius, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command->add_option("--length-m", flags->length_m, "synthetic route length, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command->add_option("--seasons", flags->seasons, "synthetic evaluation seasons")
+      ->check(CLI::Range(2, 100))
+      ->capture_default_str();
+  command->add_option("--dim", flags->dim, "synthetic descriptor dimension")
+      ->check(CLI::Range(2, 4096))
+      ->capture_default_str();
+  command->add_option("--hidden", flags->hidden, "adapter hidden width H")
+      ->check(CLI::Range(1, 8192))
+      ->capture_default_str();
+  command->add_option("--epochs", flags->epochs, "training epochs")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  command->add_option("--world-seed", flags->world_seed, "synthetic world seed")
+      ->capture_default_str();
+  command->add_option("--seed", flags->seed, "adapter init and training seed")
+      ->capture_default_str();
+  command->add_option("--threads", flags->threads, "threads (0 = all cores)")
+      ->capture_default_str();
+  command->add_option("--json", flags->json_path, "also write the results as JSON");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -140,41 +240,35 @@ int main(int argc, char** argv) {
   TableFlags table;
   CLI::App* table_cmd = app.add_subcommand(
       "table", "Table I: train on one session, evaluate every ordered pair of seasons");
-  table_cmd->add_option("--data", table.data_dir, "world folder (default: synthetic world)")
-      ->check(CLI::ExistingDirectory);
-  table_cmd->add_option("--train", table.train_name,
-                        "training session's name in --data (default: the first)");
-  table_cmd->add_option("--spacing", table.spacing_m, "anchor spacing, metres")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
-  table_cmd->add_option("--tau", table.tau_m, "correctness radius, metres")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
-  table_cmd->add_option("--length-m", table.length_m, "synthetic route length, metres")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
-  table_cmd->add_option("--seasons", table.seasons, "synthetic evaluation seasons")
-      ->check(CLI::Range(2, 100))
-      ->capture_default_str();
-  table_cmd->add_option("--dim", table.dim, "synthetic descriptor dimension")
-      ->check(CLI::Range(2, 4096))
-      ->capture_default_str();
-  table_cmd->add_option("--hidden", table.hidden, "adapter hidden width H")
-      ->check(CLI::Range(1, 8192))
-      ->capture_default_str();
-  table_cmd->add_option("--epochs", table.epochs, "training epochs")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
-  table_cmd->add_option("--world-seed", table.world_seed, "synthetic world seed")
-      ->capture_default_str();
-  table_cmd->add_option("--seed", table.seed, "adapter init and training seed")
-      ->capture_default_str();
-  table_cmd->add_option("--threads", table.threads, "threads (0 = all cores)")
-      ->capture_default_str();
-  table_cmd->add_option("--json", table.json_path, "also write the results as JSON");
+  AddCommonFlags(table_cmd, &table);
   table_cmd->add_option("--save-adapter", table.adapter_path,
                         "write the trained adapter (versioned, checksummed file)");
+  TableFlags em_table;
+  EmFlags em;
+  CLI::App* em_cmd = app.add_subcommand(
+      "em", "EM map construction: iteration table, uniform vs E-step anchors at the same budget, "
+            "fitted and float16 anchors, accuracy-storage curve, bytes per km");
+  AddCommonFlags(em_cmd, &em_table);
+  em_cmd->add_option("--iterations", em.iterations, "E/M rounds after iteration 0")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  em_cmd->add_option("--epochs-per-iteration", em.epochs_per_iteration,
+                     "epochs of each warm-started M-step")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  em_cmd->add_option("--keep-ratio", em.keep_ratio, "previous anchors kept per E-step")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  em_cmd->add_option("--linearity-weight", em.linearity_weight, "E-step linearity weight")
+      ->capture_default_str();
+  em_cmd->add_option("--curvature-weight", em.curvature_weight, "E-step curvature weight")
+      ->capture_default_str();
+  em_cmd->add_option("--curve-spacings", em.curve_spacings_m,
+                     "anchor intervals of the accuracy-storage curve, metres")
+      ->delimiter(',')
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (table_cmd->parsed()) return RunTable(table);
+  if (em_cmd->parsed()) return RunEmBench(em_table, em);
   return 0;
 }

@@ -9,7 +9,9 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/common/float16.h"
 #include "core/common/status_macros.h"
+#include "core/map/anchor_selection.h"
 #include "core/map/anchors.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
@@ -31,16 +33,38 @@ struct PreparedSession {
 };
 
 absl::StatusOr<PreparedSession> Prepare(const Session& session, const learn::Adapter& adapter,
-                                        double spacing_m) {
+                                        const SeasonTableOptions& options) {
   PreparedSession prepared;
   prepared.session = &session;
   prepared.arc_length_m = map::ArcLengths(session.poses);
   prepared.positions.reserve(session.poses.size());
   for (const Pose2& pose : session.poses) prepared.positions.emplace_back(pose.x_m, pose.y_m);
-  FLATVPR_ASSIGN_OR_RETURN(prepared.anchors,
-                           map::SelectUniformAnchors(prepared.arc_length_m, spacing_m));
   prepared.adapted = adapter.Forward(session.descriptors);
+  if (options.select_anchors) {
+    FLATVPR_ASSIGN_OR_RETURN(prepared.anchors,
+                             options.select_anchors(prepared.adapted, prepared.arc_length_m));
+  } else {
+    FLATVPR_ASSIGN_OR_RETURN(prepared.anchors, map::SelectUniformAnchors(
+                                                   prepared.arc_length_m, options.anchor_spacing_m));
+  }
   return prepared;
+}
+
+// The sparse map of `descriptors` at the session's anchors: the anchor
+// frames' own values, or the least-squares fit over every frame.
+absl::StatusOr<map::SparseMap> MapOf(const PreparedSession& db, const DescriptorMatrix& descriptors,
+                                     const SeasonTableOptions& options, bool float16) {
+  FLATVPR_ASSIGN_OR_RETURN(map::SparseMap sampled,
+                           map::BuildSparseMap(db.session->poses, descriptors, db.anchors,
+                                               options.polyline_tolerance_m));
+  if (!options.fitted_anchors && !float16) return sampled;
+  DescriptorMatrix values = sampled.anchor_descriptors();
+  if (options.fitted_anchors) {
+    FLATVPR_ASSIGN_OR_RETURN(values,
+                             map::FitAnchorDescriptors(descriptors, db.arc_length_m, db.anchors));
+  }
+  if (float16) values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
+  return map::SparseMap::Create(sampled.anchors(), std::move(values), sampled.polyline());
 }
 
 absl::StatusOr<RetrievalMetrics> EvaluateDense(const query::ExactIndex& index,
@@ -90,23 +114,13 @@ RetrievalMetrics MeanOf(const std::vector<PairRow>& rows, RetrievalMetrics PairR
   return mean;
 }
 
-absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
-                                           const std::vector<Session>& seasons,
-                                           const SeasonTableOptions& options,
-                                           const ProgressLine& progress) {
-  auto say = [&](const std::string& line) {
-    if (progress) progress(line);
-  };
-  if (seasons.size() < 2) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("need at least 2 evaluation seasons, got ", seasons.size()));
-  }
-  FLATVPR_RETURN_IF_ERROR(options.evaluation.Validate());
-  SeasonTable table;
-  table.options = options;
-  table.training_session = training.name;
+namespace {
 
-  // M-step: one adapter, trained on the training session only.
+// Trains the table's adapter on `training` (uniform anchors every
+// options.anchor_spacing_m) into table->adapter and table->training.
+absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions& options,
+                               const std::function<void(const std::string&)>& say,
+                               SeasonTable* table) {
   learn::AdapterConfig adapter_config = options.adapter;
   adapter_config.descriptor_dim = training.descriptor_dim();
   FLATVPR_RETURN_IF_ERROR(adapter_config.Validate());
@@ -129,10 +143,43 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                           s.losses.keep, s.losses.tri, s.elapsed_s));
     }
   };
-  FLATVPR_ASSIGN_OR_RETURN(table.training,
+  FLATVPR_ASSIGN_OR_RETURN(table->training,
                            learn::TrainAdapter({train_set}, options.trainer, &adapter, on_epoch));
-  table.adapter_bytes = adapter.params().NumScalars() * static_cast<int64_t>(sizeof(float));
-  table.adapter = adapter;
+  table->adapter_bytes = adapter.params().NumScalars() * static_cast<int64_t>(sizeof(float));
+  table->adapter = std::move(adapter);
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
+                                           const std::vector<Session>& seasons,
+                                           const SeasonTableOptions& options,
+                                           const ProgressLine& progress) {
+  auto say = [&](const std::string& line) {
+    if (progress) progress(line);
+  };
+  if (seasons.size() < 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("need at least 2 evaluation seasons, got ", seasons.size()));
+  }
+  FLATVPR_RETURN_IF_ERROR(options.evaluation.Validate());
+  SeasonTable table;
+  table.options = options;
+  table.training_session = training.name;
+
+  // M-step: one adapter, trained on the training session only.
+  if (options.pretrained.has_value()) {
+    table.adapter = *options.pretrained;
+    table.adapter_bytes =
+        table.adapter.is_identity()
+            ? 0
+            : table.adapter.params().NumScalars() * static_cast<int64_t>(sizeof(float));
+  } else {
+    FLATVPR_RETURN_IF_ERROR(TrainTableAdapter(training, options, say, &table));
+  }
+  const learn::Adapter& adapter = table.adapter;
+
 
   // E-side: every season's anchors, adapted descriptors and positions.
   const auto eval_start = std::chrono::steady_clock::now();
@@ -144,7 +191,7 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                        season.descriptor_dim(), ", the adapter ", adapter.descriptor_dim()));
     }
     FLATVPR_ASSIGN_OR_RETURN(PreparedSession p,
-                             Prepare(season, adapter, options.anchor_spacing_m));
+                             Prepare(season, adapter, options));
     table.seasons.push_back(season.name);
     prepared.push_back(std::move(p));
   }
@@ -159,13 +206,10 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
   for (size_t d = 0; d < prepared.size(); ++d) {
     const PreparedSession& db = prepared[d];
     const Session& db_session = *db.session;
-    FLATVPR_ASSIGN_OR_RETURN(
-        map::SparseMap raw_map,
-        map::BuildSparseMap(db_session.poses, db_session.descriptors, db.anchors,
-                            options.polyline_tolerance_m));
+    FLATVPR_ASSIGN_OR_RETURN(map::SparseMap raw_map,
+                             MapOf(db, db_session.descriptors, options, /*float16=*/false));
     FLATVPR_ASSIGN_OR_RETURN(map::SparseMap adapted_map,
-                             map::BuildSparseMap(db_session.poses, db.adapted, db.anchors,
-                                                 options.polyline_tolerance_m));
+                             MapOf(db, db.adapted, options, options.float16_anchors));
     table.storage.push_back(
         {db_session.name, db_session.num_frames(), adapted_map.num_anchors(),
          adapted_map.StorageBytes(),
@@ -173,12 +217,15 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
 
     FLATVPR_ASSIGN_OR_RETURN(auto baseline,
                              query::PlaceSearcher::Create(raw_map, dense_options, db.arc_length_m));
-    FLATVPR_ASSIGN_OR_RETURN(auto nearest, query::PlaceSearcher::Create(raw_map, anchor_options));
     FLATVPR_ASSIGN_OR_RETURN(
         auto flatvpr, query::PlaceSearcher::Create(adapted_map, dense_options, db.arc_length_m));
-    FLATVPR_ASSIGN_OR_RETURN(auto segment,
-                             query::PlaceSearcher::Create(adapted_map, segment_options));
-    FLATVPR_ASSIGN_OR_RETURN(auto dense_raw, query::ExactIndex::BuildView(db_session.descriptors));
+    std::optional<query::PlaceSearcher> nearest, segment;
+    std::optional<query::ExactIndex> dense_raw;
+    if (options.reference_methods) {
+      FLATVPR_ASSIGN_OR_RETURN(nearest, query::PlaceSearcher::Create(raw_map, anchor_options));
+      FLATVPR_ASSIGN_OR_RETURN(segment, query::PlaceSearcher::Create(adapted_map, segment_options));
+      FLATVPR_ASSIGN_OR_RETURN(dense_raw, query::ExactIndex::BuildView(db_session.descriptors));
+    }
 
     for (size_t q = 0; q < prepared.size(); ++q) {
       if (q == d) continue;
@@ -192,12 +239,14 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                                query::EvaluateSearcher(baseline, raw_queries, qs.positions, eval));
       FLATVPR_ASSIGN_OR_RETURN(row.flatvpr,
                                query::EvaluateSearcher(flatvpr, qs.adapted, qs.positions, eval));
-      FLATVPR_ASSIGN_OR_RETURN(row.flatvpr_segment,
-                               query::EvaluateSearcher(segment, qs.adapted, qs.positions, eval));
-      FLATVPR_ASSIGN_OR_RETURN(row.nearest_anchor,
-                               query::EvaluateSearcher(nearest, raw_queries, qs.positions, eval));
-      FLATVPR_ASSIGN_OR_RETURN(
-          row.dense_raw, EvaluateDense(dense_raw, db.positions, raw_queries, qs.positions, eval));
+      if (options.reference_methods) {
+        FLATVPR_ASSIGN_OR_RETURN(row.flatvpr_segment, query::EvaluateSearcher(
+                                                          *segment, qs.adapted, qs.positions, eval));
+        FLATVPR_ASSIGN_OR_RETURN(row.nearest_anchor, query::EvaluateSearcher(
+                                                         *nearest, raw_queries, qs.positions, eval));
+        FLATVPR_ASSIGN_OR_RETURN(row.dense_raw, EvaluateDense(*dense_raw, db.positions, raw_queries,
+                                                              qs.positions, eval));
+      }
       table.pairs.push_back(std::move(row));
     }
     const auto& last = table.pairs.end() - static_cast<long>(prepared.size() - 1);

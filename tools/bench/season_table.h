@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <functional>
 #include <iosfwd>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,10 @@
 
 namespace flatvpr::tools {
 
+// Chooses a DB season's anchors from its adapted descriptors and arc lengths.
+using AnchorSelectorFn = std::function<absl::StatusOr<std::vector<int>>(
+    const DescriptorMatrix& adapted, const std::vector<double>& arc_length_m)>;
+
 struct SeasonTableOptions {
   double anchor_spacing_m = 100.0;  // Δ, uniform anchors
   double polyline_tolerance_m = 0.25;
@@ -36,6 +41,21 @@ struct SeasonTableOptions {
   learn::TrainerOptions trainer;
   uint64_t adapter_seed = 1;
   query::EvaluationOptions evaluation;  // τ, k_max
+  // An adapter trained elsewhere (e.g. by the EM loop): no training here.
+  std::optional<learn::Adapter> pretrained;
+  // The DB seasons' anchors; empty: uniform every anchor_spacing_m. The
+  // baseline uses the same anchors as FlatVPR.
+  AnchorSelectorFn select_anchors;
+  // Anchor values by least squares over every DB frame (map::FitAnchorDescriptors)
+  // instead of the anchor frames' own descriptors: for FlatVPR on the adapted
+  // descriptors, for the baseline on the raw ones.
+  bool fitted_anchors = false;
+  // Also run segment mode, nearest anchor and the dense raw map (the dense
+  // raw map dominates the evaluation time).
+  bool reference_methods = true;
+  // The adapted anchors are rounded to float16 before searching (what a
+  // float16 map file gives back).
+  bool float16_anchors = false;
 };
 
 // Metrics of every method on one (DB, query) pair.
