@@ -11,6 +11,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "core/common/byte_codec.h"
+#include "core/common/float16.h"
 #include "core/common/status_macros.h"
 
 namespace flatvpr::learn {
@@ -19,6 +20,10 @@ namespace {
 constexpr size_t kHeaderPrefixBytes = 20;  // magic, version, total size
 constexpr size_t kChecksumBytes = 4;
 constexpr int kNumTensors = 10;
+// The version written for each weight storage: float32 keeps version 1, the
+// layout older readers know.
+constexpr uint32_t kFloat32Version = 1;
+constexpr uint32_t kFloat16Version = 2;
 
 absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   const std::string_view magic(kAdapterMagic, sizeof(kAdapterMagic));
@@ -69,8 +74,20 @@ absl::Status CheckSizeAndChecksum(std::string_view bytes) {
   return absl::OkStatus();
 }
 
-absl::Status ReadTensor(ByteReader* reader, const char* expected_name, float* data,
-                        int64_t expected_count) {
+absl::Status ReadWeightStorage(ByteReader* reader, FloatStorage* storage) {
+  uint8_t code = 0;
+  FLATVPR_RETURN_IF_ERROR(reader->U8("weight storage", &code));
+  if (code != static_cast<uint8_t>(FloatStorage::kFloat32) &&
+      code != static_cast<uint8_t>(FloatStorage::kFloat16)) {
+    return absl::DataLossError(absl::StrCat("adapter weight storage code ", static_cast<int>(code),
+                                            " is unknown (0 = float32, 1 = float16)"));
+  }
+  *storage = static_cast<FloatStorage>(code);
+  return absl::OkStatus();
+}
+
+absl::Status ReadTensor(ByteReader* reader, FloatStorage storage, const char* expected_name,
+                        float* data, int64_t expected_count) {
   uint32_t name_length = 0;
   FLATVPR_RETURN_IF_ERROR(reader->U32("tensor name length", &name_length));
   if (name_length > kMaxAdapterTensorNameBytes) {
@@ -91,10 +108,20 @@ absl::Status ReadTensor(ByteReader* reader, const char* expected_name, float* da
     return absl::DataLossError(absl::StrCat("adapter tensor ", expected_name, " has ", count,
                                             " elements but the config needs ", expected_count));
   }
-  if (reader->remaining() / 4 < count) {
+  if (reader->remaining() / BytesPerValue(storage) < count) {
     return absl::DataLossError(absl::StrCat("adapter data truncated in tensor ", expected_name));
   }
-  reader->F32Unchecked(expected_count, data);
+  if (storage == FloatStorage::kFloat32) {
+    reader->F32Unchecked(expected_count, data);
+  } else {
+    std::string_view halves;
+    FLATVPR_RETURN_IF_ERROR(reader->Bytes(2 * count, expected_name, &halves));
+    for (int64_t i = 0; i < expected_count; ++i) {
+      const uint16_t bits = static_cast<uint16_t>(static_cast<uint8_t>(halves[2 * i]) |
+                                                  static_cast<uint8_t>(halves[2 * i + 1]) << 8);
+      data[i] = Float16BitsToFloat(bits);
+    }
+  }
   for (int64_t i = 0; i < expected_count; ++i) {
     if (!std::isfinite(data[i])) {
       return absl::DataLossError(absl::StrCat("adapter tensor ", expected_name, " element ", i,
@@ -110,23 +137,33 @@ std::string EncodeAdapter(const Adapter& adapter, const AdapterBuildInfo& info) 
   const AdapterConfig& config = adapter.config();
   ByteWriter w;
   w.Bytes(std::string_view(kAdapterMagic, sizeof(kAdapterMagic)));
-  w.U32(kAdapterFormatVersion);
+  const bool float16 = info.weight_storage == FloatStorage::kFloat16;
+  w.U32(float16 ? kFloat16Version : kFloat32Version);
   w.U64(0);  // total size, patched below
   w.U32(static_cast<uint32_t>(config.descriptor_dim));
   w.U32(static_cast<uint32_t>(config.hidden_dim));
   w.F64(config.residual_scale);
   w.F64(config.last_layer_init_scale);
   w.U8(adapter.is_identity() ? 1 : 0);
+  if (float16) w.U8(static_cast<uint8_t>(FloatStorage::kFloat16));
   w.U32(static_cast<uint32_t>(info.build_parameters_json.size()));
   w.Bytes(info.build_parameters_json);
   w.U32(adapter.is_identity() ? 0 : kNumTensors);
   if (!adapter.is_identity()) {
-    adapter.params().ForEach([&w](const char* name, const float* data, int64_t size) {
+    adapter.params().ForEach([&w, float16](const char* name, const float* data, int64_t size) {
       const std::string_view name_view(name);
       w.U32(static_cast<uint32_t>(name_view.size()));
       w.Bytes(name_view);
       w.U64(static_cast<uint64_t>(size));
-      for (int64_t i = 0; i < size; ++i) w.F32(data[i]);
+      if (float16) {
+        for (int64_t i = 0; i < size; ++i) {
+          const uint16_t bits = FloatToFloat16BitsSaturating(data[i]);
+          w.U8(static_cast<uint8_t>(bits));
+          w.U8(static_cast<uint8_t>(bits >> 8));
+        }
+      } else {
+        for (int64_t i = 0; i < size; ++i) w.F32(data[i]);
+      }
     });
   }
   w.PatchU64(12, w.out().size() + kChecksumBytes);
@@ -164,6 +201,10 @@ absl::StatusOr<DecodedAdapter> DecodeAdapter(std::string_view bytes,
     return absl::DataLossError(absl::StrCat("adapter is_identity flag is ",
                                             static_cast<int>(identity_flag), ", not 0 or 1"));
   }
+  FloatStorage weight_storage = FloatStorage::kFloat32;
+  if (version >= 2) {
+    FLATVPR_RETURN_IF_ERROR(ReadWeightStorage(&reader, &weight_storage));
+  }
   uint32_t build_length = 0;
   FLATVPR_RETURN_IF_ERROR(reader.U32("build parameters length", &build_length));
   if (build_length > kMaxAdapterBuildParametersBytes) {
@@ -183,6 +224,7 @@ absl::StatusOr<DecodedAdapter> DecodeAdapter(std::string_view bytes,
   DecodedAdapter decoded;
   decoded.format_version = version;
   decoded.info.build_parameters_json = std::string(build_parameters);
+  decoded.info.weight_storage = weight_storage;
   if (identity_flag) {
     decoded.adapter = Adapter::Identity(config.descriptor_dim);
   } else {
@@ -190,7 +232,7 @@ absl::StatusOr<DecodedAdapter> DecodeAdapter(std::string_view bytes,
     const int64_t d = config.descriptor_dim;
     const int64_t h = config.hidden_dim;
     const int64_t num_scalars = 2 * d * h + h * h + 6 * h + d;
-    if (static_cast<uint64_t>(num_scalars) > reader.remaining() / 4) {
+    if (static_cast<uint64_t>(num_scalars) > reader.remaining() / BytesPerValue(weight_storage)) {
       return absl::DataLossError(absl::StrCat("adapter with descriptor_dim ", d, " and hidden_dim ",
                                               h, " needs ", num_scalars, " weights but only ",
                                               reader.remaining(), " bytes remain"));
@@ -198,7 +240,7 @@ absl::StatusOr<DecodedAdapter> DecodeAdapter(std::string_view bytes,
     Adapter::Params params = Adapter::Params::Zero(config);
     absl::Status status = absl::OkStatus();
     params.ForEach([&](const char* name, float* data, int64_t size) {
-      if (status.ok()) status = ReadTensor(&reader, name, data, size);
+      if (status.ok()) status = ReadTensor(&reader, weight_storage, name, data, size);
     });
     FLATVPR_RETURN_IF_ERROR(status);
     decoded.adapter = Adapter::FromParams(config, std::move(params));

@@ -10,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 #include "core/common/byte_codec.h"
+#include "core/common/float16.h"
 #include "core/common/status_macros.h"
 
 namespace flatvpr::map {
@@ -21,8 +22,12 @@ constexpr size_t kHeaderPrefixBytes = 20;  // magic, version, total size
 constexpr size_t kChecksumBytes = 4;
 constexpr size_t kAnchorRecordBytes = 4 + 4 * 8;
 constexpr size_t kVertexRecordBytes = 4 * 8;
+// The version written for each anchor storage: float32 keeps version 1, the
+// layout older readers know.
+constexpr uint32_t kFloat32Version = 1;
+constexpr uint32_t kFloat16Version = 2;
 
-absl::Status CheckMagicAndVersion(std::string_view bytes) {
+absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   const std::string_view magic(kMapFileMagic, sizeof(kMapFileMagic));
   if (bytes.size() < magic.size()) {
     if (!bytes.empty() && magic.substr(0, bytes.size()) == bytes) {
@@ -35,11 +40,10 @@ absl::Status CheckMagicAndVersion(std::string_view bytes) {
     return absl::InvalidArgumentError("not a FlatVPR map file: wrong magic (expected \"FVPRMAP1\")");
   }
   ByteReader reader(bytes.substr(kVersionOffset), "map file");
-  uint32_t version = 0;
-  FLATVPR_RETURN_IF_ERROR(reader.U32("format version", &version));
-  if (version == 0) return absl::DataLossError("map file format version 0 is invalid");
-  if (version > kMapFileFormatVersion) {
-    return absl::FailedPreconditionError(absl::StrCat("map file format version ", version,
+  FLATVPR_RETURN_IF_ERROR(reader.U32("format version", version));
+  if (*version == 0) return absl::DataLossError("map file format version 0 is invalid");
+  if (*version > kMapFileFormatVersion) {
+    return absl::FailedPreconditionError(absl::StrCat("map file format version ", *version,
                                                       " is newer than the newest supported (",
                                                       kMapFileFormatVersion, ")"));
   }
@@ -95,6 +99,38 @@ absl::Status ReadPose(ByteReader* reader, absl::string_view what, Pose2* pose, d
   return absl::OkStatus();
 }
 
+absl::Status ReadAnchorStorage(ByteReader* reader, FloatStorage* storage) {
+  uint8_t code = 0;
+  FLATVPR_RETURN_IF_ERROR(reader->U8("anchor descriptor storage", &code));
+  if (code != static_cast<uint8_t>(FloatStorage::kFloat32) &&
+      code != static_cast<uint8_t>(FloatStorage::kFloat16)) {
+    return absl::DataLossError(absl::StrCat("map file anchor descriptor storage code ",
+                                            static_cast<int>(code),
+                                            " is unknown (0 = float32, 1 = float16)"));
+  }
+  *storage = static_cast<FloatStorage>(code);
+  return absl::OkStatus();
+}
+
+// Reads descriptors.size() values stored as `storage`; the caller has checked
+// that they fit in what is left.
+absl::Status ReadDescriptors(ByteReader* reader, FloatStorage storage,
+                             DescriptorMatrix* descriptors) {
+  if (storage == FloatStorage::kFloat32) {
+    reader->F32Unchecked(descriptors->size(), descriptors->data());
+    return absl::OkStatus();
+  }
+  std::string_view halves;
+  FLATVPR_RETURN_IF_ERROR(
+      reader->Bytes(uint64_t{2} * descriptors->size(), "anchor descriptors", &halves));
+  for (Eigen::Index i = 0; i < descriptors->size(); ++i) {
+    const uint16_t bits = static_cast<uint16_t>(static_cast<uint8_t>(halves[2 * i]) |
+                                                static_cast<uint8_t>(halves[2 * i + 1]) << 8);
+    descriptors->data()[i] = Float16BitsToFloat(bits);
+  }
+  return absl::OkStatus();
+}
+
 // A core validation failure of decoded data means the file is damaged.
 absl::Status AsDataLoss(const absl::Status& status) {
   if (status.ok()) return status;
@@ -103,16 +139,25 @@ absl::Status AsDataLoss(const absl::Status& status) {
 
 }  // namespace
 
+int64_t SparseMapStorageBytes(const SparseMap& map, FloatStorage anchor_storage) {
+  const int64_t anchor_bytes = int64_t{BytesPerValue(anchor_storage)} * map.descriptor_dim() +
+                               static_cast<int64_t>(kAnchorRecordBytes);
+  return map.num_anchors() * anchor_bytes +
+         int64_t{map.polyline().num_vertices()} * static_cast<int64_t>(kVertexRecordBytes);
+}
+
 std::string EncodeMapFile(const MapFileContents& contents) {
   const SparseMap& map = contents.sparse_map;
   const Route& polyline = map.polyline();
   ByteWriter w;
   w.Bytes(std::string_view(kMapFileMagic, sizeof(kMapFileMagic)));
-  w.U32(kMapFileFormatVersion);
+  const bool float16 = contents.anchor_storage == FloatStorage::kFloat16;
+  w.U32(float16 ? kFloat16Version : kFloat32Version);
   w.U64(0);  // total size, patched below
   w.U32(static_cast<uint32_t>(map.descriptor_dim()));
   w.U32(static_cast<uint32_t>(map.num_anchors()));
   w.U32(static_cast<uint32_t>(polyline.num_vertices()));
+  if (float16) w.U8(static_cast<uint8_t>(FloatStorage::kFloat16));
   w.U64(contents.adapter_bytes.size());
   w.Bytes(contents.adapter_bytes);
   w.U32(static_cast<uint32_t>(contents.build_parameters_json.size()));
@@ -127,7 +172,16 @@ std::string EncodeMapFile(const MapFileContents& contents) {
     w.F64(anchor.arc_length_m);
   }
   const DescriptorMatrix& z = map.anchor_descriptors();
-  for (Eigen::Index i = 0; i < z.size(); ++i) w.F32(z.data()[i]);  // row-major: row by row
+  // Row-major: row by row.
+  if (float16) {
+    for (Eigen::Index i = 0; i < z.size(); ++i) {
+      const uint16_t bits = FloatToFloat16BitsSaturating(z.data()[i]);
+      w.U8(static_cast<uint8_t>(bits));
+      w.U8(static_cast<uint8_t>(bits >> 8));
+    }
+  } else {
+    for (Eigen::Index i = 0; i < z.size(); ++i) w.F32(z.data()[i]);
+  }
   for (int v = 0; v < polyline.num_vertices(); ++v) {
     const Pose2& pose = polyline.vertices()[v];
     w.F64(pose.x_m);
@@ -141,7 +195,8 @@ std::string EncodeMapFile(const MapFileContents& contents) {
 }
 
 absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
-  FLATVPR_RETURN_IF_ERROR(CheckMagicAndVersion(bytes));
+  uint32_t version = 0;
+  FLATVPR_RETURN_IF_ERROR(CheckMagicAndVersion(bytes, &version));
   FLATVPR_RETURN_IF_ERROR(CheckSizeAndChecksum(bytes));
 
   ByteReader reader(bytes.substr(0, bytes.size() - kChecksumBytes), "map file");
@@ -165,6 +220,10 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
     return absl::DataLossError(
         absl::StrCat("map file has ", num_vertices, " polyline vertices, at least 2 are needed"));
   }
+  FloatStorage anchor_storage = FloatStorage::kFloat32;
+  if (version >= 2) {
+    FLATVPR_RETURN_IF_ERROR(ReadAnchorStorage(&reader, &anchor_storage));
+  }
   uint64_t adapter_length = 0;
   FLATVPR_RETURN_IF_ERROR(reader.U64("adapter length", &adapter_length));
   if (adapter_length > kMaxMapFileAdapterBytes) {
@@ -181,7 +240,8 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   // Guard before allocating: every record must fit in what is left (64-bit
   // arithmetic: the counts are at most 2^32 and D at most 2^16).
   const uint64_t needed = uint64_t{num_anchors} * kAnchorRecordBytes +
-                          uint64_t{num_anchors} * descriptor_dim * 4 +
+                          uint64_t{num_anchors} * descriptor_dim *
+                              static_cast<uint64_t>(BytesPerValue(anchor_storage)) +
                           uint64_t{num_vertices} * kVertexRecordBytes;
   if (needed != reader.remaining()) {
     return absl::DataLossError(absl::StrCat(
@@ -203,7 +263,7 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
         ReadPose(&reader, absl::StrCat("anchor ", a), &anchors[a].pose, &anchors[a].arc_length_m));
   }
   DescriptorMatrix descriptors(num_anchors, descriptor_dim);
-  reader.F32Unchecked(descriptors.size(), descriptors.data());
+  FLATVPR_RETURN_IF_ERROR(ReadDescriptors(&reader, anchor_storage, &descriptors));
   for (uint32_t a = 0; a < num_anchors; ++a) {
     if (!descriptors.row(a).allFinite()) {
       return absl::DataLossError(
@@ -223,7 +283,8 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
       SparseMap::Create(std::move(anchors), std::move(descriptors), *std::move(polyline));
   FLATVPR_RETURN_IF_ERROR(AsDataLoss(sparse_map.status()));
   return MapFileContents{std::string(adapter_bytes), *std::move(sparse_map),
-                         std::move(build_parameters_json), std::move(provenance_json)};
+                         std::move(build_parameters_json), std::move(provenance_json),
+                         anchor_storage};
 }
 
 }  // namespace flatvpr::map

@@ -3,7 +3,7 @@
 // parameters and the provenance. Little-endian, written byte by byte so that
 // it does not depend on the host's endianness or struct layout.
 //
-// Format version 1:
+// Format version 1 (anchor descriptors in float32):
 //
 //   offset  type      field
 //   0       char[8]   magic "FVPRMAP1"
@@ -21,6 +21,24 @@
 //           N_v ×     { f64 x, f64 y, f64 θ, f64 arc length }
 //   end-4   u32       CRC-32 (IEEE 802.3) of every byte before it
 //
+// Format version 2 (the anchor descriptors' storage chosen): version 1 with
+// one byte inserted after the counts.
+//
+//   offset  type      field
+//   0…31              as version 1, with format version (2) at offset 8
+//   32      u8        anchor descriptor storage S: 0 = float32, 1 = float16
+//                     (FloatStorage, core/common/float16.h)
+//   33      u64       adapter length L_a, then L_a bytes
+//           ...       build parameters, provenance, anchor records: as version 1
+//           N_a × D   anchor descriptors, row by row: f32 (S = 0) or IEEE
+//                     binary16 as u16 (S = 1)
+//           N_v ×     polyline vertices, as version 1
+//   end-4   u32       CRC-32 (IEEE 802.3) of every byte before it
+//
+// EncodeMapFile writes version 1 when the anchors are stored in float32 (the
+// same bytes as before version 2 existed, readable by older readers) and
+// version 2 only for float16. DecodeMapFile reads both.
+//
 // Every version keeps the magic, the version field at offset 8, the total
 // size at offset 12 and the trailing CRC-32, so that a reader can always tell
 // a newer file from a damaged one.
@@ -37,13 +55,15 @@
 #include <string_view>
 
 #include "absl/status/statusor.h"
+#include "core/common/float16.h"
 #include "core/map/sparse_map.h"
 
 namespace flatvpr::map {
 
 inline constexpr char kMapFileMagic[8] = {'F', 'V', 'P', 'R', 'M', 'A', 'P', '1'};
-// The version EncodeMapFile writes and the newest DecodeMapFile reads.
-inline constexpr uint32_t kMapFileFormatVersion = 1;
+// The newest version DecodeMapFile reads. EncodeMapFile writes version 1 for
+// float32 anchors and version 2 for float16 anchors.
+inline constexpr uint32_t kMapFileFormatVersion = 2;
 // Decoding limits (guards against absurd sizes before allocating).
 inline constexpr uint32_t kMaxMapFileTextBytes = 1u << 20;        // each JSON text
 inline constexpr uint64_t kMaxMapFileAdapterBytes = 1ull << 30;   // the adapter blob
@@ -59,17 +79,39 @@ struct MapFileContents {
   // tolerance, ...) and where it came from (source session, adapter, times).
   std::string build_parameters_json;
   std::string provenance_json;
+  // How the file stores the anchor descriptors: EncodeMapFile writes them so,
+  // DecodeMapFile reports what the file used (so that decoding and
+  // re-encoding reproduces the file). With kFloat16 the map loses precision
+  // only when it is encoded: the decoded SparseMap holds
+  // RoundTripFloat16(z) of every anchor descriptor value z, in float32.
+  FloatStorage anchor_storage = FloatStorage::kFloat32;
 };
 
-// Encodes `contents` in the current format version. Values are written as
-// they are; SparseMap guarantees they are finite.
+// SparseMap::StorageBytes with the anchor descriptors in `anchor_storage`,
+// i.e. the map's own bytes in an EncodeMapFile result:
+//   anchor:           D·b (descriptor, b = 4 for float32, 2 for float16)
+//                     + 4 (int32 frame index) + 3·8 (float64 pose x, y, θ)
+//                     + 8 (float64 arc length) = b·D + 36 bytes
+//   polyline vertex:  3·8 (float64 pose x, y, θ) + 8 (float64 arc length) = 32 bytes
+// Equal to map.StorageBytes() for kFloat32. As there, the adapter, the JSON
+// texts and the file's fixed header and checksum are not counted.
+int64_t SparseMapStorageBytes(const SparseMap& map, FloatStorage anchor_storage);
+
+// Encodes `contents`: format version 1 when contents.anchor_storage is
+// kFloat32, version 2 when it is kFloat16. float32 values are written as they
+// are; SparseMap guarantees they are finite. float16 anchor descriptors are
+// rounded to nearest-even, and a value beyond ±65504 (float16's largest) is
+// stored as ±65504 so that the file always decodes (FloatToFloat16BitsSaturating).
 std::string EncodeMapFile(const MapFileContents& contents);
 
-// Decodes an EncodeMapFile result. Never reads outside `bytes`. Errors:
+// Decodes an EncodeMapFile result of format version 1 or 2 (the result's
+// anchor_storage says how the file stored the anchor descriptors; version 1
+// is always float32). Never reads outside `bytes`. Errors:
 //   InvalidArgument     not a map file (wrong magic)
 //   FailedPrecondition  written by a newer format version than this reader
 //   DataLoss            anything damaged: truncated or over-long data, a
-//                       checksum mismatch, version 0, sizes beyond the limits
+//                       checksum mismatch, version 0, an unknown anchor
+//                       descriptor storage code, sizes beyond the limits
 //                       or beyond the data, NaN/Inf values, anchors or a
 //                       polyline that SparseMap/Route reject
 // Messages name the field, anchor or vertex at fault.

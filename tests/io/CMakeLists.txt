@@ -7,3 +7,4 @@ flatvpr_optional_test(NAME io_world_folder_test SOURCES world_folder_test.cc LIB
 if(TARGET io_nclt_test)
   target_compile_definitions(io_nclt_test PRIVATE FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
 endif()
+flatvpr_optional_test(NAME io_pose_graph_io_test SOURCES pose_graph_io_test.cc LIBS flatvpr::io flatvpr::pgo)

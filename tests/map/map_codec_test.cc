@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "core/common/byte_codec.h"
+#include "core/common/float16.h"
 
 #include <bit>
 #include <cmath>
@@ -17,7 +18,8 @@
 namespace flatvpr::map {
 namespace {
 
-// Field offsets of format version 1 (see map_codec.h).
+// Field offsets of format version 1 (see map_codec.h); version 2 inserts the
+// anchor descriptor storage byte at offset 32, moving the rest by one.
 constexpr size_t kVersionOffset = 8;
 constexpr size_t kTotalSizeOffset = 12;
 constexpr size_t kDescriptorDimOffset = 20;
@@ -25,6 +27,7 @@ constexpr size_t kAnchorCountOffset = 24;
 constexpr size_t kVertexCountOffset = 28;
 constexpr size_t kAdapterLengthOffset = 32;
 constexpr size_t kAdapterOffset = 40;
+constexpr size_t kStorageOffsetV2 = 32;
 
 constexpr char kBuild[] = R"({"anchor_interval_m":100,"polyline_tolerance_m":0.5})";
 constexpr char kProvenance[] = R"({"session":"2012-04-29","adapter_id":3})";
@@ -87,9 +90,10 @@ void Reseal(std::string* bytes) {
   const size_t body = bytes->size() - 4;
   PutU32(bytes, body, flatvpr::Crc32(std::string_view(*bytes).substr(0, body)));
 }
-// Offset of the first anchor record.
+// Offset of the first anchor record (either version).
 size_t AnchorsOffset(const std::string& bytes) {
-  const size_t build_at = kAdapterOffset + GetU64(bytes, kAdapterLengthOffset);
+  const size_t shift = GetU32(bytes, kVersionOffset) >= 2 ? 1 : 0;
+  const size_t build_at = kAdapterOffset + shift + GetU64(bytes, kAdapterLengthOffset + shift);
   const size_t provenance_at = build_at + 4 + GetU32(bytes, build_at);
   return provenance_at + 4 + GetU32(bytes, provenance_at);
 }
@@ -103,8 +107,10 @@ TEST(MapCodec, RoundTripIsBitExact) {
   const SparseMap map = MakeMap(200, 17, 24, 1);
   const std::string adapter = AdapterBytes(24);
   const std::string bytes = EncodeMapFile(Contents(map, adapter));
+  EXPECT_EQ(GetU32(bytes, kVersionOffset), 1u);  // float32 keeps version 1
   absl::StatusOr<MapFileContents> decoded = DecodeMapFile(bytes);
   ASSERT_TRUE(decoded.ok()) << decoded.status();
+  EXPECT_EQ(decoded->anchor_storage, FloatStorage::kFloat32);
   EXPECT_EQ(decoded->adapter_bytes, adapter);
   EXPECT_TRUE(learn::DecodeAdapter(decoded->adapter_bytes, 24).ok());
   EXPECT_EQ(decoded->build_parameters_json, kBuild);
@@ -181,11 +187,12 @@ TEST(MapCodec, WrongMagicIsInvalidArgument) {
 
 TEST(MapCodec, NewerVersionIsFailedPreconditionAndVersionZeroIsDataLoss) {
   std::string bytes = EncodeMapFile(Contents(MakeMap(30, 10, 4, 5), ""));
-  PutU32(&bytes, kVersionOffset, 2);
+  ASSERT_EQ(kMapFileFormatVersion, 2u);
+  PutU32(&bytes, kVersionOffset, 3);
   Reseal(&bytes);
   absl::Status status = DecodeMapFile(bytes).status();
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_TRUE(Contains(status, "version 2")) << status;
+  EXPECT_TRUE(Contains(status, "version 3")) << status;
   // Newer is recognised even when the rest of the file is not understood.
   EXPECT_EQ(DecodeMapFile(bytes.substr(0, 12)).status().code(),
             absl::StatusCode::kFailedPrecondition);
@@ -307,6 +314,335 @@ TEST(MapCodec, AbsurdCountsAreDataLossWithoutAllocating) {
     PutU32(&damaged, kVertexCountOffset, 1);
     Reseal(&damaged);
     EXPECT_EQ(DecodeMapFile(damaged).status().code(), absl::StatusCode::kDataLoss);
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Format version 1 compatibility and float16 anchor storage (version 2).
+
+// A version 1 file written by EncodeMapFile before version 2 existed (the
+// code of commit 2ed72b9), for GoldenMapContents() below.
+constexpr char kGoldenVersion1[] =
+    "\x46\x56\x50\x52\x4d\x41\x50\x31\x01\x00\x00\x00\x08\x01\x00\x00"
+    "\x00\x00\x00\x00\x02\x00\x00\x00\x03\x00\x00\x00\x02\x00\x00\x00"
+    "\x02\x00\x00\x00\x00\x00\x00\x00\x41\x44\x07\x00\x00\x00\x7b\x22"
+    "\x62\x22\x3a\x31\x7d\x07\x00\x00\x00\x7b\x22\x70\x22\x3a\x32\x7d"
+    "\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00"
+    "\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00"
+    "\x00\x00\x00\x00\x05\x00\x00\x00\x00\x00\x00\x00\x00\x00\x04\x40"
+    "\x00\x00\x00\x00\x00\x00\xe0\x3f\x00\x00\x00\x00\x00\x00\xd0\x3f"
+    "\x66\x66\x66\x66\x66\x66\x04\x40\x09\x00\x00\x00\x00\x00\x00\x00"
+    "\x00\x00\x10\x40\x00\x00\x00\x00\x00\x00\xf8\x3f\x00\x00\x00\x00"
+    "\x00\x00\xe8\x3f\x00\x00\x00\x00\x00\x80\x11\x40\x00\xe0\xa7\xbf"
+    "\x00\xe0\x8f\xbf\x00\xc0\x6f\xbf\x00\xc0\x3f\xbf\x00\xc0\x0f\xbf"
+    "\x00\x80\xbf\xbe\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00"
+    "\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00"
+    "\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x10\x40\x00\x00\x00\x00"
+    "\x00\x00\xf8\x3f\x00\x00\x00\x00\x00\x00\xe8\x3f\x00\x00\x00\x00"
+    "\x00\x80\x11\x40\xb9\xfb\x79\xde";
+
+std::string GoldenVersion1() { return std::string(kGoldenVersion1, sizeof(kGoldenVersion1) - 1); }
+
+// Exact in float: (k − 7)·0.1875 + 2^−10.
+float GoldenValue(int k) { return (k - 7) * 0.1875f + 1.0f / 1024; }
+
+// What kGoldenVersion1 holds: 3 anchors of dimension 2, a 2-vertex polyline.
+MapFileContents GoldenMapContents() {
+  std::vector<Anchor> anchors = {{0, {0.0, 0.0, 0.0}, 0.0},
+                                 {5, {2.5, 0.5, 0.25}, 2.55},
+                                 {9, {4.0, 1.5, 0.75}, 4.375}};
+  DescriptorMatrix z(3, 2);
+  for (int k = 0; k < 6; ++k) z.data()[k] = GoldenValue(k);
+  absl::StatusOr<Route> route = Route::Create({{0.0, 0.0, 0.0}, {4.0, 1.5, 0.75}}, {0.0, 4.375});
+  EXPECT_TRUE(route.ok()) << route.status();
+  absl::StatusOr<SparseMap> map = SparseMap::Create(std::move(anchors), z, *std::move(route));
+  EXPECT_TRUE(map.ok()) << map.status();
+  return MapFileContents{"AD", *std::move(map), R"({"b":1})", R"({"p":2})"};
+}
+
+void ExpectSameMap(const SparseMap& a, const SparseMap& b) {
+  ASSERT_EQ(a.num_anchors(), b.num_anchors());
+  ASSERT_EQ(a.descriptor_dim(), b.descriptor_dim());
+  for (int i = 0; i < a.num_anchors(); ++i) {
+    EXPECT_EQ(a.anchors()[i].frame_index, b.anchors()[i].frame_index);
+    EXPECT_EQ(a.anchors()[i].pose.x_m, b.anchors()[i].pose.x_m);
+    EXPECT_EQ(a.anchors()[i].pose.y_m, b.anchors()[i].pose.y_m);
+    EXPECT_EQ(a.anchors()[i].pose.theta_rad, b.anchors()[i].pose.theta_rad);
+    EXPECT_EQ(a.anchors()[i].arc_length_m, b.anchors()[i].arc_length_m);
+  }
+  EXPECT_EQ(std::memcmp(a.anchor_descriptors().data(), b.anchor_descriptors().data(),
+                        a.anchor_descriptors().size() * sizeof(float)),
+            0);
+  ASSERT_EQ(a.polyline().num_vertices(), b.polyline().num_vertices());
+  for (int v = 0; v < a.polyline().num_vertices(); ++v) {
+    EXPECT_EQ(a.polyline().vertices()[v].x_m, b.polyline().vertices()[v].x_m);
+    EXPECT_EQ(a.polyline().vertices()[v].y_m, b.polyline().vertices()[v].y_m);
+    EXPECT_EQ(a.polyline().vertices()[v].theta_rad, b.polyline().vertices()[v].theta_rad);
+    EXPECT_EQ(a.polyline().arc_lengths_m()[v], b.polyline().arc_lengths_m()[v]);
+  }
+}
+
+MapFileContents Float16Contents(const SparseMap& map, std::string adapter) {
+  MapFileContents contents = Contents(map, std::move(adapter));
+  contents.anchor_storage = FloatStorage::kFloat16;
+  return contents;
+}
+
+// `map` with every anchor descriptor value z replaced by RoundTripFloat16(z).
+SparseMap RoundedToFloat16(const SparseMap& map) {
+  DescriptorMatrix z = map.anchor_descriptors();
+  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = RoundTripFloat16(z.data()[i]);
+  absl::StatusOr<SparseMap> rounded = SparseMap::Create(map.anchors(), z, map.polyline());
+  EXPECT_TRUE(rounded.ok()) << rounded.status();
+  return *std::move(rounded);
+}
+
+// A version 2 file with float32 storage, which EncodeMapFile never writes but
+// the format allows: `v1` with the storage byte 0 inserted.
+std::string AsVersion2Float32(std::string v1) {
+  PutU32(&v1, kVersionOffset, 2);
+  v1.insert(kStorageOffsetV2, 1, '\0');
+  Reseal(&v1);
+  return v1;
+}
+
+TEST(MapCodec, Version1FileWrittenBeforeVersion2DecodesBitExactly) {
+  const std::string golden = GoldenVersion1();
+  ASSERT_EQ(golden.size(), 264u);
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(golden);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  const MapFileContents expected = GoldenMapContents();
+  EXPECT_EQ(decoded->anchor_storage, FloatStorage::kFloat32);
+  EXPECT_EQ(decoded->adapter_bytes, "AD");
+  EXPECT_EQ(decoded->build_parameters_json, expected.build_parameters_json);
+  EXPECT_EQ(decoded->provenance_json, expected.provenance_json);
+  ExpectSameMap(decoded->sparse_map, expected.sparse_map);
+  for (int k = 0; k < 6; ++k) {
+    EXPECT_EQ(decoded->sparse_map.anchor_descriptors().data()[k], GoldenValue(k)) << k;
+  }
+  // float32 is still written as version 1, byte for byte.
+  EXPECT_EQ(EncodeMapFile(expected), golden);
+  EXPECT_EQ(EncodeMapFile(*decoded), golden);
+}
+
+TEST(MapCodec, Float16RoundTripStoresTheFloat16RoundingOfEveryAnchorValue) {
+  const SparseMap map = MakeMap(200, 17, 24, 1);
+  const std::string adapter = AdapterBytes(24);
+  const std::string bytes = EncodeMapFile(Float16Contents(map, adapter));
+  EXPECT_EQ(bytes.substr(0, 8), "FVPRMAP1");
+  EXPECT_EQ(GetU32(bytes, kVersionOffset), 2u);
+  EXPECT_EQ(static_cast<uint8_t>(bytes[kStorageOffsetV2]), 1u);
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(bytes);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  EXPECT_EQ(decoded->anchor_storage, FloatStorage::kFloat16);
+  EXPECT_EQ(decoded->adapter_bytes, adapter);
+  EXPECT_EQ(decoded->build_parameters_json, kBuild);
+  EXPECT_EQ(decoded->provenance_json, kProvenance);
+
+  const DescriptorMatrix& z = map.anchor_descriptors();
+  const DescriptorMatrix& z16 = decoded->sparse_map.anchor_descriptors();
+  ASSERT_EQ(z16.rows(), z.rows());
+  ASSERT_EQ(z16.cols(), z.cols());
+  int changed = 0;
+  for (Eigen::Index i = 0; i < z.size(); ++i) {
+    ASSERT_EQ(std::bit_cast<uint32_t>(z16.data()[i]),
+              std::bit_cast<uint32_t>(RoundTripFloat16(z.data()[i])))
+        << "element " << i << " value " << z.data()[i];
+    // Standard normal values: within half a float16 ulp (relative 2^−11, or
+    // 2^−25 absolute in the subnormal range).
+    EXPECT_LE(std::fabs(z16.data()[i] - z.data()[i]), 0x1p-11f * std::fabs(z.data()[i]) + 0x1p-25f);
+    changed += z16.data()[i] != z.data()[i];
+  }
+  EXPECT_GT(changed, z.size() / 2);  // random floats are rarely float16 values
+  // Everything but the descriptors is bit-exact.
+  ExpectSameMap(decoded->sparse_map, RoundedToFloat16(map));
+  // Decoding and re-encoding reproduces the file; encoding rounded values is exact.
+  EXPECT_EQ(EncodeMapFile(*decoded), bytes);
+  EXPECT_EQ(EncodeMapFile(Float16Contents(RoundedToFloat16(map), adapter)), bytes);
+}
+
+TEST(MapCodec, GoldenMapInFloat16HasTheExpectedBytes) {
+  // GoldenValue(k) are float16 values too (multiples of 2^−10 below 2):
+  // stored exactly, as little-endian binary16.
+  const std::string bytes = EncodeMapFile([] {
+    MapFileContents contents = GoldenMapContents();
+    contents.anchor_storage = FloatStorage::kFloat16;
+    return contents;
+  }());
+  EXPECT_EQ(bytes.size(), 264u + 1 - 6 * 2);
+  const size_t descriptors_at = AnchorsOffset(bytes) + 3 * 36;
+  for (int k = 0; k < 6; ++k) {
+    const uint16_t bits =
+        static_cast<uint16_t>(static_cast<uint8_t>(bytes[descriptors_at + 2 * k]) |
+                              static_cast<uint8_t>(bytes[descriptors_at + 2 * k + 1]) << 8);
+    EXPECT_EQ(bits, FloatToFloat16Bits(GoldenValue(k))) << k;
+  }
+  // k = 0: −1.3115234375 = −(1 + 319/1024) → 0xBD3F.
+  EXPECT_EQ(static_cast<uint8_t>(bytes[descriptors_at]), 0x3Fu);
+  EXPECT_EQ(static_cast<uint8_t>(bytes[descriptors_at + 1]), 0xBDu);
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(bytes);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  ExpectSameMap(decoded->sparse_map, GoldenMapContents().sparse_map);
+}
+
+TEST(MapCodec, FileSizeIsWhatTheStorageAccountingSays) {
+  const SparseMap map = MakeMap(300, 23, 40, 14);
+  const std::string adapter = AdapterBytes(40);
+  const int64_t na = map.num_anchors();
+  const int64_t nv = map.polyline().num_vertices();
+  EXPECT_EQ(SparseMapStorageBytes(map, FloatStorage::kFloat32), map.StorageBytes());
+  EXPECT_EQ(SparseMapStorageBytes(map, FloatStorage::kFloat32), na * (4 * 40 + 36) + nv * 32);
+  EXPECT_EQ(SparseMapStorageBytes(map, FloatStorage::kFloat16), na * (2 * 40 + 36) + nv * 32);
+  // Fixed header (40 bytes in version 1, 41 in version 2), the adapter and
+  // the two texts with their lengths, the map's bytes, the checksum.
+  const int64_t texts = static_cast<int64_t>(adapter.size()) + 4 + (sizeof(kBuild) - 1) + 4 +
+                        (sizeof(kProvenance) - 1);
+  EXPECT_EQ(static_cast<int64_t>(EncodeMapFile(Contents(map, adapter)).size()),
+            40 + texts + SparseMapStorageBytes(map, FloatStorage::kFloat32) + 4);
+  EXPECT_EQ(static_cast<int64_t>(EncodeMapFile(Float16Contents(map, adapter)).size()),
+            41 + texts + SparseMapStorageBytes(map, FloatStorage::kFloat16) + 4);
+}
+
+TEST(MapCodec, Float16SaturatesValuesBeyondItsRange) {
+  std::vector<Anchor> anchors = {{0, {0.0, 0.0, 0.0}, 0.0}, {1, {1.0, 0.0, 0.0}, 1.0}};
+  DescriptorMatrix z(2, 3);
+  z << 1e6f, -7e4f, 65519.0f, 0x1p-26f, -0.0f, 3.0f;
+  absl::StatusOr<Route> route = Route::Create({{0.0, 0.0, 0.0}, {1.0, 0.0, 0.0}}, {0.0, 1.0});
+  ASSERT_TRUE(route.ok());
+  absl::StatusOr<SparseMap> map = SparseMap::Create(anchors, z, *route);
+  ASSERT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(EncodeMapFile(Float16Contents(*map, "")));
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  const DescriptorMatrix& z16 = decoded->sparse_map.anchor_descriptors();
+  EXPECT_EQ(z16(0, 0), 65504.0f);
+  EXPECT_EQ(z16(0, 1), -65504.0f);
+  EXPECT_EQ(z16(0, 2), 65504.0f);
+  EXPECT_EQ(z16(1, 0), 0.0f);  // 2^−26 is below half the smallest subnormal
+  EXPECT_TRUE(std::signbit(z16(1, 1)));
+  EXPECT_EQ(z16(1, 2), 3.0f);
+}
+
+TEST(MapCodec, Version2WithFloat32StorageDecodes) {
+  const SparseMap map = MakeMap(60, 9, 6, 15);
+  const std::string v1 = EncodeMapFile(Contents(map, "ADPT"));
+  const std::string v2 = AsVersion2Float32(v1);
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(v2);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  EXPECT_EQ(decoded->anchor_storage, FloatStorage::kFloat32);
+  EXPECT_EQ(decoded->adapter_bytes, "ADPT");
+  EXPECT_EQ(decoded->provenance_json, kProvenance);
+  ExpectSameMap(decoded->sparse_map, map);
+  EXPECT_EQ(EncodeMapFile(*decoded), v1);  // float32 is written as version 1
+}
+
+TEST(MapCodec, UnknownAnchorStorageCodeIsDataLoss) {
+  std::string bytes = EncodeMapFile(Float16Contents(MakeMap(30, 10, 4, 16), ""));
+  for (const uint8_t code : {2, 255}) {
+    std::string damaged = bytes;
+    damaged[kStorageOffsetV2] = static_cast<char>(code);
+    Reseal(&damaged);
+    const absl::Status status = DecodeMapFile(damaged).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "storage")) << status;
+  }
+}
+
+TEST(MapCodec, StorageCodeThatDisagreesWithTheRecordsIsDataLoss) {
+  const SparseMap map = MakeMap(30, 10, 4, 17);
+  {
+    // float16 records announced as float32.
+    std::string bytes = EncodeMapFile(Float16Contents(map, ""));
+    bytes[kStorageOffsetV2] = 0;
+    Reseal(&bytes);
+    const absl::Status status = DecodeMapFile(bytes).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "records")) << status;
+  }
+  {
+    // float32 records announced as float16.
+    std::string bytes = AsVersion2Float32(EncodeMapFile(Contents(map, "")));
+    bytes[kStorageOffsetV2] = 1;
+    Reseal(&bytes);
+    const absl::Status status = DecodeMapFile(bytes).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "records")) << status;
+  }
+  {
+    // A version 1 file relabelled version 2: its first adapter-length byte
+    // reads as the storage code, and the rest is shifted.
+    std::string bytes = EncodeMapFile(Contents(map, ""));
+    PutU32(&bytes, kVersionOffset, 2);
+    Reseal(&bytes);
+    EXPECT_EQ(DecodeMapFile(bytes).status().code(), absl::StatusCode::kDataLoss);
+  }
+}
+
+TEST(MapCodec, Float16EveryTruncationIsDataLoss) {
+  const std::string bytes = EncodeMapFile(Float16Contents(MakeMap(30, 10, 4, 18), "ADPT"));
+  ASSERT_TRUE(DecodeMapFile(bytes).ok());
+  for (size_t length = 1; length < bytes.size(); ++length) {
+    const absl::Status status = DecodeMapFile(bytes.substr(0, length)).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss) << "length " << length << ": " << status;
+  }
+  std::string longer = bytes + "xy";
+  EXPECT_EQ(DecodeMapFile(longer).status().code(), absl::StatusCode::kDataLoss);
+  Reseal(&longer);
+  const absl::Status status = DecodeMapFile(longer).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+  EXPECT_TRUE(Contains(status, "records")) << status;
+}
+
+TEST(MapCodec, Float16FlippingAnyBitIsDetected) {
+  const std::string bytes = EncodeMapFile(Float16Contents(MakeMap(12, 5, 3, 19), "AD"));
+  ASSERT_TRUE(DecodeMapFile(bytes).ok());
+  for (size_t i = 0; i < bytes.size(); ++i) {
+    for (int bit = 0; bit < 8; ++bit) {
+      std::string damaged = bytes;
+      damaged[i] = static_cast<char>(damaged[i] ^ (1 << bit));
+      const absl::Status status = DecodeMapFile(damaged).status();
+      ASSERT_FALSE(status.ok()) << "byte " << i << " bit " << bit;
+      // Only the magic reads as "not a map file", only the version as "newer".
+      if (status.code() == absl::StatusCode::kInvalidArgument) {
+        EXPECT_LT(i, 8u);
+      }
+      if (status.code() == absl::StatusCode::kFailedPrecondition) {
+        EXPECT_TRUE(i >= kVersionOffset && i < kVersionOffset + 4) << i;
+      }
+    }
+  }
+}
+
+TEST(MapCodec, Float16InfiniteOrNanDescriptorIsDataLossNamingTheAnchor) {
+  const SparseMap map = MakeMap(30, 10, 4, 20);
+  const std::string bytes = EncodeMapFile(Float16Contents(map, ""));
+  const size_t descriptors_at = AnchorsOffset(bytes) + map.num_anchors() * 36;
+  for (const uint16_t bad : {uint16_t{0x7C00}, uint16_t{0xFC00}, uint16_t{0x7E00}}) {
+    std::string damaged = bytes;
+    // Anchor 1, element 3.
+    damaged[descriptors_at + (1 * 4 + 3) * 2] = static_cast<char>(bad & 0xFF);
+    damaged[descriptors_at + (1 * 4 + 3) * 2 + 1] = static_cast<char>(bad >> 8);
+    Reseal(&damaged);
+    const absl::Status status = DecodeMapFile(damaged).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "anchor 1 descriptor")) << status;
+  }
+}
+
+TEST(MapCodec, Float16AbsurdCountsAreDataLossWithoutAllocating) {
+  const std::string bytes = EncodeMapFile(Float16Contents(MakeMap(30, 10, 4, 21), ""));
+  {
+    std::string damaged = bytes;
+    PutU32(&damaged, kAnchorCountOffset, 0xFFFFFFFFu);
+    Reseal(&damaged);
+    EXPECT_EQ(DecodeMapFile(damaged).status().code(), absl::StatusCode::kDataLoss);
+  }
+  {
+    std::string damaged = bytes;
+    PutU64(&damaged, kAdapterLengthOffset + 1, ~uint64_t{0});
+    Reseal(&damaged);
+    const absl::Status status = DecodeMapFile(damaged).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "adapter length")) << status;
   }
 }
 
