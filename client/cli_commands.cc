@@ -297,6 +297,28 @@ absl::Status RunTrainAdapter(const GlobalOptions& global, const TrainAdapterOpti
   return absl::OkStatus();
 }
 
+// The per-iteration table of an EM build (nothing for other builds).
+void PrintEmTable(const v1::MapMetrics& metrics) {
+  if (metrics.em_iterations().empty()) return;
+  std::printf("%-9s  %9s  %9s  %7s  %8s  %6s  %7s  %8s  %6s\n", "iteration", "L_flat", "mean R",
+              "Jaccard", "val MRR", "val R1", "anchors", "bytes", "wall s");
+  for (const v1::EmIterationRow& row : metrics.em_iterations()) {
+    const std::string name = row.iteration() < 0 ? "identity" : std::to_string(row.iteration());
+    const std::string flat =
+        row.has_flat_loss() ? absl::StrFormat("%.5f", row.flat_loss()) : std::string("-");
+    std::printf("%-9s  %9s  %9.5f  %7.3f  %8.4f  %5.1f%%  %7d  %8lld  %6.1f\n", name.c_str(),
+                flat.c_str(), row.mean_residual(), row.jaccard(), row.validation_mrr(),
+                100 * row.validation_recall_at_1(), row.num_anchors(),
+                static_cast<long long>(row.storage_bytes()), row.wall_s());
+  }
+  if (metrics.em_fell_back_to_identity()) {
+    std::printf("shipped: the identity adapter (no trained adapter validated better than raw "
+                "features)\n");
+  } else {
+    std::printf("shipped: iteration %d\n", metrics.em_best_iteration());
+  }
+}
+
 absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) {
   absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
   if (!client.ok()) return client.status();
@@ -309,6 +331,25 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   }
   if (options.anchor_spacing_m >= 0) request.set_anchor_spacing_m(options.anchor_spacing_m);
   request.set_name(options.name);
+  if (!options.em && (options.em_iterations >= 0 || options.em_epochs_per_iteration >= 0 ||
+                      options.keep_ratio >= 0 || options.curvature_weight >= 0 ||
+                      options.anchor_budget >= 0)) {
+    return absl::InvalidArgumentError(
+        "--em-iterations, --em-epochs, --keep-ratio, --curvature-weight and --anchor-budget "
+        "need --em");
+  }
+  v1::AnchorSelection* anchors = request.mutable_anchors();
+  anchors->set_fitted_anchors(options.fitted_anchors);
+  if (options.em) {
+    anchors->set_method(v1::ANCHOR_METHOD_EM);
+    if (options.em_iterations >= 0) anchors->set_iterations(options.em_iterations);
+    if (options.em_epochs_per_iteration >= 0) {
+      anchors->set_epochs_per_iteration(options.em_epochs_per_iteration);
+    }
+    if (options.keep_ratio >= 0) anchors->set_keep_ratio(options.keep_ratio);
+    if (options.curvature_weight >= 0) anchors->set_curvature_weight(options.curvature_weight);
+    if (options.anchor_budget >= 0) anchors->set_anchor_budget(options.anchor_budget);
+  }
   absl::StatusOr<v1::BuildMapResponse> started = (*client)->BuildMap(request);
   if (!started.ok()) return started.status();
   if (options.no_wait) {
@@ -339,6 +380,7 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
                 static_cast<long long>(map->map_id()), static_cast<long long>(map->adapter_id()),
                 map->num_anchors(), static_cast<long long>(map->storage_bytes()),
                 map->metrics().compression_ratio());
+    PrintEmTable(map->metrics());
   }
   return absl::OkStatus();
 }

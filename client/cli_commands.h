@@ -59,6 +59,14 @@ struct BuildOptions {
   double anchor_spacing_m = -1.0;
   std::string name;
   bool no_wait = false;
+  // EM anchor selection (a value < 0 leaves the server's default).
+  bool em = false;
+  int em_iterations = -1;
+  int em_epochs_per_iteration = -1;
+  double keep_ratio = -1.0;
+  double curvature_weight = -1.0;
+  int anchor_budget = -1;
+  bool fitted_anchors = false;
 };
 
 struct QueryOptions {

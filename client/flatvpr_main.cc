@@ -89,6 +89,20 @@ int main(int argc, char** argv) {
                             "Map anchor spacing, m (default 100)");
   build_command->add_option("--name", build.name, "Label of the map");
   build_command->add_flag("--no-wait", build.no_wait, "Print the job and map ids and return");
+  build_command->add_flag("--em", build.em,
+                          "EM anchor selection (with training: the M/E loop with rollback; with "
+                          "--adapter: one E-step)");
+  build_command->add_option("--em-iterations", build.em_iterations, "EM rounds (default 5)");
+  build_command->add_option("--em-epochs", build.em_epochs_per_iteration,
+                            "Epochs of each warm-started M-step (default 100)");
+  build_command->add_option("--keep-ratio", build.keep_ratio,
+                            "Previous anchors kept per E-step (default 0.4)");
+  build_command->add_option("--curvature-weight", build.curvature_weight,
+                            "E-step curvature weight (default 0)");
+  build_command->add_option("--anchor-budget", build.anchor_budget,
+                            "Anchors of the map (default: the uniform count)");
+  build_command->add_flag("--fitted-anchors", build.fitted_anchors,
+                          "Least-squares anchor values instead of the anchor frames' own");
   AddTrainingFlags(build_command, &build.training);
   build_command->callback([&] { run(cli::RunBuild(global, build)); });
 

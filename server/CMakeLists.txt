@@ -35,6 +35,7 @@ flatvpr_library(NAME server_lib
     flatvpr::learn
     flatvpr::map
     flatvpr::query
+    flatvpr::em
     gRPC::grpc++
     gRPC::grpc++_reflection
     spdlog::spdlog

@@ -10,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 #include "core/learn/adapter_codec.h"
+#include "core/map/anchor_selection.h"
 #include "core/map/anchors.h"
 #include "core/map/map_codec.h"
 #include "core/map/route.h"
@@ -159,6 +160,42 @@ absl::StatusOr<learn::TrainingSession> ToTrainingSession(const Session& session,
 }
 
 // Trains and stores an adapter; nullopt when cancelled (nothing stored).
+absl::StatusOr<storage::AdapterId> StoreAdapter(
+    ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
+    const std::vector<Session>& sessions, const TrainingPlan& plan,
+    const learn::AdapterConfig& config, const std::string& name, const learn::Adapter& adapter,
+    const v1::TrainingMetrics& metrics, JobReporter* reporter);
+
+// Runs the EM loop on `session` from a fresh adapter of `plan` and stores
+// the adapter it ships; nullopt when cancelled. The summary goes to `em_out`.
+absl::StatusOr<std::optional<std::pair<storage::AdapterId, std::vector<int>>>> RunEmAndStore(
+    ServerState* state, storage::JobId job_id, storage::SessionId session_id,
+    const Session& session, const TrainingPlan& plan, em::EmOptions options,
+    const std::string& name, const std::atomic<bool>& cancel, JobReporter* reporter,
+    em::EmSummary* em_out) {
+  learn::AdapterConfig config = plan.adapter;
+  config.descriptor_dim = session.descriptor_dim();
+  FLATVPR_RETURN_IF_ERROR(config.Validate());
+  options.initial_training = plan.trainer;
+  reporter->Stage("em");
+  em::EmCallbacks callbacks;
+  callbacks.on_epoch = [reporter](int, const learn::EpochStats& s) { reporter->Epoch(s); };
+  FLATVPR_ASSIGN_OR_RETURN(
+      em::EmResult result,
+      em::RunEm({session}, options, learn::Adapter::Initialize(config, plan.trainer.seed),
+                callbacks, &cancel));
+  if (result.summary.termination == em::EmTermination::kCancelled || cancel.load()) {
+    return std::optional<std::pair<storage::AdapterId, std::vector<int>>>();
+  }
+  *em_out = result.summary;
+  v1::TrainingMetrics metrics;  // the EM table is stored with the map
+  FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
+                           StoreAdapter(state, job_id, {session_id}, {session}, plan, config, name,
+                                        result.adapter, metrics, reporter));
+  return std::optional<std::pair<storage::AdapterId, std::vector<int>>>(
+      std::make_pair(adapter_id, std::move(result.anchors)));
+}
+
 absl::StatusOr<std::optional<storage::AdapterId>> TrainAndStore(
     ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
     const std::vector<Session>& sessions, const TrainingPlan& plan, const std::string& name,
@@ -181,13 +218,25 @@ absl::StatusOr<std::optional<storage::AdapterId>> TrainAndStore(
   if (summary.termination == learn::TrainingTermination::kCancelled || cancel.load()) {
     return std::optional<storage::AdapterId>();
   }
+  v1::TrainingMetrics metrics;
+  TrainingSummaryToProto(summary, &metrics);
+  FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
+                           StoreAdapter(state, job_id, ids, sessions, plan, config, name, adapter,
+                                        metrics, reporter));
+  return std::optional<storage::AdapterId>(adapter_id);
+}
+
+// Stores a trained (or, for an EM build that fell back, the identity) adapter.
+absl::StatusOr<storage::AdapterId> StoreAdapter(
+    ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
+    const std::vector<Session>& sessions, const TrainingPlan& plan,
+    const learn::AdapterConfig& config, const std::string& name, const learn::Adapter& adapter,
+    const v1::TrainingMetrics& metrics, JobReporter* reporter) {
   reporter->Stage("saving");
   TrainingPlan used = plan;
   used.adapter = config;
   v1::TrainingParameters parameters;
   TrainingSetupToProto(used, &parameters);
-  v1::TrainingMetrics metrics;
-  TrainingSummaryToProto(summary, &metrics);
   storage::AdapterMetadata meta;
   meta.name = name.empty() ? "adapter" : name;
   meta.config_json = ToStoredJson(parameters);
@@ -200,7 +249,7 @@ absl::StatusOr<std::optional<storage::AdapterId>> TrainAndStore(
   FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
                            state->repository->CreateAdapter(meta, bytes));
   reporter->SetAdapter(adapter_id);
-  return std::optional<storage::AdapterId>(adapter_id);
+  return adapter_id;
 }
 
 // RMS over the source frames of ‖ẑ(s_i) − z_i‖.
@@ -335,10 +384,24 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   absl::StatusOr<Session> session = state->repository->LoadSession(job.session_id);
   if (!session.ok()) return fail(session.status(), std::nullopt);
 
-  // The adapter: stored, or trained on this session first.
+  // The adapter: stored, or trained on this session first (by the EM loop,
+  // which also chooses the anchors, when asked for).
   storage::AdapterId adapter_id;
+  std::optional<em::EmSummary> em_summary;
+  std::optional<std::vector<int>> em_anchors;
   if (job.adapter_id.has_value()) {
     adapter_id = *job.adapter_id;
+  } else if (job.em.has_value()) {
+    em::EmSummary summary;
+    auto built = RunEmAndStore(
+        state, job_id, job.session_id, *session, job.train.value_or(TrainingPlan{}), *job.em,
+        absl::StrCat(job.name.empty() ? session->name : job.name, " adapter (EM)"), cancel,
+        &reporter, &summary);
+    if (!built.ok()) return fail(built.status(), std::nullopt);
+    if (!built->has_value()) return FinishStopped(state, &reporter);
+    adapter_id = (*built)->first;
+    em_anchors = std::move((*built)->second);
+    em_summary = std::move(summary);
   } else {
     auto trained = TrainAndStore(state, job_id, {job.session_id}, {*session},
                                  job.train.value_or(TrainingPlan{}),
@@ -365,14 +428,27 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
 
   reporter.Stage("anchors");
   const std::vector<double> arc_length_m = map::ArcLengths(session->poses);
-  absl::StatusOr<std::vector<int>> anchors =
-      map::SelectUniformAnchors(arc_length_m, job.anchor_spacing_m);
+  const DescriptorMatrix adapted = decoded->adapter.Forward(session->descriptors);
+  absl::StatusOr<std::vector<int>> anchors;
+  if (em_anchors.has_value()) {
+    anchors = *std::move(em_anchors);
+  } else if (job.em.has_value()) {
+    anchors = em::SelectAnchorsForMap(adapted, arc_length_m, *job.em);  // one E-step
+  } else {
+    anchors = map::SelectUniformAnchors(arc_length_m, job.anchor_spacing_m);
+  }
   if (!anchors.ok()) return fail(anchors.status(), adapter_id);
   reporter.Stage("building");
-  const DescriptorMatrix adapted = decoded->adapter.Forward(session->descriptors);
   absl::StatusOr<map::SparseMap> sparse =
       map::BuildSparseMap(session->poses, adapted, *anchors, job.polyline_tolerance_m);
   if (!sparse.ok()) return fail(sparse.status(), adapter_id);
+  if (job.fitted_anchors) {
+    absl::StatusOr<DescriptorMatrix> fitted =
+        map::FitAnchorDescriptors(adapted, arc_length_m, *anchors);
+    if (!fitted.ok()) return fail(fitted.status(), adapter_id);
+    sparse = map::SparseMap::Create(sparse->anchors(), *std::move(fitted), sparse->polyline());
+    if (!sparse.ok()) return fail(sparse.status(), adapter_id);
+  }
   if (cancel.load()) return FinishStopped(state, &reporter);
 
   reporter.Stage("saving");
@@ -385,10 +461,12 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   metrics.set_compression_ratio(sparse_bytes > 0 ? static_cast<double>(dense_bytes) / sparse_bytes
                                                  : 0.0);
   metrics.set_reconstruction_rmse(ReconstructionRmse(*sparse, arc_length_m, adapted));
+  if (em_summary.has_value()) EmSummaryToProto(*em_summary, &metrics);
   v1::MapParameters build;
   build.set_anchor_spacing_m(job.anchor_spacing_m);
   build.set_polyline_tolerance_m(job.polyline_tolerance_m);
   build.set_descriptor_dim(session->descriptor_dim());
+  *build.mutable_anchors() = job.anchors;
   nlohmann::json provenance = {{"session_id", job.session_id.value},
                                {"session_name", session->name},
                                {"adapter_id", adapter_id.value},

@@ -17,6 +17,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/em/em_builder.h"
 #include "core/learn/adapter.h"
 #include "core/learn/trainer.h"
 #include "server/proto_convert.h"
@@ -47,6 +48,11 @@ struct BuildMapJob {
   double anchor_spacing_m = 100.0;
   double polyline_tolerance_m = 0.25;
   std::string name;  // map label; the session's name when empty
+  // EM anchor selection (with `train`: the whole loop; with `adapter_id`:
+  // one E-step), and least-squares anchor values.
+  std::optional<em::EmOptions> em;
+  bool fitted_anchors = false;
+  v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
 };
 
 // A job's live progress as the API reports it (also its stored progress_json).

@@ -27,6 +27,9 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   job.session_id = session->id;
   job.anchor_spacing_m = setup->anchor_spacing_m;
   job.polyline_tolerance_m = setup->polyline_tolerance_m;
+  job.em = setup->em;
+  job.fitted_anchors = setup->fitted_anchors;
+  job.anchors = setup->anchors;
   job.name = request->name();
   if (request->has_adapter_id()) {
     absl::StatusOr<storage::AdapterInfo> adapter =
@@ -58,6 +61,7 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   parameters.set_anchor_spacing_m(job.anchor_spacing_m);
   parameters.set_polyline_tolerance_m(job.polyline_tolerance_m);
   parameters.set_descriptor_dim(session->descriptor_dim);
+  *parameters.mutable_anchors() = job.anchors;
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
       nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();

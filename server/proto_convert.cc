@@ -511,7 +511,69 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
     return absl::InvalidArgumentError(absl::StrCat(
         "polyline_tolerance_m must be finite and >= 0, got ", setup.polyline_tolerance_m));
   }
+  const v1::AnchorSelection& anchors = request.anchors();
+  setup.anchors = anchors;
+  setup.fitted_anchors = anchors.fitted_anchors();
+  if (anchors.has_anchor_budget() && anchors.anchor_budget() != 0 && anchors.anchor_budget() < 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("anchors.anchor_budget must be 0 or >= 2, got ", anchors.anchor_budget()));
+  }
+  switch (anchors.method()) {
+    case v1::ANCHOR_METHOD_UNSPECIFIED:
+    case v1::ANCHOR_METHOD_UNIFORM:
+      if (anchors.has_iterations() || anchors.has_epochs_per_iteration() ||
+          anchors.has_keep_ratio() || anchors.has_linearity_weight() ||
+          anchors.has_curvature_weight() || anchors.has_anchor_budget()) {
+        return absl::InvalidArgumentError(
+            "anchors: iterations, epochs_per_iteration, keep_ratio, weights and anchor_budget "
+            "apply to ANCHOR_METHOD_EM only");
+      }
+      return setup;
+    case v1::ANCHOR_METHOD_EM:
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("anchors.method ", static_cast<int>(anchors.method()), " is unknown"));
+  }
+  em::EmOptions em;
+  em.anchor_spacing_m = setup.anchor_spacing_m;
+  em.polyline_tolerance_m = setup.polyline_tolerance_m;
+  if (anchors.has_iterations()) {
+    if (anchors.iterations() < 0 || anchors.iterations() > 50) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("anchors.iterations must be in [0, 50], got ", anchors.iterations()));
+    }
+    em.iterations = anchors.iterations();
+  }
+  if (anchors.has_epochs_per_iteration()) {
+    em.epochs_per_iteration = anchors.epochs_per_iteration();
+  }
+  if (anchors.has_keep_ratio()) em.e_step.keep_ratio = anchors.keep_ratio();
+  if (anchors.has_linearity_weight()) em.e_step.linearity_weight = anchors.linearity_weight();
+  if (anchors.has_curvature_weight()) em.e_step.curvature_weight = anchors.curvature_weight();
+  if (anchors.has_anchor_budget()) em.anchor_budget = anchors.anchor_budget();
+  if (absl::Status valid = em.Validate(); !valid.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("anchors: ", valid.message()));
+  }
+  setup.em = em;
   return setup;
+}
+
+void EmSummaryToProto(const em::EmSummary& summary, v1::MapMetrics* out) {
+  for (const em::EmIteration& row : summary.iterations) {
+    v1::EmIterationRow* r = out->add_em_iterations();
+    r->set_iteration(row.iteration);
+    if (!std::isnan(row.flat_loss)) r->set_flat_loss(row.flat_loss);
+    r->set_mean_residual(row.mean_residual);
+    r->set_jaccard(row.jaccard);
+    r->set_validation_mrr(row.validation_mrr);
+    r->set_validation_recall_at_1(row.validation_recall_at_1);
+    r->set_num_anchors(row.num_anchors);
+    r->set_storage_bytes(row.storage_bytes);
+    r->set_wall_s(row.wall_s);
+  }
+  out->set_em_best_iteration(summary.best_iteration);
+  out->set_em_fell_back_to_identity(summary.fell_back_to_identity);
 }
 
 // ---------------------------------------------------------------- queries

@@ -16,6 +16,7 @@
 #define FLATVPR_SERVER_PROTO_CONVERT_H_
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,7 @@
 #include "absl/strings/string_view.h"
 #include "absl/types/span.h"
 #include "core/common/types.h"
+#include "core/em/em_builder.h"
 #include "core/learn/adapter.h"
 #include "core/learn/losses.h"
 #include "core/learn/trainer.h"
@@ -167,12 +169,18 @@ void EpochStatsToProgress(const learn::EpochStats& stats, v1::JobProgress* progr
 struct MapBuildSetup {
   double anchor_spacing_m = 100.0;     // uniform anchor spacing, metres
   double polyline_tolerance_m = 0.25;  // polyline simplification, metres
+  std::optional<em::EmOptions> em;     // set for ANCHOR_METHOD_EM
+  bool fitted_anchors = false;
+  v1::AnchorSelection anchors;         // as requested, stored with the map
 };
 
 // The build parameters of `request` (not its adapter source). InvalidArgument
-// when anchor_spacing_m is not finite and > 0 or polyline_tolerance_m not
-// finite and ≥ 0.
+// when anchor_spacing_m is not finite and > 0, polyline_tolerance_m not
+// finite and ≥ 0, or an anchor selection field is out of range (named).
 absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& request);
+
+// The EM summary into a map's metrics.
+void EmSummaryToProto(const em::EmSummary& summary, v1::MapMetrics* out);
 
 // ---------------------------------------------------------------- queries
 

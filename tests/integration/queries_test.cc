@@ -26,7 +26,7 @@ class QueriesTest : public ServiceTest {
  protected:
   void SetUp() override {
     ServiceTest::SetUp();
-    StartServer();
+    StartServer({"--log-level", "info"});  // request lines, for failure messages
     session_ids_ = UploadWorld();
     ASSERT_EQ(session_ids_.size(), world_.size());
     map_id_ = BuildMapWithTraining(session_ids_[0]);
@@ -221,6 +221,80 @@ TEST_F(QueriesTest, EvaluateMapHonoursTheCallDeadline) {
   absl::StatusOr<v1::EvaluateMapResponse> on_time = client_->Evaluate(request);
   ASSERT_TRUE(on_time.ok()) << on_time.status();
   EXPECT_EQ(on_time->rows_size(), 2);
+}
+
+TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
+  const std::string target = server_->target();
+  absl::StatusOr<v1::MapInfo> uniform = client_->GetMap(map_id_);
+  ASSERT_TRUE(uniform.ok());
+  const int64_t adapter_id = uniform->adapter_id();
+  const std::string session = std::to_string(session_ids_[1]);
+
+  // The whole loop: train, then one E/M round, rolled back to the best.
+  std::vector<std::string> args = {"--json", "-q", "build", "--session", session, "--em",
+                                   "--em-iterations", "1", "--em-epochs", "2"};
+  for (const std::string& flag : ShortTrainingFlags()) args.push_back(flag);
+  CommandResult em = RunCli(target, args);
+  ASSERT_EQ(em.exit_code, 0) << em.err << server_->Log();
+  const int64_t em_map = ParseJson(em)["map_id"].get<int64_t>();
+  absl::StatusOr<v1::MapInfo> em_info = client_->GetMap(em_map);
+  ASSERT_TRUE(em_info.ok()) << em_info.status();
+  const v1::MapMetrics& metrics = em_info->metrics();
+  ASSERT_EQ(metrics.em_iterations_size(), 3);  // identity, 0, 1
+  EXPECT_EQ(metrics.em_iterations(0).iteration(), -1);
+  EXPECT_FALSE(metrics.em_iterations(0).has_flat_loss());
+  EXPECT_TRUE(metrics.em_iterations(2).has_flat_loss());
+  double best_mrr = 0.0;
+  for (const v1::EmIterationRow& row : metrics.em_iterations()) {
+    best_mrr = std::max(best_mrr, row.validation_mrr());
+  }
+  EXPECT_EQ(metrics.em_iterations(metrics.em_best_iteration() + 1).validation_mrr(), best_mrr);
+  EXPECT_EQ(em_info->parameters().anchors().method(), v1::ANCHOR_METHOD_EM);
+  // The budget is the uniform count (of the training frames: within one).
+  EXPECT_NEAR(em_info->num_anchors(), ExpectedUniformAnchors(world_[1], kAnchorSpacingM), 1);
+  EXPECT_EQ(em_info->num_anchors(), metrics.em_iterations(metrics.em_best_iteration() + 1).num_anchors());
+
+  // With a stored adapter: one E-step, exactly the uniform count, and the
+  // table printed by the CLI is absent (no loop ran).
+  CommandResult e_step = RunCli(target, {"build", "-q", "--session", session, "--adapter",
+                                         std::to_string(adapter_id), "--em"});
+  ASSERT_EQ(e_step.exit_code, 0) << e_step.err << server_->Log();
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  const v1::MapInfo& e_step_map = maps->back();
+  EXPECT_EQ(e_step_map.num_anchors(), ExpectedUniformAnchors(world_[1], kAnchorSpacingM));
+  EXPECT_EQ(e_step_map.metrics().em_iterations_size(), 0);
+
+  // Fitted anchors: least squares over the frames can only lower the RMS
+  // interpolation error at the same anchors.
+  CommandResult sampled = RunCli(target, {"--json", "-q", "build", "--session", session,
+                                          "--adapter", std::to_string(adapter_id)});
+  CommandResult fitted = RunCli(target, {"--json", "-q", "build", "--session", session,
+                                         "--adapter", std::to_string(adapter_id),
+                                         "--fitted-anchors"});
+  ASSERT_EQ(sampled.exit_code, 0) << sampled.err << server_->Log();
+  ASSERT_EQ(fitted.exit_code, 0) << fitted.err << server_->Log();
+  absl::StatusOr<v1::MapInfo> sampled_info =
+      client_->GetMap(ParseJson(sampled)["map_id"].get<int64_t>());
+  absl::StatusOr<v1::MapInfo> fitted_info =
+      client_->GetMap(ParseJson(fitted)["map_id"].get<int64_t>());
+  ASSERT_TRUE(sampled_info.ok() && fitted_info.ok());
+  EXPECT_EQ(fitted_info->num_anchors(), sampled_info->num_anchors());
+  EXPECT_TRUE(fitted_info->parameters().anchors().fitted_anchors());
+  EXPECT_LT(fitted_info->metrics().reconstruction_rmse(),
+            sampled_info->metrics().reconstruction_rmse());
+
+  // Out-of-range EM parameters are refused before anything is stored.
+  const std::string before = Snapshot();
+  CommandResult bad = RunCli(target, {"build", "--session", session, "--adapter",
+                                      std::to_string(adapter_id), "--em", "--keep-ratio", "2"});
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("INVALID_ARGUMENT"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("keep_ratio"), std::string::npos) << bad.err;
+  CommandResult stray = RunCli(target, {"build", "--session", session, "--adapter",
+                                        std::to_string(adapter_id), "--em-iterations", "3"});
+  EXPECT_NE(stray.exit_code, 0);
+  EXPECT_EQ(Snapshot(), before);
 }
 
 }  // namespace

@@ -3,7 +3,7 @@
 flatvpr_add_test(NAME server_convert_test
   SOURCES status_mapping_test.cc proto_convert_test.cc
           ${PROJECT_SOURCE_DIR}/server/proto_convert.cc
-  LIBS flatvpr::proto flatvpr::grpc_status flatvpr::learn flatvpr::query)
+  LIBS flatvpr::proto flatvpr::grpc_status flatvpr::learn flatvpr::query flatvpr::em)
 
 # server/: job pool, tracker, LRU cache and config (unit), and the whole
 # server in-process on an ephemeral loopback port (medium).
