@@ -78,6 +78,15 @@ const char* MapStateName(v1::MapState state) {
   }
 }
 
+// "float32" / "float16" (empty: unspecified) as the API's ValueStorage.
+absl::StatusOr<v1::ValueStorage> ParseStorage(const std::string& name, const char* flag) {
+  if (name.empty()) return v1::VALUE_STORAGE_UNSPECIFIED;
+  if (name == "float32") return v1::VALUE_STORAGE_FLOAT32;
+  if (name == "float16") return v1::VALUE_STORAGE_FLOAT16;
+  return absl::InvalidArgumentError(
+      absl::StrCat(flag, " must be float32 or float16, got '", name, "'"));
+}
+
 void FillTraining(const TrainingFlags& flags, v1::TrainingParameters* parameters) {
   if (flags.epochs >= 0) parameters->set_epochs(flags.epochs);
   if (flags.hidden_dim >= 0) parameters->mutable_adapter()->set_hidden_dim(flags.hidden_dim);
@@ -88,6 +97,9 @@ void FillTraining(const TrainingFlags& flags, v1::TrainingParameters* parameters
   }
   if (flags.anchor_spacing_m >= 0) parameters->set_anchor_spacing_m(flags.anchor_spacing_m);
   if (flags.seed >= 0) parameters->set_seed(static_cast<uint64_t>(flags.seed));
+  // Validated by the callers (ParseStorage) before they fill.
+  parameters->set_weight_storage(
+      ParseStorage(flags.weight_storage, "--weight-storage").value_or(v1::VALUE_STORAGE_UNSPECIFIED));
 }
 
 // Follows `job_id` to its end with a progress bar; returns the final
@@ -273,6 +285,10 @@ absl::Status RunTrainAdapter(const GlobalOptions& global, const TrainAdapterOpti
   if (!client.ok()) return client.status();
   v1::TrainAdapterRequest request;
   for (int64_t id : options.session_ids) request.add_session_ids(id);
+  if (absl::Status s = ParseStorage(options.training.weight_storage, "--weight-storage").status();
+      !s.ok()) {
+    return s;
+  }
   FillTraining(options.training, request.mutable_parameters());
   request.set_name(options.name);
   absl::StatusOr<int64_t> job_id = (*client)->TrainAdapter(request);
@@ -337,6 +353,14 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
     return absl::InvalidArgumentError(
         "--em-iterations, --em-epochs, --keep-ratio, --curvature-weight and --anchor-budget "
         "need --em");
+  }
+  absl::StatusOr<v1::ValueStorage> anchor_storage =
+      ParseStorage(options.anchor_storage, "--anchor-storage");
+  if (!anchor_storage.ok()) return anchor_storage.status();
+  request.set_anchor_storage(*anchor_storage);
+  if (absl::Status s = ParseStorage(options.training.weight_storage, "--weight-storage").status();
+      !s.ok()) {
+    return s;
   }
   v1::AnchorSelection* anchors = request.mutable_anchors();
   anchors->set_fitted_anchors(options.fitted_anchors);

@@ -43,6 +43,7 @@ struct TrainingFlags {
   double residual_scale = -1.0;
   double anchor_spacing_m = -1.0;
   int64_t seed = -1;
+  std::string weight_storage;  // "float32" | "float16" | empty (server default float32)
 };
 
 struct TrainAdapterOptions {
@@ -67,6 +68,7 @@ struct BuildOptions {
   double curvature_weight = -1.0;
   int anchor_budget = -1;
   bool fitted_anchors = false;
+  std::string anchor_storage;  // "float32" | "float16" | empty (float32)
 };
 
 struct QueryOptions {

@@ -19,6 +19,8 @@ void AddTrainingFlags(CLI::App* command, TrainingFlags* flags) {
   command->add_option("--train-anchor-spacing-m", flags->anchor_spacing_m,
                       "Anchor spacing of the training segments, m (default 100)");
   command->add_option("--seed", flags->seed, "Training seed (default 1)");
+  command->add_option("--weight-storage", flags->weight_storage,
+                      "Stored adapter weights: float32 (default) or float16");
 }
 
 }  // namespace
@@ -101,6 +103,8 @@ int main(int argc, char** argv) {
                             "E-step curvature weight (default 0)");
   build_command->add_option("--anchor-budget", build.anchor_budget,
                             "Anchors of the map (default: the uniform count)");
+  build_command->add_option("--anchor-storage", build.anchor_storage,
+                            "Stored anchor descriptors: float32 (default) or float16");
   build_command->add_flag("--fitted-anchors", build.fitted_anchors,
                           "Least-squares anchor values instead of the anchor frames' own");
   AddTrainingFlags(build_command, &build.training);

@@ -245,7 +245,7 @@ absl::StatusOr<storage::AdapterId> StoreAdapter(
   nlohmann::json build = {{"job_id", job_id.value}};
   for (const Session& s : sessions) build["training_sessions"].push_back(s.name);
   build["parameters"] = nlohmann::json::parse(meta.config_json, nullptr, false);
-  const std::string bytes = learn::EncodeAdapter(adapter, {build.dump()});
+  const std::string bytes = learn::EncodeAdapter(adapter, {build.dump(), plan.weight_storage});
   FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
                            state->repository->CreateAdapter(meta, bytes));
   reporter->SetAdapter(adapter_id);
@@ -442,11 +442,19 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   absl::StatusOr<map::SparseMap> sparse =
       map::BuildSparseMap(session->poses, adapted, *anchors, job.polyline_tolerance_m);
   if (!sparse.ok()) return fail(sparse.status(), adapter_id);
-  if (job.fitted_anchors) {
-    absl::StatusOr<DescriptorMatrix> fitted =
-        map::FitAnchorDescriptors(adapted, arc_length_m, *anchors);
-    if (!fitted.ok()) return fail(fitted.status(), adapter_id);
-    sparse = map::SparseMap::Create(sparse->anchors(), *std::move(fitted), sparse->polyline());
+  if (job.fitted_anchors || job.anchor_storage == FloatStorage::kFloat16) {
+    DescriptorMatrix values = sparse->anchor_descriptors();
+    if (job.fitted_anchors) {
+      absl::StatusOr<DescriptorMatrix> fitted =
+          map::FitAnchorDescriptors(adapted, arc_length_m, *anchors);
+      if (!fitted.ok()) return fail(fitted.status(), adapter_id);
+      values = *std::move(fitted);
+    }
+    // Metrics describe the map as stored (and as it will be searched).
+    if (job.anchor_storage == FloatStorage::kFloat16) {
+      values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
+    }
+    sparse = map::SparseMap::Create(sparse->anchors(), std::move(values), sparse->polyline());
     if (!sparse.ok()) return fail(sparse.status(), adapter_id);
   }
   if (cancel.load()) return FinishStopped(state, &reporter);
@@ -454,7 +462,7 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   reporter.Stage("saving");
   const int64_t dense_bytes =
       map::SparseMap::DenseStorageBytes(session->num_frames(), session->descriptor_dim());
-  const int64_t sparse_bytes = sparse->StorageBytes();
+  const int64_t sparse_bytes = map::SparseMapStorageBytes(*sparse, job.anchor_storage);
   v1::MapMetrics metrics;
   metrics.set_num_source_frames(session->num_frames());
   metrics.set_dense_bytes(dense_bytes);
@@ -467,13 +475,14 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   build.set_polyline_tolerance_m(job.polyline_tolerance_m);
   build.set_descriptor_dim(session->descriptor_dim());
   *build.mutable_anchors() = job.anchors;
+  build.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
   nlohmann::json provenance = {{"session_id", job.session_id.value},
                                {"session_name", session->name},
                                {"adapter_id", adapter_id.value},
                                {"job_id", job_id.value},
                                {"built_unix_ms", NowUnixMs()}};
   map::MapFileContents contents{std::string(), *std::move(sparse), ToStoredJson(build),
-                                provenance.dump()};
+                                provenance.dump(), job.anchor_storage};
   const absl::Status completed =
       state->repository->CompleteMap(job.map_id, adapter_id, ToStoredJson(metrics), contents);
   if (!completed.ok()) return fail(completed, adapter_id);

@@ -53,6 +53,7 @@ struct BuildMapJob {
   std::optional<em::EmOptions> em;
   bool fitted_anchors = false;
   v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
+  FloatStorage anchor_storage = FloatStorage::kFloat32;
 };
 
 // A job's live progress as the API reports it (also its stored progress_json).

@@ -30,6 +30,7 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   job.em = setup->em;
   job.fitted_anchors = setup->fitted_anchors;
   job.anchors = setup->anchors;
+  job.anchor_storage = setup->anchor_storage;
   job.name = request->name();
   if (request->has_adapter_id()) {
     absl::StatusOr<storage::AdapterInfo> adapter =
@@ -62,6 +63,7 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   parameters.set_polyline_tolerance_m(job.polyline_tolerance_m);
   parameters.set_descriptor_dim(session->descriptor_dim);
   *parameters.mutable_anchors() = job.anchors;
+  parameters.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
       nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();

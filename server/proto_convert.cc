@@ -435,7 +435,27 @@ absl::StatusOr<TrainingSetup> TrainingSetupFromProto(const v1::TrainingParameter
     return absl::InvalidArgumentError(absl::StrCat(
         "anchor_spacing_m must be finite and > 0, got ", setup.anchor_spacing_m));
   }
+  FLATVPR_ASSIGN_OR_RETURN(setup.weight_storage,
+                           FloatStorageFromProto(params.weight_storage(), "weight_storage"));
   return setup;
+}
+
+absl::StatusOr<FloatStorage> FloatStorageFromProto(v1::ValueStorage storage,
+                                                  absl::string_view field) {
+  switch (storage) {
+    case v1::VALUE_STORAGE_UNSPECIFIED:
+    case v1::VALUE_STORAGE_FLOAT32:
+      return FloatStorage::kFloat32;
+    case v1::VALUE_STORAGE_FLOAT16:
+      return FloatStorage::kFloat16;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " ", static_cast<int>(storage), " is unknown"));
+  }
+}
+
+v1::ValueStorage FloatStorageToProto(FloatStorage storage) {
+  return storage == FloatStorage::kFloat16 ? v1::VALUE_STORAGE_FLOAT16 : v1::VALUE_STORAGE_FLOAT32;
 }
 
 void AdapterConfigToProto(const learn::AdapterConfig& config, v1::AdapterConfig* out) {
@@ -459,6 +479,7 @@ void TrainingSetupToProto(const TrainingSetup& setup, v1::TrainingParameters* ou
   out->set_batch_frames(trainer.batch_frames);
   out->set_seed(trainer.seed);
   out->set_anchor_spacing_m(setup.anchor_spacing_m);
+  out->set_weight_storage(FloatStorageToProto(setup.weight_storage));
   const learn::LossOptions& losses = trainer.losses;
   v1::LossOptions* l = out->mutable_losses();
   l->set_flat_weight(losses.flat_weight);
@@ -511,6 +532,8 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
     return absl::InvalidArgumentError(absl::StrCat(
         "polyline_tolerance_m must be finite and >= 0, got ", setup.polyline_tolerance_m));
   }
+  FLATVPR_ASSIGN_OR_RETURN(setup.anchor_storage,
+                           FloatStorageFromProto(request.anchor_storage(), "anchor_storage"));
   const v1::AnchorSelection& anchors = request.anchors();
   setup.anchors = anchors;
   setup.fitted_anchors = anchors.fitted_anchors();

@@ -24,6 +24,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/types/span.h"
+#include "core/common/float16.h"
 #include "core/common/types.h"
 #include "core/em/em_builder.h"
 #include "core/learn/adapter.h"
@@ -141,6 +142,7 @@ struct TrainingSetup {
   learn::AdapterConfig adapter;    // descriptor_dim from the training sessions
   learn::TrainerOptions trainer;   // seed also seeds the adapter's initial weights
   double anchor_spacing_m = 100.0;  // uniform anchors delimiting training segments
+  FloatStorage weight_storage = FloatStorage::kFloat32;  // of the stored adapter
 };
 
 // Applies `params` over the core defaults for sessions of `descriptor_dim`
@@ -172,12 +174,19 @@ struct MapBuildSetup {
   std::optional<em::EmOptions> em;     // set for ANCHOR_METHOD_EM
   bool fitted_anchors = false;
   v1::AnchorSelection anchors;         // as requested, stored with the map
+  FloatStorage anchor_storage = FloatStorage::kFloat32;
 };
 
 // The build parameters of `request` (not its adapter source). InvalidArgument
 // when anchor_spacing_m is not finite and > 0, polyline_tolerance_m not
 // finite and ≥ 0, or an anchor selection field is out of range (named).
 absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& request);
+
+// VALUE_STORAGE_* to the codecs' storage; InvalidArgument naming `field`
+// for an unknown value.
+absl::StatusOr<FloatStorage> FloatStorageFromProto(v1::ValueStorage storage,
+                                                  absl::string_view field);
+v1::ValueStorage FloatStorageToProto(FloatStorage storage);
 
 // The EM summary into a map's metrics.
 void EmSummaryToProto(const em::EmSummary& summary, v1::MapMetrics* out);

@@ -882,8 +882,9 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   FLATVPR_RETURN_IF_ERROR(
       CheckMapReferencesLocked(meta.name, dim, meta.source_session_id, meta.adapter_id));
   // Stored without the adapter: it is referenced by id.
-  const std::string file = map::EncodeMapFile(map::MapFileContents{
-      "", contents.sparse_map, contents.build_parameters_json, contents.provenance_json});
+  const std::string file = map::EncodeMapFile(
+      map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
+                           contents.provenance_json, contents.anchor_storage});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -901,7 +902,7 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   s.BindText(6, meta.metrics_json);
   s.BindInt64(7, dim);
   s.BindInt64(8, contents.sparse_map.num_anchors());
-  s.BindInt64(9, contents.sparse_map.StorageBytes());
+  s.BindInt64(9, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
   s.BindBlob(10, file.data(), file.size());
   s.BindInt64(11, NowUnixMs());
   FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
@@ -981,8 +982,9 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   FLATVPR_RETURN_IF_ERROR(
       CheckMapReferencesLocked(info.name, dim, info.source_session_id, adapter_id));
   // Stored without the adapter: it is referenced by id.
-  const std::string file = map::EncodeMapFile(map::MapFileContents{
-      "", contents.sparse_map, contents.build_parameters_json, contents.provenance_json});
+  const std::string file = map::EncodeMapFile(
+      map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
+                           contents.provenance_json, contents.anchor_storage});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -994,7 +996,7 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   s.BindText(3, contents.provenance_json);
   s.BindText(4, metrics_json);
   s.BindInt64(5, contents.sparse_map.num_anchors());
-  s.BindInt64(6, contents.sparse_map.StorageBytes());
+  s.BindInt64(6, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
   s.BindBlob(7, file.data(), file.size());
   s.BindInt64(8, id.value);
   FLATVPR_RETURN_IF_ERROR(s.Run(context));

@@ -297,5 +297,67 @@ TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
   EXPECT_EQ(Snapshot(), before);
 }
 
+TEST_F(QueriesTest, Float16StorageHalvesWeightsAndAnchorsAndSurvivesExport) {
+  const std::string target = server_->target();
+  absl::StatusOr<v1::MapInfo> map32 = client_->GetMap(map_id_);
+  ASSERT_TRUE(map32.ok());
+  absl::StatusOr<v1::AdapterInfo> adapter32 = client_->GetAdapter(map32->adapter_id());
+  ASSERT_TRUE(adapter32.ok());
+
+  std::vector<std::string> train = {"--json", "-q", "train-adapter", "--session",
+                                    std::to_string(session_ids_[0]), "--weight-storage",
+                                    "float16"};
+  for (const std::string& flag : ShortTrainingFlags()) train.push_back(flag);
+  CommandResult trained = RunCli(target, train);
+  ASSERT_EQ(trained.exit_code, 0) << trained.err << server_->Log();
+  const int64_t adapter16 = ParseJson(trained)["adapter_id"].get<int64_t>();
+  absl::StatusOr<v1::AdapterInfo> info16 = client_->GetAdapter(adapter16);
+  ASSERT_TRUE(info16.ok());
+  EXPECT_EQ(info16->parameters().weight_storage(), v1::VALUE_STORAGE_FLOAT16);
+  // Half the weight bytes, within the file's fixed header and texts.
+  EXPECT_LT(info16->weights_bytes(), adapter32->weights_bytes() / 2 + 2048);
+  EXPECT_GT(info16->weights_bytes(), adapter32->weights_bytes() / 2 - 2048);
+
+  CommandResult built = RunCli(target, {"--json", "-q", "build", "--session",
+                                        std::to_string(session_ids_[0]), "--adapter",
+                                        std::to_string(map32->adapter_id()), "--anchor-storage",
+                                        "float16"});
+  ASSERT_EQ(built.exit_code, 0) << built.err << server_->Log();
+  const int64_t map16 = ParseJson(built)["map_id"].get<int64_t>();
+  absl::StatusOr<v1::MapInfo> info = client_->GetMap(map16);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->parameters().anchor_storage(), v1::VALUE_STORAGE_FLOAT16);
+  ASSERT_EQ(info->num_anchors(), map32->num_anchors());
+  // Anchors: 2·D + 36 bytes instead of 4·D + 36 (sparse_map.h's accounting).
+  EXPECT_EQ(map32->storage_bytes() - info->storage_bytes(),
+            static_cast<int64_t>(info->num_anchors()) * 2 * kDim);
+
+  // It answers (almost) as the float32 map does, and keeps float16 through
+  // export and import.
+  const DescriptorMatrix queries = world_[1].descriptors.middleRows(300, 4);
+  auto a = client_->QueryPlace(map_id_, queries, 1, v1::SEARCH_MODE_SEGMENT);
+  auto b = client_->QueryPlace(map16, queries, 1, v1::SEARCH_MODE_SEGMENT);
+  ASSERT_TRUE(a.ok() && b.ok());
+  for (int q = 0; q < 4; ++q) {
+    EXPECT_NEAR((*a)[q].places(0).arc_length_m(), (*b)[q].places(0).arc_length_m(), 1.0);
+  }
+  const std::string file = dir_.File("map16.fvpr");
+  ASSERT_EQ(RunCli(target, {"export", "--map", std::to_string(map16), "--out", file}).exit_code, 0);
+  CommandResult imported = RunCli(target, {"--json", "import", file});
+  ASSERT_EQ(imported.exit_code, 0) << imported.err;
+  absl::StatusOr<v1::MapInfo> copy = client_->GetMap(ParseJson(imported)["map_id"].get<int64_t>());
+  ASSERT_TRUE(copy.ok());
+  EXPECT_EQ(copy->storage_bytes(), info->storage_bytes());
+  auto c = client_->QueryPlace(copy->map_id(), queries, 1, v1::SEARCH_MODE_SEGMENT);
+  ASSERT_TRUE(c.ok());
+  for (int q = 0; q < 4; ++q) ExpectPlacesEqual((*c)[q], (*b)[q]);
+
+  CommandResult bad = RunCli(target, {"build", "--session", std::to_string(session_ids_[0]),
+                                      "--adapter", std::to_string(map32->adapter_id()),
+                                      "--anchor-storage", "float8"});
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("float32 or float16"), std::string::npos) << bad.err;
+}
+
 }  // namespace
 }  // namespace flatvpr::integration
