@@ -2,6 +2,7 @@
 
 #include <google/protobuf/util/json_util.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -18,6 +19,7 @@
 #include "client/session_files.h"
 #include "core/io/binary_file.h"
 #include "core/io/npy.h"
+#include "core/io/pose_graph_io.h"
 
 namespace flatvpr::client::cli {
 namespace {
@@ -699,6 +701,180 @@ absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
     std::printf("map %lld  (adapter %lld)  imported from %s\n",
                 static_cast<long long>(imported->map_id()),
                 static_cast<long long>(imported->adapter_id()), in_path.c_str());
+  }
+  return absl::OkStatus();
+}
+
+namespace {
+
+absl::StatusOr<v1::RobustKernelType> ParseKernel(const std::string& kernel) {
+  if (kernel == "none") return v1::ROBUST_KERNEL_TYPE_NONE;
+  if (kernel == "huber") return v1::ROBUST_KERNEL_TYPE_HUBER;
+  if (kernel == "cauchy") return v1::ROBUST_KERNEL_TYPE_CAUCHY;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown kernel '", kernel, "' (none, huber or cauchy)"));
+}
+
+const char* TerminationName(v1::PoseGraphTermination termination) {
+  switch (termination) {
+    case v1::POSE_GRAPH_TERMINATION_CONVERGENCE:
+      return "CONVERGENCE";
+    case v1::POSE_GRAPH_TERMINATION_MAX_ITERATIONS:
+      return "MAX_ITERATIONS";
+    case v1::POSE_GRAPH_TERMINATION_DAMPING_LIMIT:
+      return "DAMPING_LIMIT";
+    case v1::POSE_GRAPH_TERMINATION_LINEAR_SOLVER_FAILURE:
+      return "LINEAR_SOLVER_FAILURE";
+    default:
+      return "UNSPECIFIED";
+  }
+}
+
+// The optimized graph of a stored-session answer (return_edges).
+pgo::PoseGraph GraphFromResponse(const v1::OptimizePoseGraphResponse& response) {
+  pgo::PoseGraph graph;
+  std::vector<int64_t> ids(response.node_ids().begin(), response.node_ids().end());
+  graph.node_ids = ids;
+  for (const v1::Pose2& pose : response.poses()) {
+    graph.poses.push_back(Pose2{pose.x_m(), pose.y_m(), pose.theta_rad()});
+  }
+  auto index_of = [&](int64_t id) {
+    return static_cast<int>(std::lower_bound(ids.begin(), ids.end(), id) - ids.begin());
+  };
+  for (const v1::OptimizedEdge& edge : response.edges()) {
+    const v1::Information3& in = edge.information();
+    Eigen::Matrix3d information;
+    information << in.xx(), in.xy(), in.xt(), in.xy(), in.yy(), in.yt(), in.xt(), in.yt(),
+        in.tt();
+    graph.edges.push_back(pgo::PoseGraphEdge{
+        index_of(edge.from_id()), index_of(edge.to_id()),
+        Pose2{edge.measurement().x_m(), edge.measurement().y_m(), edge.measurement().theta_rad()},
+        information,
+        edge.edge_class() == v1::EDGE_CLASS_ODOMETRY ? pgo::EdgeClass::kOdometry
+                                                     : pgo::EdgeClass::kLoop});
+  }
+  return graph;
+}
+
+void PrintPgoSummary(const v1::OptimizePoseGraphResponse& result) {
+  const v1::PoseGraphSummary& summary = result.summary();
+  std::printf("%d nodes, %d edges, linear solver %s\n", result.num_nodes(), result.num_edges(),
+              summary.linear_solver().c_str());
+  if (result.has_loop_closures()) {
+    const v1::LoopClosureReport& loops = result.loop_closures();
+    std::printf(
+        "loop closures: %d queries, %d proposed, %d accepted by the gate (%d temporal-neighbour "
+        "places, %d indistinct)\n",
+        loops.num_queries(), loops.num_proposed(), loops.num_accepted(),
+        loops.num_temporal_rejected(), loops.num_indistinct_rejected());
+  }
+  std::printf("%5s %16s %16s %12s %10s %10s %4s %9s\n", "iter", "cost", "chi2", "step", "damping",
+              "gain", "acc", "time_ms");
+  for (const v1::PoseGraphIteration& it : summary.iterations()) {
+    std::printf("%5d %16.6f %16.6f %12.4e %10.3e %10.3f %4s %9.2f\n", it.iteration(), it.cost(),
+                it.chi2(), it.step_norm(), it.damping(), it.gain_ratio(),
+                it.iteration() == 0 ? "-" : (it.step_accepted() ? "yes" : "no"),
+                1e3 * it.time_s());
+  }
+  std::printf("initial chi2 %.6f, final chi2 %.6f (cost %.6f -> %.6f)\n", summary.initial_chi2(),
+              summary.final_chi2(), summary.initial_cost(), summary.final_cost());
+  std::printf("termination %s after %d iterations (%d accepted), %.3f s: %s\n",
+              TerminationName(summary.termination()), summary.num_iterations(),
+              summary.num_accepted_steps(), summary.total_time_s(), summary.message().c_str());
+  if (result.has_final_ate()) {
+    std::printf(
+        "ATE (rigid alignment) mean %.3f m -> %.3f m, rmse %.3f -> %.3f m, max %.3f m -> %.3f m\n",
+        result.initial_ate().mean_m(), result.final_ate().mean_m(), result.initial_ate().rmse_m(),
+        result.final_ate().rmse_m(), result.initial_ate().max_m(), result.final_ate().max_m());
+  }
+}
+
+}  // namespace
+
+absl::Status RunPgo(const GlobalOptions& global, const PgoOptions& options) {
+  if (options.g2o_path.empty() == (options.session_id == 0)) {
+    return absl::InvalidArgumentError("give exactly one of --g2o FILE and --session ID");
+  }
+  if (options.session_id != 0 && options.map_id == 0) {
+    return absl::InvalidArgumentError("--session needs --map (a map built from that session)");
+  }
+  if (options.tum && options.out_path.empty()) {
+    return absl::InvalidArgumentError("--tum needs --out FILE");
+  }
+  v1::OptimizePoseGraphRequest request;
+  if (options.convention == "g2o") {
+    request.set_convention(v1::RESIDUAL_CONVENTION_G2O);
+  } else if (options.convention == "paper") {
+    request.set_convention(v1::RESIDUAL_CONVENTION_PAPER);
+  } else {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown convention '", options.convention, "' (g2o or paper)"));
+  }
+  absl::StatusOr<v1::RobustKernelType> kernel = ParseKernel(options.kernel);
+  if (!kernel.ok()) return kernel.status();
+  v1::RobustKernel robust;
+  robust.set_type(*kernel);
+  if (options.kernel_delta >= 0.0) robust.set_delta(options.kernel_delta);
+  *request.mutable_loop_kernel() = robust;
+  if (!options.loop_kernel_only) *request.mutable_odometry_kernel() = robust;
+  if (options.iterations >= 0) request.set_max_iterations(options.iterations);
+  if (options.lambda >= 0.0) request.set_feature_weight(options.lambda);
+
+  pgo::PoseGraph graph;
+  if (!options.g2o_path.empty()) {
+    absl::StatusOr<pgo::PoseGraph> read = io::ReadG2o(options.g2o_path);
+    if (!read.ok()) return read.status();
+    graph = *std::move(read);
+    if (!graph.poses_initialized) {
+      if (absl::Status chained = pgo::InitializeFromOdometry(&graph); !chained.ok()) {
+        return chained;
+      }
+    }
+    *request.mutable_graph() = PoseGraphToProto(graph);
+  } else {
+    v1::StoredSessionGraph* session = request.mutable_session();
+    session->set_session_id(options.session_id);
+    session->set_map_id(options.map_id);
+    v1::LoopProposalParameters* loops = session->mutable_loop_proposals();
+    loops->set_enabled(!options.no_loops);
+    absl::StatusOr<v1::SearchMode> mode = ParseMode(options.mode);
+    if (!mode.ok()) return mode.status();
+    loops->set_mode(*mode);
+    if (options.places_per_query > 0) loops->set_places_per_query(options.places_per_query);
+    request.set_return_edges(!options.out_path.empty() && !options.tum);
+  }
+
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<v1::OptimizePoseGraphResponse> result = (*client)->OptimizePoseGraph(request);
+  if (!result.ok()) return result.status();
+
+  if (!options.out_path.empty()) {
+    if (options.g2o_path.empty()) {
+      graph = GraphFromResponse(*result);
+    } else if (absl::Status applied = ApplyOptimizedPoses(*result, &graph); !applied.ok()) {
+      return applied;
+    }
+    if (options.tum) {
+      std::vector<Pose2> poses;
+      for (const v1::Pose2& pose : result->poses()) {
+        poses.push_back(Pose2{pose.x_m(), pose.y_m(), pose.theta_rad()});
+      }
+      if (absl::Status written = io::WriteTumTrajectory(options.out_path, {}, poses);
+          !written.ok()) {
+        return written;
+      }
+    } else if (absl::Status written = io::WriteG2o(options.out_path, graph); !written.ok()) {
+      return written;
+    }
+  }
+  if (global.json) {
+    PrintJson(ToJson(*result));
+    return absl::OkStatus();
+  }
+  PrintPgoSummary(*result);
+  if (!options.out_path.empty()) {
+    std::printf("wrote %s (%s)\n", options.out_path.c_str(), options.tum ? "TUM" : "g2o");
   }
   return absl::OkStatus();
 }

@@ -117,6 +117,25 @@ struct BenchQueryOptions {
   std::string mode = "dense";
 };
 
+// `flatvpr pgo`: exactly one of g2o_path and session_id. A value < 0 (or
+// empty) leaves the server's default.
+struct PgoOptions {
+  std::string g2o_path;    // a g2o file (VERTEX_SE2 / EDGE_SE2 / FIX)
+  int64_t session_id = 0;  // a stored session with odometry …
+  int64_t map_id = 0;      // … and a map built from it
+  std::string out_path;    // write the optimized graph (g2o) or trajectory (--tum)
+  bool tum = false;        // --out as a TUM trajectory instead of g2o
+  std::string convention = "g2o";  // g2o | paper
+  std::string kernel = "none";     // none | huber | cauchy: on every edge …
+  double kernel_delta = -1.0;      // δ (server default 1)
+  bool loop_kernel_only = false;   // … or on loop edges only
+  int iterations = -1;             // LM iterations (server default 15)
+  double lambda = -1.0;            // feature weight λ (server default 0)
+  bool no_loops = false;           // session: odometry only, no loop proposals
+  std::string mode = "segment";    // session: how the map is searched for loops
+  int places_per_query = -1;       // session: places per loop query
+};
+
 absl::Status RunHealth(const GlobalOptions& global);
 absl::Status RunUpload(const GlobalOptions& global, const UploadOptions& options);
 absl::Status RunSessions(const GlobalOptions& global);
@@ -133,6 +152,7 @@ absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& opt
 absl::Status RunExport(const GlobalOptions& global, int64_t map_id, const std::string& out_path);
 absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
                        const std::string& name);
+absl::Status RunPgo(const GlobalOptions& global, const PgoOptions& options);
 absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions& options);
 
 }  // namespace flatvpr::client::cli

@@ -167,6 +167,7 @@ Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::
       maps_(v1::MapService::NewStub(channel_)),
       queries_(v1::QueryService::NewStub(channel_)),
       evaluation_(v1::EvaluationService::NewStub(channel_)),
+      pose_graphs_(v1::PoseGraphService::NewStub(channel_)),
       generic_(channel_) {}
 
 absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& target,
@@ -568,6 +569,79 @@ absl::StatusOr<v1::EvaluateMapResponse> Client::Evaluate(const v1::EvaluateMapRe
   const grpc::Status status = evaluation_->EvaluateMap(&context, request, &response);
   if (!status.ok()) return Convert(status);
   return response;
+}
+
+absl::StatusOr<v1::OptimizePoseGraphResponse> Client::OptimizePoseGraph(
+    const v1::OptimizePoseGraphRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::OptimizePoseGraphResponse response;
+  const grpc::Status status = pose_graphs_->OptimizePoseGraph(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+namespace {
+
+void SetPose(const Pose2& pose, v1::Pose2* out) {
+  out->set_x_m(pose.x_m);
+  out->set_y_m(pose.y_m);
+  out->set_theta_rad(pose.theta_rad);
+}
+
+}  // namespace
+
+v1::PoseGraphInput PoseGraphToProto(const pgo::PoseGraph& graph) {
+  v1::PoseGraphInput out;
+  auto id_of = [&](int index) {
+    return graph.node_ids.empty() ? static_cast<int64_t>(index) : graph.node_ids[index];
+  };
+  std::vector<bool> fixed(graph.poses.size(), false);
+  for (int index : graph.fixed_nodes) {
+    if (index >= 0 && index < graph.num_nodes()) fixed[index] = true;
+  }
+  for (int i = 0; i < graph.num_nodes(); ++i) {
+    v1::PoseGraphNode* node = out.add_nodes();
+    node->set_id(id_of(i));
+    SetPose(graph.poses[i], node->mutable_initial_pose());
+    node->set_fixed(fixed[i]);
+  }
+  for (const pgo::PoseGraphEdge& edge : graph.edges) {
+    v1::PoseGraphEdge* e = out.add_edges();
+    e->set_from_id(id_of(edge.from));
+    e->set_to_id(id_of(edge.to));
+    SetPose(edge.measurement, e->mutable_measurement());
+    v1::Information3* information = e->mutable_information();
+    information->set_xx(edge.information(0, 0));
+    information->set_xy(edge.information(0, 1));
+    information->set_xt(edge.information(0, 2));
+    information->set_yy(edge.information(1, 1));
+    information->set_yt(edge.information(1, 2));
+    information->set_tt(edge.information(2, 2));
+    e->set_edge_class(edge.edge_class == pgo::EdgeClass::kOdometry ? v1::EDGE_CLASS_ODOMETRY
+                                                                    : v1::EDGE_CLASS_LOOP);
+  }
+  return out;
+}
+
+absl::Status ApplyOptimizedPoses(const v1::OptimizePoseGraphResponse& response,
+                                 pgo::PoseGraph* graph) {
+  if (response.poses_size() != graph->num_nodes() ||
+      response.node_ids_size() != graph->num_nodes()) {
+    return absl::InvalidArgumentError(absl::StrCat("the answer has ", response.poses_size(),
+                                                   " poses for ", graph->num_nodes(), " nodes"));
+  }
+  for (int i = 0; i < graph->num_nodes(); ++i) {
+    const int64_t id = graph->node_ids.empty() ? i : graph->node_ids[i];
+    if (response.node_ids(i) != id) {
+      return absl::InvalidArgumentError(absl::StrCat("the answer's node ", i, " has id ",
+                                                     response.node_ids(i), ", expected ", id));
+    }
+    const v1::Pose2& pose = response.poses(i);
+    graph->poses[i] = Pose2{pose.x_m(), pose.y_m(), pose.theta_rad()};
+  }
+  graph->poses_initialized = true;
+  return absl::OkStatus();
 }
 
 }  // namespace flatvpr::client

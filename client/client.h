@@ -29,10 +29,12 @@
 #include "absl/time/time.h"
 #include "core/common/types.h"
 #include "core/io/world_folder.h"
+#include "core/pgo/pose_graph.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
 #include "flatvpr/v1/jobs.grpc.pb.h"
 #include "flatvpr/v1/maps.grpc.pb.h"
+#include "flatvpr/v1/pgo.grpc.pb.h"
 #include "flatvpr/v1/queries.grpc.pb.h"
 #include "flatvpr/v1/sessions.grpc.pb.h"
 
@@ -185,6 +187,11 @@ class Client {
   // --- evaluation ---
   absl::StatusOr<v1::EvaluateMapResponse> Evaluate(const v1::EvaluateMapRequest& request);
 
+  // --- pose graphs ---
+  // One OptimizePoseGraph call (a graph of the request or a stored session).
+  absl::StatusOr<v1::OptimizePoseGraphResponse> OptimizePoseGraph(
+      const v1::OptimizePoseGraphRequest& request);
+
   // The query stub, for callers that drive asynchronous calls themselves.
   v1::QueryService::Stub* query_stub() { return queries_.get(); }
 
@@ -205,8 +212,20 @@ class Client {
   std::unique_ptr<v1::MapService::Stub> maps_;
   std::unique_ptr<v1::QueryService::Stub> queries_;
   std::unique_ptr<v1::EvaluationService::Stub> evaluation_;
+  std::unique_ptr<v1::PoseGraphService::Stub> pose_graphs_;
   grpc::GenericStub generic_;  // the health check (no generated stub ships for it)
 };
+
+// `graph` (e.g. read from a g2o file by core/io) as a request graph: node i
+// with id node_ids[i] (or i), its pose as the initial estimate, `fixed` for
+// graph.fixed_nodes; every edge with its full information and class.
+// Precondition: graph.poses_initialized.
+v1::PoseGraphInput PoseGraphToProto(const pgo::PoseGraph& graph);
+// The graph of `graph` with the poses replaced by an answer's optimized
+// ones (same node order). InvalidArgument when the answer's node ids differ
+// from the graph's.
+absl::Status ApplyOptimizedPoses(const v1::OptimizePoseGraphResponse& response,
+                                 pgo::PoseGraph* graph);
 
 // Encodes rows of `descriptors` as the API's little-endian float32 bytes.
 std::string EncodeDescriptors(const DescriptorMatrix& descriptors);

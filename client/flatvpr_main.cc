@@ -172,6 +172,30 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   evaluate_command->callback([&] { run(cli::RunEvaluate(global, evaluate)); });
 
+  cli::PgoOptions pgo_options;
+  CLI::App* pgo_command = app.add_subcommand(
+      "pgo", "Optimize a pose graph (a g2o file, or a stored session with loop closures)");
+  pgo_command->add_option("--g2o", pgo_options.g2o_path, "g2o file to optimize");
+  pgo_command->add_option("--session", pgo_options.session_id, "Stored session id (odometry)");
+  pgo_command->add_option("--map", pgo_options.map_id, "Map built from the session");
+  pgo_command->add_option("--out", pgo_options.out_path, "Write the optimized graph (g2o)");
+  pgo_command->add_flag("--tum", pgo_options.tum, "Write --out as a TUM trajectory instead");
+  pgo_command->add_option("--convention", pgo_options.convention, "g2o | paper")
+      ->capture_default_str();
+  pgo_command->add_option("--kernel", pgo_options.kernel, "none | huber | cauchy (every edge)")
+      ->capture_default_str();
+  pgo_command->add_option("--kernel-delta", pgo_options.kernel_delta, "Kernel delta (default 1)");
+  pgo_command->add_flag("--loop-kernel-only", pgo_options.loop_kernel_only,
+                        "Apply the kernel to loop edges only");
+  pgo_command->add_option("--iterations", pgo_options.iterations, "LM iterations (default 15)");
+  pgo_command->add_option("--lambda", pgo_options.lambda, "Feature weight lambda (default 0)");
+  pgo_command->add_flag("--no-loops", pgo_options.no_loops, "Session: no loop-closure proposals");
+  pgo_command->add_option("--mode", pgo_options.mode, "Session: dense | segment | anchors")
+      ->capture_default_str();
+  pgo_command->add_option("--places", pgo_options.places_per_query,
+                          "Session: places per loop query (default 8)");
+  pgo_command->callback([&] { run(cli::RunPgo(global, pgo_options)); });
+
   int64_t map_id = 0;
   std::string path;
   std::string name;

@@ -28,6 +28,7 @@ set(FLATVPR_PROTO_FILES
   jobs
   queries
   evaluation
+  pgo
 )
 
 set(proto_root ${CMAKE_CURRENT_SOURCE_DIR})

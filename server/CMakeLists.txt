@@ -26,6 +26,8 @@ flatvpr_library(NAME server_lib
     job_service.cc
     query_service.cc
     evaluation_service.cc
+    pgo_convert.cc
+    pgo_service.cc
     job_runner.cc
     flatvpr_server.cc
   PUBLIC_DEPS
@@ -36,6 +38,7 @@ flatvpr_library(NAME server_lib
     flatvpr::map
     flatvpr::query
     flatvpr::em
+    flatvpr::pgo
     gRPC::grpc++
     gRPC::grpc++_reflection
     spdlog::spdlog

@@ -14,6 +14,7 @@
 #include "server/evaluation_service.h"
 #include "server/job_service.h"
 #include "server/map_service.h"
+#include "server/pgo_service.h"
 #include "server/query_service.h"
 #include "server/request_log.h"
 #include "server/session_service.h"
@@ -45,6 +46,7 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   server->services_.push_back(std::make_unique<JobServiceImpl>(state));
   server->services_.push_back(std::make_unique<QueryServiceImpl>(state));
   server->services_.push_back(std::make_unique<EvaluationServiceImpl>(state));
+  server->services_.push_back(std::make_unique<PoseGraphServiceImpl>(state));
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();

@@ -168,13 +168,14 @@ absl::StatusOr<storage::AdapterId> StoreAdapter(
 
 // Runs the EM loop on `session` from a fresh adapter of `plan` and stores
 // the adapter it ships; nullopt when cancelled. The summary goes to `em_out`.
+// `traversals` holds the map's session first, then the other traversals.
 absl::StatusOr<std::optional<std::pair<storage::AdapterId, std::vector<int>>>> RunEmAndStore(
-    ServerState* state, storage::JobId job_id, storage::SessionId session_id,
-    const Session& session, const TrainingPlan& plan, em::EmOptions options,
+    ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
+    const std::vector<Session>& traversals, const TrainingPlan& plan, em::EmOptions options,
     const std::string& name, const std::atomic<bool>& cancel, JobReporter* reporter,
     em::EmSummary* em_out) {
   learn::AdapterConfig config = plan.adapter;
-  config.descriptor_dim = session.descriptor_dim();
+  config.descriptor_dim = traversals.front().descriptor_dim();
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   options.initial_training = plan.trainer;
   reporter->Stage("em");
@@ -182,7 +183,7 @@ absl::StatusOr<std::optional<std::pair<storage::AdapterId, std::vector<int>>>> R
   callbacks.on_epoch = [reporter](int, const learn::EpochStats& s) { reporter->Epoch(s); };
   FLATVPR_ASSIGN_OR_RETURN(
       em::EmResult result,
-      em::RunEm({session}, options, learn::Adapter::Initialize(config, plan.trainer.seed),
+      em::RunEm(traversals, options, learn::Adapter::Initialize(config, plan.trainer.seed),
                 callbacks, &cancel));
   if (result.summary.termination == em::EmTermination::kCancelled || cancel.load()) {
     return std::optional<std::pair<storage::AdapterId, std::vector<int>>>();
@@ -190,7 +191,7 @@ absl::StatusOr<std::optional<std::pair<storage::AdapterId, std::vector<int>>>> R
   *em_out = result.summary;
   v1::TrainingMetrics metrics;  // the EM table is stored with the map
   FLATVPR_ASSIGN_OR_RETURN(storage::AdapterId adapter_id,
-                           StoreAdapter(state, job_id, {session_id}, {session}, plan, config, name,
+                           StoreAdapter(state, job_id, ids, traversals, plan, config, name,
                                         result.adapter, metrics, reporter));
   return std::optional<std::pair<storage::AdapterId, std::vector<int>>>(
       std::make_pair(adapter_id, std::move(result.anchors)));
@@ -393,8 +394,16 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
     adapter_id = *job.adapter_id;
   } else if (job.em.has_value()) {
     em::EmSummary summary;
+    std::vector<storage::SessionId> ids = {job.session_id};
+    std::vector<Session> traversals = {*session};
+    for (storage::SessionId id : job.traversal_session_ids) {
+      absl::StatusOr<Session> other = state->repository->LoadSession(id);
+      if (!other.ok()) return fail(other.status(), std::nullopt);
+      ids.push_back(id);
+      traversals.push_back(*std::move(other));
+    }
     auto built = RunEmAndStore(
-        state, job_id, job.session_id, *session, job.train.value_or(TrainingPlan{}), *job.em,
+        state, job_id, ids, traversals, job.train.value_or(TrainingPlan{}), *job.em,
         absl::StrCat(job.name.empty() ? session->name : job.name, " adapter (EM)"), cancel,
         &reporter, &summary);
     if (!built.ok()) return fail(built.status(), std::nullopt);

@@ -54,6 +54,7 @@ struct BuildMapJob {
   bool fitted_anchors = false;
   v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
   FloatStorage anchor_storage = FloatStorage::kFloat32;
+  std::vector<storage::SessionId> traversal_session_ids;  // EM: other traversals
 };
 
 // A job's live progress as the API reports it (also its stored progress_json).

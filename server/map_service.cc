@@ -31,6 +31,23 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   job.fitted_anchors = setup->fitted_anchors;
   job.anchors = setup->anchors;
   job.anchor_storage = setup->anchor_storage;
+  for (int64_t id : setup->traversal_session_ids) {
+    if (!request->has_train()) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          "anchors.traversal_session_ids need training parameters (train): the EM loop trains "
+          "on them"));
+    }
+    absl::StatusOr<storage::SessionInfo> other =
+        state_->repository->GetSessionInfo(storage::SessionId{id});
+    if (!other.ok()) return ToGrpcStatus(other.status());
+    if (other->descriptor_dim != session->descriptor_dim) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          absl::StrCat("traversal session ", id, " has descriptor dimension ",
+                       other->descriptor_dim, ", session ", session->id.value, " ",
+                       session->descriptor_dim)));
+    }
+    job.traversal_session_ids.push_back(other->id);
+  }
   job.name = request->name();
   if (request->has_adapter_id()) {
     absl::StatusOr<storage::AdapterInfo> adapter =

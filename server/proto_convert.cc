@@ -546,10 +546,12 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
     case v1::ANCHOR_METHOD_UNIFORM:
       if (anchors.has_iterations() || anchors.has_epochs_per_iteration() ||
           anchors.has_keep_ratio() || anchors.has_linearity_weight() ||
-          anchors.has_curvature_weight() || anchors.has_anchor_budget()) {
+          anchors.has_curvature_weight() || anchors.has_robustness_weight() ||
+          anchors.has_anchor_budget() || anchors.has_target_mean_residual() ||
+          !anchors.traversal_session_ids().empty()) {
         return absl::InvalidArgumentError(
-            "anchors: iterations, epochs_per_iteration, keep_ratio, weights and anchor_budget "
-            "apply to ANCHOR_METHOD_EM only");
+            "anchors: iterations, epochs_per_iteration, keep_ratio, weights, anchor_budget, "
+            "target_mean_residual and traversal_session_ids apply to ANCHOR_METHOD_EM only");
       }
       return setup;
     case v1::ANCHOR_METHOD_EM:
@@ -574,6 +576,15 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
   if (anchors.has_keep_ratio()) em.e_step.keep_ratio = anchors.keep_ratio();
   if (anchors.has_linearity_weight()) em.e_step.linearity_weight = anchors.linearity_weight();
   if (anchors.has_curvature_weight()) em.e_step.curvature_weight = anchors.curvature_weight();
+  if (anchors.has_robustness_weight()) em.e_step.robustness_weight = anchors.robustness_weight();
+  if (anchors.has_target_mean_residual()) em.target_mean_residual = anchors.target_mean_residual();
+  for (int64_t id : anchors.traversal_session_ids()) {
+    if (id == request.session_id()) {
+      return absl::InvalidArgumentError(
+          "anchors.traversal_session_ids lists the map's own session");
+    }
+    setup.traversal_session_ids.push_back(id);
+  }
   if (anchors.has_anchor_budget()) em.anchor_budget = anchors.anchor_budget();
   if (absl::Status valid = em.Validate(); !valid.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("anchors: ", valid.message()));

@@ -175,6 +175,7 @@ struct MapBuildSetup {
   bool fitted_anchors = false;
   v1::AnchorSelection anchors;         // as requested, stored with the map
   FloatStorage anchor_storage = FloatStorage::kFloat32;
+  std::vector<int64_t> traversal_session_ids;  // EM: other traversals of the route
 };
 
 // The build parameters of `request` (not its adapter source). InvalidArgument

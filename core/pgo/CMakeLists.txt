@@ -4,7 +4,8 @@ option(FLATVPR_PGO_USE_CHOLMOD "Use SuiteSparse CHOLMOD in the pose-graph solver
 
 flatvpr_library(NAME pgo
   SOURCES se2.cc pose_graph.cc residuals.cc robust_kernel.cc pose_graph_solver.cc loop_closure.cc
-          initialization.cc trajectory_error.cc
+          initialization.cc trajectory_error.cc loop_proposals.cc
+  PUBLIC_DEPS flatvpr::query
   PRIVATE_DEPS flatvpr::map absl::str_format)
 
 if(FLATVPR_PGO_USE_CHOLMOD)

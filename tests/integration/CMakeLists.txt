@@ -19,10 +19,13 @@ target_compile_definitions(flatvpr_integration_harness PRIVATE
   FLATVPR_SIM_BIN="$<TARGET_FILE:flatvpr-sim>")
 add_dependencies(flatvpr_integration_harness flatvpr-server flatvpr flatvpr-sim)
 
-foreach(name service validation queries reflection)
+foreach(name service validation queries reflection pgo)
   flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
     LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
 endforeach()
+# The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
+target_compile_definitions(integration_pgo_test PRIVATE
+  FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
 
 # The Python example client against a real server (python3-grpcio and the
 # stubs generated into ${CMAKE_BINARY_DIR}/python).

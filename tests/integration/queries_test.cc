@@ -284,6 +284,28 @@ TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
   EXPECT_LT(fitted_info->metrics().reconstruction_rmse(),
             sampled_info->metrics().reconstruction_rmse());
 
+  // Several traversals: the loop trains on both, validates on both and
+  // weighs the robustness criterion (through the library's BuildMap).
+  v1::BuildMapRequest multi;
+  multi.set_session_id(session_ids_[1]);
+  *multi.mutable_train() = ShortTraining();
+  multi.mutable_anchors()->set_method(v1::ANCHOR_METHOD_EM);
+  multi.mutable_anchors()->set_iterations(1);
+  multi.mutable_anchors()->set_epochs_per_iteration(2);
+  multi.mutable_anchors()->set_robustness_weight(0.5);
+  multi.mutable_anchors()->add_traversal_session_ids(session_ids_[2]);
+  absl::StatusOr<v1::BuildMapResponse> started = client_->BuildMap(multi);
+  ASSERT_TRUE(started.ok()) << started.status();
+  absl::StatusOr<v1::JobProgress> done = client_->WatchJob(started->job_id());
+  ASSERT_TRUE(done.ok()) << done.status();
+  ASSERT_EQ(done->state(), v1::JOB_STATE_SUCCEEDED) << done->message() << server_->Log();
+  absl::StatusOr<v1::MapInfo> multi_info = client_->GetMap(started->map_id());
+  ASSERT_TRUE(multi_info.ok());
+  EXPECT_EQ(multi_info->metrics().em_iterations_size(), 3);
+  absl::StatusOr<v1::AdapterInfo> multi_adapter = client_->GetAdapter(multi_info->adapter_id());
+  ASSERT_TRUE(multi_adapter.ok());
+  EXPECT_EQ(multi_adapter->session_ids_size(), 2);
+
   // Out-of-range EM parameters are refused before anything is stored.
   const std::string before = Snapshot();
   CommandResult bad = RunCli(target, {"build", "--session", session, "--adapter",
@@ -294,6 +316,21 @@ TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
   CommandResult stray = RunCli(target, {"build", "--session", session, "--adapter",
                                         std::to_string(adapter_id), "--em-iterations", "3"});
   EXPECT_NE(stray.exit_code, 0);
+  v1::BuildMapRequest own = multi;
+  own.mutable_anchors()->add_traversal_session_ids(session_ids_[1]);
+  EXPECT_EQ(client_->BuildMap(own).status().code(), absl::StatusCode::kInvalidArgument);
+  v1::BuildMapRequest unknown = multi;
+  unknown.mutable_anchors()->add_traversal_session_ids(999);
+  EXPECT_EQ(client_->BuildMap(unknown).status().code(), absl::StatusCode::kNotFound);
+  v1::BuildMapRequest stored = multi;
+  stored.set_adapter_id(adapter_id);  // replaces train: traversals need training
+  EXPECT_EQ(client_->BuildMap(stored).status().code(), absl::StatusCode::kInvalidArgument);
+  v1::BuildMapRequest uniform_with_em_fields;
+  uniform_with_em_fields.set_session_id(session_ids_[1]);
+  uniform_with_em_fields.set_adapter_id(adapter_id);
+  uniform_with_em_fields.mutable_anchors()->set_robustness_weight(1.0);
+  EXPECT_EQ(client_->BuildMap(uniform_with_em_fields).status().code(),
+            absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(Snapshot(), before);
 }
 

@@ -12,6 +12,10 @@ flatvpr_optional_test(NAME server_unit_test
   SOURCES job_pool_test.cc job_tracker_test.cc lru_cache_test.cc server_config_test.cc
   LIBS flatvpr::server_lib
   LABEL small)
+flatvpr_optional_test(NAME server_pgo_convert_test
+  SOURCES pgo_convert_test.cc
+  LIBS flatvpr::server_lib
+  LABEL small)
 flatvpr_optional_test(NAME server_e2e_test
   SOURCES server_e2e_test.cc
   LIBS flatvpr::server_lib

@@ -162,6 +162,10 @@ absl::StatusOr<nlohmann::json> RunEmExperiment(const Session& training,
       };
     }
     FLATVPR_ASSIGN_OR_RETURN(SeasonTable t, RunSeasonTable(training, seasons, o, {}));
+    if (em_anchors || fitted) {  // the Table I layout of the variants that change anchors
+      out << "\n=== " << name << " ===";
+      PrintSeasonTable(t, out);
+    }
     return Summarize(t);
   };
   say("[3-5/7] Table I variants");

@@ -264,9 +264,11 @@ void PrintSeasonTable(const SeasonTable& table, std::ostream& out) {
   const auto& eval = table.options.evaluation;
   out << absl::StrFormat(
       "\nTable I (synthetic reproduction): adapter trained on %s; %zu seasons, %zu ordered pairs;"
-      " anchors every %.0f m; tau = %.0f m\n\n",
+      " anchors %s%.0f m%s%s; tau = %.0f m\n\n",
       table.training_session, table.seasons.size(), table.pairs.size(),
-      table.options.anchor_spacing_m, eval.tau_m);
+      table.options.select_anchors ? "chosen by the caller at the budget of every " : "every ",
+      table.options.anchor_spacing_m, table.options.fitted_anchors ? ", fitted" : "",
+      table.options.float16_anchors ? ", float16" : "", eval.tau_m);
   out << absl::StrFormat("%-14s | %-27s | %-27s | %-7s | %s\n", "", "Baseline (raw, interp.)",
                          "FlatVPR (adapted, interp.)", "", "");
   out << absl::StrFormat("%-14s | %6s %6s %6s %6s | %6s %6s %6s %6s | %7s | %s\n", "DB season",
@@ -289,18 +291,24 @@ void PrintSeasonTable(const SeasonTable& table, std::ostream& out) {
   out << std::string(100, '-') << "\n";
   print_row("Average", table.pairs);
 
-  out << "\nReference methods (overall means over all pairs; R@k in %):\n";
+  if (!table.options.reference_methods) {
+    out << "\n(reference methods not run)\n";
+  } else {
+    out << "\nReference methods (overall means over all pairs; R@k in %):\n";
+  }
   auto print_ref = [&](const char* name, RetrievalMetrics PairRow::*method) {
     const RetrievalMetrics m = MeanOf(table.pairs, method);
     out << absl::StrFormat("  %-36s MRR %s  R@1 %5s  R@5 %5s  R@10 %5s  R@20 %5s\n", name,
                            Fmt(m.mrr), Pct(m.recall_at_1), Pct(m.recall_at_5),
                            Pct(m.recall_at_10), Pct(m.recall_at_20));
   };
-  print_ref("nearest anchor only (raw)", &PairRow::nearest_anchor);
-  print_ref("baseline: raw anchors interpolated", &PairRow::baseline);
-  print_ref("FlatVPR dense pseudo-descriptors", &PairRow::flatvpr);
-  print_ref("FlatVPR segment mode", &PairRow::flatvpr_segment);
-  print_ref("dense raw map (every DB frame)", &PairRow::dense_raw);
+  if (table.options.reference_methods) {
+    print_ref("nearest anchor only (raw)", &PairRow::nearest_anchor);
+    print_ref("baseline: raw anchors interpolated", &PairRow::baseline);
+    print_ref("FlatVPR dense pseudo-descriptors", &PairRow::flatvpr);
+    print_ref("FlatVPR segment mode", &PairRow::flatvpr_segment);
+    print_ref("dense raw map (every DB frame)", &PairRow::dense_raw);
+  }
 
   int64_t sparse = 0, dense = 0;
   int anchors = 0, frames = 0;
