@@ -351,10 +351,11 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   request.set_name(options.name);
   if (!options.em && (options.em_iterations >= 0 || options.em_epochs_per_iteration >= 0 ||
                       options.keep_ratio >= 0 || options.curvature_weight >= 0 ||
-                      options.anchor_budget >= 0)) {
+                      options.robustness_weight >= 0 || options.target_residual >= 0 ||
+                      options.anchor_budget >= 0 || !options.traversal_session_ids.empty())) {
     return absl::InvalidArgumentError(
-        "--em-iterations, --em-epochs, --keep-ratio, --curvature-weight and --anchor-budget "
-        "need --em");
+        "--em-iterations, --em-epochs, --keep-ratio, --curvature-weight, --robustness-weight, "
+        "--target-residual, --anchor-budget and --traversal need --em");
   }
   absl::StatusOr<v1::ValueStorage> anchor_storage =
       ParseStorage(options.anchor_storage, "--anchor-storage");
@@ -375,6 +376,9 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
     if (options.keep_ratio >= 0) anchors->set_keep_ratio(options.keep_ratio);
     if (options.curvature_weight >= 0) anchors->set_curvature_weight(options.curvature_weight);
     if (options.anchor_budget >= 0) anchors->set_anchor_budget(options.anchor_budget);
+    if (options.robustness_weight >= 0) anchors->set_robustness_weight(options.robustness_weight);
+    if (options.target_residual >= 0) anchors->set_target_mean_residual(options.target_residual);
+    for (int64_t id : options.traversal_session_ids) anchors->add_traversal_session_ids(id);
   }
   absl::StatusOr<v1::BuildMapResponse> started = (*client)->BuildMap(request);
   if (!started.ok()) return started.status();

@@ -67,6 +67,9 @@ struct BuildOptions {
   double keep_ratio = -1.0;
   double curvature_weight = -1.0;
   int anchor_budget = -1;
+  double robustness_weight = -1.0;
+  double target_residual = -1.0;
+  std::vector<int64_t> traversal_session_ids;  // other traversals for the EM loop
   bool fitted_anchors = false;
   std::string anchor_storage;  // "float32" | "float16" | empty (float32)
 };

@@ -103,6 +103,12 @@ int main(int argc, char** argv) {
                             "E-step curvature weight (default 0)");
   build_command->add_option("--anchor-budget", build.anchor_budget,
                             "Anchors of the map (default: the uniform count)");
+  build_command->add_option("--robustness-weight", build.robustness_weight,
+                            "E-step robustness weight (default 0; needs --traversal)");
+  build_command->add_option("--target-residual", build.target_residual,
+                            "Stop adding anchors at this mean interpolation residual");
+  build_command->add_option("--traversal", build.traversal_session_ids,
+                            "Another stored traversal of the route for the EM loop (repeatable)");
   build_command->add_option("--anchor-storage", build.anchor_storage,
                             "Stored anchor descriptors: float32 (default) or float16");
   build_command->add_flag("--fitted-anchors", build.fitted_anchors,

@@ -856,4 +856,88 @@ absl::StatusOr<World> GenerateWorld(const WorldOptions& options) {
   return world;
 }
 
+absl::StatusOr<RenderedTrajectories> RenderAlongTrajectories(
+    const WorldOptions& options, const std::vector<TrajectorySpec>& trajectories) {
+  FLATVPR_RETURN_IF_ERROR(options.Validate());
+  if (trajectories.empty()) return absl::InvalidArgumentError("no trajectory to render");
+  RenderedTrajectories out;
+  RouteCentreline& route = out.route;
+  for (size_t i = 0; i < trajectories.size(); ++i) {
+    const TrajectorySpec& spec = trajectories[i];
+    if (spec.poses.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat("trajectory ", i, " has no pose"));
+    }
+    if (spec.month < 1 || spec.month > 12 || spec.day < 1 || spec.day > 31) {
+      return absl::InvalidArgumentError(absl::StrCat("trajectory ", i, ": date out of range"));
+    }
+    for (size_t f = 0; f < spec.poses.size(); ++f) {
+      const Pose2& p = spec.poses[f];
+      if (!std::isfinite(p.x_m) || !std::isfinite(p.y_m) || !std::isfinite(p.theta_rad)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("trajectory ", i, " pose ", f, " is not finite"));
+      }
+      const double s_m = route.points.empty()
+                             ? 0.0
+                             : route.s_m.back() + std::hypot(p.x_m - route.points.back().x_m,
+                                                             p.y_m - route.points.back().y_m);
+      route.points.push_back(p);
+      route.s_m.push_back(s_m);
+    }
+  }
+  if (!(route.length_m() >= 1.0)) {
+    return absl::InvalidArgumentError("the trajectories cover less than 1 m");
+  }
+
+  const std::vector<uint8_t> revisited =
+      RevisitedSamples(route, /*radius_m=*/5.0, /*min_gap_m=*/50.0);
+  const std::vector<LandmarkModel> landmarks = GenerateLandmarks(options, route, revisited);
+  std::vector<Point2> landmark_points;
+  for (const LandmarkModel& lm : landmarks) {
+    out.landmarks.push_back(lm.truth);
+    landmark_points.push_back({lm.truth.x_m, lm.truth.y_m});
+  }
+  const SpatialGrid grid(landmark_points, 20.0);
+  Rng world_rng(StreamSeed(options.seed, kWorldSessionStream));
+  const Eigen::VectorXf snow_direction = RandomUnitVector(options.descriptor_dim, world_rng);
+  const Eigen::VectorXf no_occluder = Eigen::VectorXf::Zero(options.descriptor_dim);
+
+  for (size_t i = 0; i < trajectories.size(); ++i) {
+    const TrajectorySpec& spec = trajectories[i];
+    const int k = static_cast<int>(i);
+    // The season's conditions, drawn in GenerateWorld's order.
+    Rng rng(StreamSeed(options.seed, kSessionStream, k));
+    SessionInfo info;
+    info.season = SeasonOfMonth(spec.month);
+    info.day_of_year = static_cast<int>(DaysFromCivil(spec.year, spec.month, spec.day) -
+                                        DaysFromCivil(spec.year, 1, 1));
+    info.foliage = FoliageOfDay(info.day_of_year);
+    const double snow_draw = rng.Uniform();
+    if (info.season == "winter") {
+      info.snow = options.snow_min + (1.0 - options.snow_min) * snow_draw;
+    } else if (spec.month == 3) {
+      info.snow = options.snow_march_max * snow_draw;
+    }
+    info.illumination = rng.Uniform(options.illumination_min, options.illumination_max);
+    const Eigen::VectorXf illumination =
+        static_cast<float>(info.illumination) * RandomUnitVector(options.descriptor_dim, rng);
+    const double gain =
+        options.nonlinearity_gain * (1.0 + options.gain_jitter * rng.Uniform(-1.0, 1.0));
+    const int num_frames = static_cast<int>(spec.poses.size());
+    info.occluded.assign(num_frames, 0);
+
+    const SessionAppearance appearance =
+        AppearanceForSession(options, landmarks, info, k, snow_direction);
+    DescriptorMatrix descriptors(num_frames, options.descriptor_dim);
+#pragma omp parallel for schedule(static)
+    for (int f = 0; f < num_frames; ++f) {
+      RenderDescriptor(options, landmarks, grid, appearance, spec.poses[f], illumination, gain,
+                       no_occluder, StreamSeed(options.seed, kFrameNoiseStream, k, f),
+                       descriptors.row(f));
+    }
+    out.descriptors.push_back(std::move(descriptors));
+    out.info.push_back(std::move(info));
+  }
+  return out;
+}
+
 }  // namespace flatvpr::sim

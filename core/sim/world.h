@@ -188,6 +188,43 @@ struct World {
 // options.Validate(). Runs on the OpenMP threads available.
 absl::StatusOr<World> GenerateWorld(const WorldOptions& options);
 
+// A traversal to render along a given trajectory (e.g. real NCLT ground
+// truth): its date, which sets the season's foliage and snow as in
+// GenerateWorld, and its poses (map frame, metres and radians).
+struct TrajectorySpec {
+  int year = 2012;
+  int month = 1;  // 1..12
+  int day = 1;    // 1..31
+  std::vector<Pose2> poses;
+};
+
+// Descriptors rendered by the appearance model along given trajectories.
+// descriptors[i] (poses.size() × descriptor_dim) and info[i] belong to
+// trajectories[i]; info[i] holds the season, day_of_year, foliage, snow and
+// illumination (route_s_m, lateral_m stay empty, occluded all 0).
+struct RenderedTrajectories {
+  std::vector<DescriptorMatrix> descriptors;
+  std::vector<SessionInfo> info;
+  // The trajectories concatenated in order: the centreline the landmarks
+  // were placed along.
+  RouteCentreline route;
+  std::vector<Landmark> landmarks;
+};
+
+// The appearance model of GenerateWorld (the formulas above, the landmark,
+// season and sensor-noise parameters of `options`) on trajectories that it
+// did not generate. Landmarks are placed as GenerateWorld places them along
+// its route, here along the concatenation of all trajectories, so a street
+// driven by several trajectories gets its landmarks once (the revisit rule)
+// and every trajectory sees the same landmarks there. Trajectory i draws its
+// illumination, gain and noise from the streams of session i. Differences
+// from GenerateWorld: no transient occluders; the route options are unused.
+// Deterministic for any OpenMP thread count. Errors: InvalidArgument from
+// options.Validate(), no trajectory, an empty trajectory, a non-finite pose,
+// a date out of range, or a concatenated route shorter than 1 m.
+absl::StatusOr<RenderedTrajectories> RenderAlongTrajectories(
+    const WorldOptions& options, const std::vector<TrajectorySpec>& trajectories);
+
 }  // namespace flatvpr::sim
 
 #endif  // FLATVPR_CORE_SIM_WORLD_H_

@@ -1,9 +1,10 @@
 # flatvpr-bench: the paper's experiments end to end on a world folder or the
 # synthetic world. The protocol itself is a small library so tests can run it.
-add_library(flatvpr_bench_table STATIC season_table.cc em_experiment.cc)
+add_library(flatvpr_bench_table STATIC season_table.cc em_experiment.cc mcl_experiment.cc)
 add_library(flatvpr::bench_table ALIAS flatvpr_bench_table)
 target_link_libraries(flatvpr_bench_table
-  PUBLIC flatvpr::learn flatvpr::map flatvpr::query flatvpr::em nlohmann_json::nlohmann_json
+  PUBLIC flatvpr::learn flatvpr::map flatvpr::query flatvpr::em flatvpr::mcl flatvpr::sim
+         flatvpr::io nlohmann_json::nlohmann_json CLI11::CLI11
   PRIVATE flatvpr::warnings)
 
 add_executable(flatvpr-bench flatvpr_bench.cc)

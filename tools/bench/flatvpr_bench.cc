@@ -4,6 +4,7 @@
 //                       [--length-m M] [--epochs N] [--json FILE]
 //   flatvpr-bench em    (the same) [--iterations K] [--epochs-per-iteration N]
 //                       [--curve-spacings 25,50,100,200,400]
+//   flatvpr-bench mcl   [--out-dir out/mcl] [--max-steps 1500] [--epochs 500] ...
 //
 // Without --data, a synthetic world (docs/WORLD.md) of one training traversal
 // plus --seasons evaluation seasons is generated in memory.
@@ -11,6 +12,7 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -23,6 +25,7 @@
 #include "core/learn/adapter_codec.h"
 #include "core/sim/world.h"
 #include "tools/bench/em_experiment.h"
+#include "tools/bench/mcl_experiment.h"
 #include "tools/bench/season_table.h"
 
 namespace {
@@ -267,7 +270,10 @@ int main(int argc, char** argv) {
                      "anchor intervals of the accuracy-storage curve, metres")
       ->delimiter(',')
       ->capture_default_str();
+  std::function<int()> run_mcl;
+  flatvpr::tools::AddMclCommand(&app, &run_mcl);
   CLI11_PARSE(app, argc, argv);
+  if (run_mcl) return run_mcl();
   if (table_cmd->parsed()) return RunTable(table);
   if (em_cmd->parsed()) return RunEmBench(em_table, em);
   return 0;

@@ -1,0 +1,885 @@
+#include "tools/bench/mcl_experiment.h"
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <numbers>
+#include <ostream>
+#include <sstream>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "core/common/status_macros.h"
+#include "core/common/types.h"
+#include "core/io/binary_file.h"
+#include "core/learn/adapter.h"
+#include "core/learn/trainer.h"
+#include "core/map/anchors.h"
+#include "core/map/route.h"
+#include "core/map/sparse_map.h"
+#include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/random.h"
+#include "core/mcl/route_observation_model.h"
+#include "core/sim/world.h"
+
+namespace flatvpr::tools {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
+
+// The motion from pose a to pose b in a's frame.
+Pose2 Between(const Pose2& a, const Pose2& b) {
+  const double dx = b.x_m - a.x_m, dy = b.y_m - a.y_m;
+  const double c = std::cos(a.theta_rad), s = std::sin(a.theta_rad);
+  return {c * dx + s * dy, -s * dx + c * dy, WrapAngle(b.theta_rad - a.theta_rad)};
+}
+
+// A query or map traversal: truth, raw descriptors and odometry.
+struct Traversal {
+  std::string name;
+  std::vector<Pose2> poses;
+  DescriptorMatrix descriptors;  // raw
+  std::vector<Pose2> odometry;   // odometry[0] = identity
+};
+
+// ---------------------------------------------------------------------------
+// NCLT 1 Hz files (shared/data/SOURCES.md): ground truth and wheel speeds.
+
+struct NcltSession {
+  std::string name;  // "2012-11-04"
+  int year = 0, month = 0, day = 0;
+  std::vector<Pose2> poses;  // (x north, y east, yaw): used as a planar frame as is
+  // Wheel speeds in each row: the last reading at or before t_s − 1.
+  std::vector<double> wheel_left_mps;
+  std::vector<double> wheel_right_mps;
+};
+
+absl::StatusOr<NcltSession> ReadNcltSession(const std::string& dir, const std::string& name) {
+  const std::string path = absl::StrCat(dir, "/nclt_", name, "_1hz.csv");
+  FLATVPR_ASSIGN_OR_RETURN(const std::string text, io::ReadFileBytes(path));
+  NcltSession session;
+  session.name = name;
+  const std::vector<std::string> date = absl::StrSplit(name, '-');
+  if (date.size() != 3 || !absl::SimpleAtoi(date[0], &session.year) ||
+      !absl::SimpleAtoi(date[1], &session.month) || !absl::SimpleAtoi(date[2], &session.day)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("NCLT session name '", name, "' is not a date YYYY-MM-DD"));
+  }
+  std::vector<absl::string_view> lines = absl::StrSplit(text, '\n', absl::SkipWhitespace());
+  if (lines.empty()) return absl::InvalidArgumentError(absl::StrCat(path, ": empty"));
+  const std::vector<absl::string_view> header = absl::StrSplit(lines[0], ',');
+  const std::vector<std::string> wanted = {"gt_x_north_m", "gt_y_east_m", "gt_yaw_rad",
+                                           "wheel_v_left_mps", "wheel_v_right_mps"};
+  std::vector<int> column(wanted.size(), -1);
+  for (size_t c = 0; c < header.size(); ++c) {
+    for (size_t w = 0; w < wanted.size(); ++w) {
+      if (absl::StripAsciiWhitespace(header[c]) == wanted[w]) column[w] = static_cast<int>(c);
+    }
+  }
+  for (size_t w = 0; w < wanted.size(); ++w) {
+    if (column[w] < 0) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": no column ", wanted[w]));
+    }
+  }
+  for (size_t i = 1; i < lines.size(); ++i) {
+    const std::vector<absl::string_view> fields = absl::StrSplit(lines[i], ',');
+    if (fields.size() != header.size()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ":", i + 1, ": ", fields.size(), " fields, expected ", header.size()));
+    }
+    double v[5];
+    bool finite = true;
+    for (int w = 0; w < 5; ++w) {
+      if (!absl::SimpleAtod(absl::StripAsciiWhitespace(fields[column[w]]), &v[w])) {
+        return absl::InvalidArgumentError(absl::StrCat(path, ":", i + 1, ": bad number"));
+      }
+      finite = finite && std::isfinite(v[w]);
+    }
+    if (!finite) continue;  // a NaN row: skipped
+    session.poses.push_back({v[0], v[1], v[2]});
+    session.wheel_left_mps.push_back(v[3]);
+    session.wheel_right_mps.push_back(v[4]);
+  }
+  if (session.poses.size() < 2) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": fewer than 2 usable rows"));
+  }
+  return session;
+}
+
+// Wheel speeds averaged over step i−1 → i: rows i and i+1 hold the readings
+// at t_{i−1} and t_i (the source's one-step lag), trapezoid rule.
+void StepWheelSpeeds(const NcltSession& s, int i, double* left, double* right) {
+  const int next = std::min<int>(i + 1, static_cast<int>(s.poses.size()) - 1);
+  *left = 0.5 * (s.wheel_left_mps[i] + s.wheel_left_mps[next]);
+  *right = 0.5 * (s.wheel_right_mps[i] + s.wheel_right_mps[next]);
+}
+
+// Differential-drive model at Δt = 1 s: Δs = k·(v_l + v_r)/2,
+// Δθ = (v_l − v_r)/b (NCLT's yaw turns clockwise seen from above: x north,
+// y east, z down). k and b by least squares of the ground-truth step
+// lengths and yaw changes of one session.
+struct WheelCalibration {
+  double speed_scale = 1.0;   // k
+  double wheel_base_m = 1.0;  // b
+  double yaw_residual_rms_rad = 0.0;
+  double yaw_change_rms_rad = 0.0;
+  double distance_residual_rms_m = 0.0;
+};
+
+absl::StatusOr<WheelCalibration> CalibrateWheels(const NcltSession& s) {
+  double dd = 0.0, dy = 0.0, vv = 0.0, vd = 0.0;
+  const int n = static_cast<int>(s.poses.size());
+  for (int i = 1; i < n; ++i) {
+    double left, right;
+    StepWheelSpeeds(s, i, &left, &right);
+    const Pose2 step = Between(s.poses[i - 1], s.poses[i]);
+    const double diff = left - right, v = 0.5 * (left + right);
+    const double distance = std::hypot(step.x_m, step.y_m);
+    dd += diff * diff;
+    dy += diff * step.theta_rad;
+    vv += v * v;
+    vd += v * distance;
+  }
+  if (!(dy > 0.0 && vd > 0.0)) {
+    return absl::FailedPreconditionError("wheel calibration: speeds do not explain the motion");
+  }
+  WheelCalibration cal;
+  cal.wheel_base_m = dd / dy;
+  cal.speed_scale = vd / vv;
+  double ry = 0.0, rr = 0.0, rd = 0.0;
+  for (int i = 1; i < n; ++i) {
+    double left, right;
+    StepWheelSpeeds(s, i, &left, &right);
+    const Pose2 step = Between(s.poses[i - 1], s.poses[i]);
+    const double e = step.theta_rad - (left - right) / cal.wheel_base_m;
+    ry += e * e;
+    rr += step.theta_rad * step.theta_rad;
+    const double ed = std::hypot(step.x_m, step.y_m) - cal.speed_scale * 0.5 * (left + right);
+    rd += ed * ed;
+  }
+  cal.yaw_residual_rms_rad = std::sqrt(ry / (n - 1));
+  cal.yaw_change_rms_rad = std::sqrt(rr / (n - 1));
+  cal.distance_residual_rms_m = std::sqrt(rd / (n - 1));
+  return cal;
+}
+
+std::vector<Pose2> WheelOdometry(const NcltSession& s, const WheelCalibration& cal) {
+  std::vector<Pose2> odometry(s.poses.size());
+  for (size_t i = 1; i < s.poses.size(); ++i) {
+    double left, right;
+    StepWheelSpeeds(s, static_cast<int>(i), &left, &right);
+    const double distance = cal.speed_scale * 0.5 * (left + right);
+    const double turn = (left - right) / cal.wheel_base_m;
+    // Midpoint (second-order) integration of the arc.
+    odometry[i] = {distance * std::cos(0.5 * turn), distance * std::sin(0.5 * turn), turn};
+  }
+  return odometry;
+}
+
+// Ground-truth increments plus the synthetic world's odometry noise
+// (docs/WORLD.md): σ = 0.02·√d on dx, dy and 0.5°·√d on dθ.
+std::vector<Pose2> NoisyGroundTruthOdometry(const std::vector<Pose2>& poses, uint64_t seed) {
+  const sim::WorldOptions world;
+  mcl::Rng rng(seed);
+  std::vector<Pose2> odometry(poses.size());
+  const double heading_noise_rad = world.odometry_heading_noise_deg_per_m * kPi / 180.0;
+  for (size_t i = 1; i < poses.size(); ++i) {
+    const Pose2 step = Between(poses[i - 1], poses[i]);
+    const double root = std::sqrt(std::hypot(step.x_m, step.y_m));
+    const double sigma = world.odometry_translation_noise * root;
+    odometry[i] = {step.x_m + sigma * rng.Normal(), step.y_m + sigma * rng.Normal(),
+                   WrapAngle(step.theta_rad + heading_noise_rad * root * rng.Normal())};
+  }
+  return odometry;
+}
+
+// ---------------------------------------------------------------------------
+// Statistics.
+
+double Mean(const std::vector<double>& v) {
+  if (v.empty()) return 0.0;
+  double sum = 0.0;
+  for (double x : v) sum += x;
+  return sum / v.size();
+}
+
+double Std(const std::vector<double>& v) {
+  if (v.empty()) return 0.0;
+  const double mean = Mean(v);
+  double sum = 0.0;
+  for (double x : v) sum += (x - mean) * (x - mean);
+  return std::sqrt(sum / v.size());
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// First step from which every error ≤ radius, or −1.
+int ConvergeStep(const std::vector<double>& error_m, double radius_m) {
+  int step = static_cast<int>(error_m.size());
+  while (step > 0 && error_m[step - 1] <= radius_m) --step;
+  return step == static_cast<int>(error_m.size()) ? -1 : step;
+}
+
+// ---------------------------------------------------------------------------
+// SVG plots (hand-written: a frame, log or linear axes, polylines).
+
+struct Series {
+  std::string colour;
+  double width = 1.0;
+  double opacity = 1.0;
+  std::vector<std::pair<double, double>> points;  // data coordinates
+  std::string label;                              // legend entry when not empty
+};
+
+struct Axis {
+  double min = 0.0, max = 1.0;
+  bool log = false;
+  std::string label;
+};
+
+class SvgPlot {
+ public:
+  SvgPlot(std::string title, Axis x, Axis y) : title_(std::move(title)), x_(x), y_(y) {}
+  void Add(Series s) { series_.push_back(std::move(s)); }
+
+  std::string Render() const {
+    std::ostringstream svg;
+    svg << absl::StrFormat(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%d\" height=\"%d\" "
+        "font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%%\" height=\"100%%\" "
+        "fill=\"white\"/>\n",
+        kWidth, kHeight);
+    svg << absl::StrFormat(
+        "<text x=\"%d\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">%s</text>\n", kWidth / 2,
+        title_);
+    // Grid and ticks.
+    for (const double v : Ticks(x_)) {
+      const double px = Px(v);
+      svg << absl::StrFormat(
+          "<line x1=\"%.1f\" y1=\"%d\" x2=\"%.1f\" y2=\"%d\" stroke=\"#ddd\"/>"
+          "<text x=\"%.1f\" y=\"%d\" text-anchor=\"middle\">%s</text>\n",
+          px, kTop, px, kHeight - kBottom, px, kHeight - kBottom + 16, TickLabel(v));
+    }
+    for (const double v : Ticks(y_)) {
+      const double py = Py(v);
+      svg << absl::StrFormat(
+          "<line x1=\"%d\" y1=\"%.1f\" x2=\"%d\" y2=\"%.1f\" stroke=\"#ddd\"/>"
+          "<text x=\"%d\" y=\"%.1f\" text-anchor=\"end\">%s</text>\n",
+          kLeft, py, kWidth - kRight, py, kLeft - 6, py + 4, TickLabel(v));
+    }
+    svg << absl::StrFormat(
+        "<rect x=\"%d\" y=\"%d\" width=\"%d\" height=\"%d\" fill=\"none\" stroke=\"black\"/>\n",
+        kLeft, kTop, kWidth - kLeft - kRight, kHeight - kTop - kBottom);
+    svg << absl::StrFormat("<text x=\"%d\" y=\"%d\" text-anchor=\"middle\">%s</text>\n",
+                           (kLeft + kWidth - kRight) / 2, kHeight - 8, x_.label);
+    svg << absl::StrFormat(
+        "<text x=\"16\" y=\"%d\" text-anchor=\"middle\" transform=\"rotate(-90 16 "
+        "%d)\">%s</text>\n",
+        (kTop + kHeight - kBottom) / 2, (kTop + kHeight - kBottom) / 2, y_.label);
+    for (const Series& s : series_) {
+      if (s.points.empty()) continue;
+      svg << absl::StrFormat(
+          "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"%.1f\" stroke-opacity=\"%.2f\" "
+          "points=\"",
+          s.colour, s.width, s.opacity);
+      for (const auto& [x, y] : s.points) svg << absl::StrFormat("%.1f,%.1f ", Px(x), Py(y));
+      svg << "\"/>\n";
+    }
+    int legend_row = 0;
+    for (const Series& s : series_) {
+      if (s.label.empty()) continue;
+      const int y = kTop + 16 + 18 * legend_row++;
+      svg << absl::StrFormat(
+          "<line x1=\"%d\" y1=\"%d\" x2=\"%d\" y2=\"%d\" stroke=\"%s\" stroke-width=\"3\"/>"
+          "<text x=\"%d\" y=\"%d\">%s</text>\n",
+          kWidth - kRight - 200, y, kWidth - kRight - 175, y, s.colour, kWidth - kRight - 168,
+          y + 4, s.label);
+    }
+    svg << "</svg>\n";
+    return svg.str();
+  }
+
+ private:
+  static constexpr int kWidth = 720, kHeight = 440;
+  static constexpr int kLeft = 64, kRight = 16, kTop = 32, kBottom = 44;
+
+  static double Map(const Axis& a, double v) {
+    if (a.log) {
+      v = std::clamp(v, a.min, a.max);
+      return (std::log10(v) - std::log10(a.min)) / (std::log10(a.max) - std::log10(a.min));
+    }
+    return (std::clamp(v, a.min, a.max) - a.min) / (a.max - a.min);
+  }
+  double Px(double v) const { return kLeft + Map(x_, v) * (kWidth - kLeft - kRight); }
+  double Py(double v) const { return kHeight - kBottom - Map(y_, v) * (kHeight - kTop - kBottom); }
+
+  static std::vector<double> Ticks(const Axis& a) {
+    std::vector<double> ticks;
+    if (a.log) {
+      for (double v = std::pow(10.0, std::ceil(std::log10(a.min))); v <= a.max * 1.0001; v *= 10.0)
+        ticks.push_back(v);
+      return ticks;
+    }
+    const double raw = (a.max - a.min) / 6.0;
+    const double magnitude = std::pow(10.0, std::floor(std::log10(raw)));
+    double step = magnitude;
+    for (const double m : {1.0, 2.0, 5.0, 10.0}) {
+      if (m * magnitude >= raw) {
+        step = m * magnitude;
+        break;
+      }
+    }
+    for (double v = std::ceil(a.min / step) * step; v <= a.max + 1e-9; v += step)
+      ticks.push_back(v);
+    return ticks;
+  }
+  static std::string TickLabel(double v) {
+    if (std::fabs(v) >= 1.0 || v == 0.0) return absl::StrFormat("%g", v);
+    return absl::StrFormat("%.2g", v);
+  }
+
+  std::string title_;
+  Axis x_, y_;
+  std::vector<Series> series_;
+};
+
+const char* ModeColour(const std::string& mode) {
+  return mode == "classical" ? "#1f77b4" : "#d62728";
+}
+
+absl::Status WriteText(const std::string& path, const std::string& text) {
+  std::ofstream file(path);
+  file << text;
+  file.close();
+  if (!file) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return absl::OkStatus();
+}
+
+// Error vs step (per-season thin lines, median bold) and the error CDF over
+// every (season, step) of the runs.
+absl::Status WritePlots(const std::string& dir, MclConfiguration* config) {
+  const double kMinError = 0.1, kMaxError = 2000.0;
+  int max_len = 1;
+  for (const MclModeResult& m : config->modes) {
+    for (const MclRun& r : m.runs) max_len = std::max<int>(max_len, r.error_m.size());
+  }
+  const std::string title =
+      absl::StrCat(config->dataset, ", ", config->adapter, " adapter, ", config->odometry);
+  SvgPlot curve(absl::StrCat("MCL error vs step: ", title),
+                Axis{0.0, static_cast<double>(max_len - 1), false, "step (frame, 1 Hz)"},
+                Axis{kMinError, kMaxError, true, "position error (m, log)"});
+  SvgPlot cdf(absl::StrCat("MCL error CDF over all steps: ", title),
+              Axis{kMinError, kMaxError, true, "position error (m, log)"},
+              Axis{0.0, 1.0, false, "fraction of steps"});
+  for (const MclModeResult& m : config->modes) {
+    const std::string colour = ModeColour(m.mode);
+    for (const MclRun& r : m.runs) {
+      Series s{colour, 0.8, 0.25, {}, ""};
+      const int stride = std::max<int>(1, r.error_m.size() / 800);
+      for (size_t k = 0; k < r.error_m.size(); k += stride)
+        s.points.emplace_back(k, std::max(kMinError, r.error_m[k]));
+      curve.Add(std::move(s));
+    }
+    Series median{colour, 2.5, 1.0, {}, absl::StrCat(m.mode, " (median of seasons)")};
+    std::vector<double> all;
+    for (int k = 0; k < max_len; ++k) {
+      std::vector<double> at;
+      for (const MclRun& r : m.runs) {
+        if (k < static_cast<int>(r.error_m.size())) at.push_back(r.error_m[k]);
+      }
+      if (!at.empty() && (k % std::max(1, max_len / 800) == 0 || k == max_len - 1)) {
+        median.points.emplace_back(k, std::max(kMinError, Median(at)));
+      }
+    }
+    curve.Add(std::move(median));
+    for (const MclRun& r : m.runs) all.insert(all.end(), r.error_m.begin(), r.error_m.end());
+    std::sort(all.begin(), all.end());
+    Series c{colour, 2.5, 1.0, {}, m.mode};
+    const size_t stride = std::max<size_t>(1, all.size() / 1000);
+    for (size_t k = 0; k < all.size(); k += stride) {
+      c.points.emplace_back(std::max(kMinError, all[k]), static_cast<double>(k + 1) / all.size());
+    }
+    if (!all.empty()) c.points.emplace_back(std::max(kMinError, all.back()), 1.0);
+    cdf.Add(std::move(c));
+  }
+  SvgPlot* plots[2] = {&curve, &cdf};
+  const char* suffix[2] = {"_error_vs_step.svg", "_error_cdf.svg"};
+  for (int p = 0; p < 2; ++p) {
+    const std::string path = absl::StrCat(dir, "/", config->name, suffix[p]);
+    FLATVPR_RETURN_IF_ERROR(WriteText(path, plots[p]->Render()));
+    config->plots.push_back(path);
+  }
+  return absl::OkStatus();
+}
+
+// ---------------------------------------------------------------------------
+// The experiment.
+
+absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
+                                               const MclExperimentOptions& options,
+                                               const MclProgress& say,
+                                               std::vector<std::string>* notes) {
+  learn::AdapterConfig config;
+  config.descriptor_dim = static_cast<int>(map_traversal.descriptors.cols());
+  FLATVPR_RETURN_IF_ERROR(config.Validate());
+  learn::Adapter adapter = learn::Adapter::Initialize(config, options.seed);
+  learn::TrainingSession train;
+  train.descriptors = map_traversal.descriptors;
+  train.arc_length_m = map::ArcLengths(map_traversal.poses);
+  train.poses = map_traversal.poses;
+  FLATVPR_ASSIGN_OR_RETURN(train.anchor_indices,
+                           map::SelectUniformAnchors(train.arc_length_m, options.anchor_spacing_m));
+  learn::TrainerOptions trainer;
+  trainer.epochs = options.adapter_epochs;
+  trainer.seed = options.seed;
+  trainer.num_threads = options.threads;
+  say(absl::StrFormat("  training the adapter on %s: %d frames, %d anchors, %d epochs",
+                      map_traversal.name, map_traversal.descriptors.rows(),
+                      train.anchor_indices.size(), trainer.epochs));
+  FLATVPR_ASSIGN_OR_RETURN(const learn::TrainingSummary summary,
+                           learn::TrainAdapter({train}, trainer, &adapter));
+  notes->push_back(absl::StrFormat("adapter on %s: %d epochs, %.1f s wall", map_traversal.name,
+                                   summary.epochs_run, summary.wall_s));
+  say(absl::StrFormat("  trained in %.1f s", summary.wall_s));
+  return adapter;
+}
+
+absl::StatusOr<MclRun> RunFilter(std::shared_ptr<const mcl::RouteObservationModel> model,
+                                 const Traversal& query, const DescriptorMatrix& adapted,
+                                 mcl::MclMode mode, const MclExperimentOptions& options,
+                                 uint64_t seed) {
+  mcl::MclOptions mcl_options;
+  mcl_options.mode = mode;
+  mcl_options.num_particles = options.num_particles;
+  mcl_options.seed = seed;
+  mcl_options.estimate_heading = options.estimate_heading;
+  FLATVPR_ASSIGN_OR_RETURN(mcl::MonteCarloLocalizer filter,
+                           mcl::MonteCarloLocalizer::Create(std::move(model), mcl_options));
+  filter.InitializeUniform(query.poses.front().theta_rad);
+  const int frames = static_cast<int>(query.poses.size());
+  const int steps = options.max_steps > 0 ? std::min(frames, options.max_steps) : frames;
+  MclRun run;
+  run.query_session = query.name;
+  run.error_m.reserve(steps);
+  const auto start = std::chrono::steady_clock::now();
+  for (int f = 0; f < steps; ++f) {
+    const Eigen::VectorXf z = adapted.row(f).transpose();
+    absl::StatusOr<mcl::MclUpdateStats> stats =
+        f == 0 ? filter.Correct(z) : filter.Update(query.odometry[f], z);
+    if (!stats.ok()) return stats.status();
+    const Pose2& estimate = stats->estimate.pose;
+    run.error_m.push_back(
+        std::hypot(estimate.x_m - query.poses[f].x_m, estimate.y_m - query.poses[f].y_m));
+  }
+  run.update_ms = 1e3 *
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() /
+                  std::max(1, steps);
+  run.final_error_m = run.error_m.back();
+  run.converge_step = ConvergeStep(run.error_m, options.radius_m);
+  for (size_t k = 0; k < run.error_m.size(); ++k) {
+    if (run.error_m[k] <= options.radius_m) {
+      run.first_hit_step = static_cast<int>(k);
+      break;
+    }
+  }
+  return run;
+}
+
+void Summarize(double radius_m, MclModeResult* m) {
+  std::vector<double> steps, finals, hits, at100, at300;
+  int successes = 0;
+  for (const MclRun& r : m->runs) {
+    if (r.converge_step >= 0) steps.push_back(r.converge_step);
+    if (r.first_hit_step >= 0) hits.push_back(r.first_hit_step);
+    if (r.error_m.size() > 100) at100.push_back(r.error_m[100]);
+    if (r.error_m.size() > 300) at300.push_back(r.error_m[300]);
+    finals.push_back(r.final_error_m);
+    successes += r.final_error_m <= radius_m ? 1 : 0;
+  }
+  m->num_converged = static_cast<int>(steps.size());
+  m->mean_converge_step = Mean(steps);
+  m->median_converge_step = Median(steps);
+  m->success_rate = m->runs.empty() ? 0.0 : static_cast<double>(successes) / m->runs.size();
+  m->final_error_mean_m = Mean(finals);
+  m->final_error_std_m = Std(finals);
+  m->final_error_median_m = Median(finals);
+  m->num_hit = static_cast<int>(hits.size());
+  m->median_first_hit_step = Median(hits);
+  m->median_error_step100_m = Median(at100);
+  m->median_error_step300_m = Median(at300);
+}
+
+// One configuration: the map of `map_traversal` adapted by `adapter`, every
+// query in both modes.
+absl::StatusOr<MclConfiguration> RunConfiguration(
+    MclConfiguration config, const Traversal& map_traversal, const std::vector<Traversal>& queries,
+    const learn::Adapter& adapter, const MclExperimentOptions& options, const MclProgress& say) {
+  const DescriptorMatrix map_adapted = adapter.Forward(map_traversal.descriptors);
+  FLATVPR_ASSIGN_OR_RETURN(
+      const std::vector<int> anchors,
+      map::SelectUniformAnchors(map::ArcLengths(map_traversal.poses), options.anchor_spacing_m));
+  FLATVPR_ASSIGN_OR_RETURN(
+      map::SparseMap sparse_map,
+      map::BuildSparseMap(map_traversal.poses, map_adapted, anchors, options.polyline_tolerance_m));
+  config.map_session = map_traversal.name;
+  config.map_anchors = sparse_map.num_anchors();
+  config.map_length_m = map::ArcLengths(map_traversal.poses).back();
+  FLATVPR_ASSIGN_OR_RETURN(mcl::RouteObservationModel model,
+                           mcl::RouteObservationModel::Create(std::move(sparse_map)));
+  auto shared_model = std::make_shared<const mcl::RouteObservationModel>(std::move(model));
+
+  std::vector<DescriptorMatrix> adapted;
+  for (const Traversal& q : queries) adapted.push_back(adapter.Forward(q.descriptors));
+  for (const mcl::MclMode mode : {mcl::MclMode::kClassical, mcl::MclMode::kDiffusion}) {
+    MclModeResult result;
+    result.mode = mode == mcl::MclMode::kClassical ? "classical" : "diffusion";
+    for (size_t q = 0; q < queries.size(); ++q) {
+      FLATVPR_ASSIGN_OR_RETURN(MclRun run, RunFilter(shared_model, queries[q], adapted[q], mode,
+                                                     options, options.seed + q));
+      std::string checkpoints;
+      for (const int k : {0, 10, 50, 100, 300, 1000}) {
+        if (k < static_cast<int>(run.error_m.size()))
+          absl::StrAppendFormat(&checkpoints, " e%d=%.0f", k, run.error_m[k]);
+      }
+      say(
+          absl::StrFormat("  %-24s %-9s %-18s steps %5d  converged at %5d  final %7.1f m "
+                          "%.3f ms/update;%s",
+                          config.name, result.mode, run.query_session, run.error_m.size(),
+                          run.converge_step, run.final_error_m, run.update_ms, checkpoints));
+      result.runs.push_back(std::move(run));
+    }
+    Summarize(options.radius_m, &result);
+    config.modes.push_back(std::move(result));
+  }
+  if (!options.out_dir.empty()) FLATVPR_RETURN_IF_ERROR(WritePlots(options.out_dir, &config));
+  return config;
+}
+
+// The adapters of a dataset: identity, then the trained one (when epochs > 0).
+absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
+                        const std::string& name_prefix, const Traversal& map_traversal,
+                        const std::vector<Traversal>& queries,
+                        const std::vector<std::pair<std::string, const learn::Adapter*>>& adapters,
+                        const MclExperimentOptions& options, const MclProgress& say,
+                        MclExperimentResult* result) {
+  for (const auto& [adapter_name, adapter] : adapters) {
+    MclConfiguration config;
+    config.name = absl::StrCat(name_prefix, "_", adapter_name);
+    config.dataset = dataset;
+    config.adapter = adapter_name == "trained"
+                         ? absl::StrCat("trained (", options.adapter_epochs, " epochs)")
+                         : "identity";
+    config.odometry = odometry;
+    FLATVPR_ASSIGN_OR_RETURN(
+        MclConfiguration done,
+        RunConfiguration(std::move(config), map_traversal, queries, *adapter, options, say));
+    result->configurations.push_back(std::move(done));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status RunSynthetic(const MclExperimentOptions& options, const MclProgress& say,
+                          MclExperimentResult* result) {
+  sim::WorldOptions world_options;
+  world_options.route_length_m = options.synthetic_length_m;
+  say(absl::StrFormat("synthetic world: %d sessions, %.0f m", world_options.num_sessions,
+                      world_options.route_length_m));
+  FLATVPR_ASSIGN_OR_RETURN(sim::World world, sim::GenerateWorld(world_options));
+  std::vector<Traversal> traversals;
+  for (size_t k = 0; k < world.sessions.size(); ++k) {
+    Session& s = world.sessions[k];
+    traversals.push_back({world.season_labels[k], std::move(s.poses), std::move(s.descriptors),
+                          std::move(s.odometry)});
+  }
+  const Traversal map_traversal = std::move(traversals.front());
+  const std::vector<Traversal> queries(std::make_move_iterator(traversals.begin() + 1),
+                                       std::make_move_iterator(traversals.end()));
+  const learn::Adapter identity =
+      learn::Adapter::Identity(static_cast<int>(map_traversal.descriptors.cols()));
+  std::vector<std::pair<std::string, const learn::Adapter*>> adapters = {{"identity", &identity}};
+  learn::Adapter trained = identity;
+  if (options.adapter_epochs > 0) {
+    FLATVPR_ASSIGN_OR_RETURN(trained, TrainMapAdapter(map_traversal, options, say, &result->notes));
+    adapters.emplace_back("trained", &trained);
+  }
+  return RunDataset("synthetic (docs/WORLD.md, 5 km)", "Session::odometry (2 %, 0.5°/√m)",
+                    "synthetic", map_traversal, queries, adapters, options, say, result);
+}
+
+absl::Status RunNclt(const MclExperimentOptions& options, const MclProgress& say,
+                     MclExperimentResult* result) {
+  std::vector<std::string> names;
+  {
+    std::error_code error;
+    for (const auto& entry : std::filesystem::directory_iterator(options.nclt_dir, error)) {
+      const std::string file = entry.path().filename().string();
+      if (file.rfind("nclt_", 0) == 0 && file.size() > 9 + 4 &&
+          file.substr(file.size() - 8) == "_1hz.csv") {
+        names.push_back(file.substr(5, file.size() - 5 - 8));
+      }
+    }
+    if (error) {
+      return absl::NotFoundError(
+          absl::StrCat("cannot list ", options.nclt_dir, ": ", error.message()));
+    }
+  }
+  std::sort(names.begin(), names.end());
+  if (std::find(names.begin(), names.end(), options.nclt_map_session) == names.end()) {
+    return absl::NotFoundError(
+        absl::StrCat("no NCLT session ", options.nclt_map_session, " in ", options.nclt_dir));
+  }
+  // The map session first, then the others by date.
+  std::stable_partition(names.begin(), names.end(),
+                        [&](const std::string& n) { return n == options.nclt_map_session; });
+  std::vector<NcltSession> sessions;
+  std::vector<sim::TrajectorySpec> specs;
+  for (const std::string& name : names) {
+    FLATVPR_ASSIGN_OR_RETURN(NcltSession s, ReadNcltSession(options.nclt_dir, name));
+    specs.push_back({s.year, s.month, s.day, s.poses});
+    sessions.push_back(std::move(s));
+  }
+  say(absl::StrFormat("NCLT: %d sessions, rendering descriptors along the ground truth",
+                      sessions.size()));
+  FLATVPR_ASSIGN_OR_RETURN(sim::RenderedTrajectories rendered,
+                           sim::RenderAlongTrajectories(sim::WorldOptions{}, specs));
+  for (size_t k = 0; k < sessions.size(); ++k) {
+    result->notes.push_back(
+        absl::StrFormat("NCLT %s rendered as %s (foliage %.2f, snow %.2f), %d frames",
+                        sessions[k].name, rendered.info[k].season, rendered.info[k].foliage,
+                        rendered.info[k].snow, sessions[k].poses.size()));
+  }
+  result->notes.push_back(absl::StrFormat("NCLT landmarks placed: %d along %.0f m of trajectories",
+                                          rendered.landmarks.size(), rendered.route.length_m()));
+  FLATVPR_ASSIGN_OR_RETURN(const WheelCalibration cal, CalibrateWheels(sessions.front()));
+  result->notes.push_back(absl::StrFormat(
+      "NCLT wheel odometry calibrated on %s: wheel base b = %.3f m, speed scale k = %.3f; "
+      "per-step residuals: yaw %.3f rad rms (the yaw change itself: %.3f rad rms), distance "
+      "%.3f m rms",
+      sessions.front().name, cal.wheel_base_m, cal.speed_scale, cal.yaw_residual_rms_rad,
+      cal.yaw_change_rms_rad, cal.distance_residual_rms_m));
+
+  const Traversal map_traversal{
+      sessions.front().name, sessions.front().poses, rendered.descriptors.front(), {}};
+  const learn::Adapter identity =
+      learn::Adapter::Identity(static_cast<int>(map_traversal.descriptors.cols()));
+  std::vector<std::pair<std::string, const learn::Adapter*>> adapters = {{"identity", &identity}};
+  learn::Adapter trained = identity;
+  if (options.adapter_epochs > 0) {
+    FLATVPR_ASSIGN_OR_RETURN(trained, TrainMapAdapter(map_traversal, options, say, &result->notes));
+    adapters.emplace_back("trained", &trained);
+  }
+  for (const NcltOdometrySource source : options.nclt_odometry) {
+    std::vector<Traversal> queries;
+    for (size_t k = 1; k < sessions.size(); ++k) {
+      Traversal q{sessions[k].name, sessions[k].poses, rendered.descriptors[k], {}};
+      q.odometry = source == NcltOdometrySource::kWheels
+                       ? WheelOdometry(sessions[k], cal)
+                       : NoisyGroundTruthOdometry(sessions[k].poses, options.seed * 1000 + k);
+      queries.push_back(std::move(q));
+    }
+    const bool wheels = source == NcltOdometrySource::kWheels;
+    FLATVPR_RETURN_IF_ERROR(RunDataset(
+        "NCLT 1 Hz (rendered descriptors)",
+        wheels ? "wheel odometry (calibrated)" : "ground-truth increments + noise (2 %, 0.5°/√m)",
+        wheels ? "nclt_wheels" : "nclt_gtnoise", map_traversal, queries, adapters, options, say,
+        result));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status MclExperimentOptions::Validate() const {
+  auto fail = [](absl::string_view what) {
+    return absl::InvalidArgumentError(absl::StrCat("MclExperimentOptions: ", what));
+  };
+  if (max_steps < 0) return fail("max_steps must be >= 0");
+  if (!(radius_m > 0.0)) return fail("radius_m must be > 0");
+  if (num_particles < 1) return fail("num_particles must be >= 1");
+  if (adapter_epochs < 0) return fail("adapter_epochs must be >= 0");
+  if (!(anchor_spacing_m > 0.0)) return fail("anchor_spacing_m must be > 0");
+  if (!(polyline_tolerance_m >= 0.0)) return fail("polyline_tolerance_m must be >= 0");
+  if (!(synthetic_length_m >= 50.0)) return fail("synthetic_length_m must be >= 50");
+  if (!run_synthetic && !run_nclt) return fail("nothing to run");
+  return absl::OkStatus();
+}
+
+void PrintMclTables(const MclExperimentResult& result, double radius_m, std::ostream& out) {
+  out << absl::StrFormat(
+      "| configuration | mode | seasons | converged (≤ %.0f m, staying) | steps to converge "
+      "mean / median | success rate (final ≤ %.0f m) | final error mean ± std (m) | final error "
+      "median (m) | ms / update |\n",
+      radius_m, radius_m);
+  out << "|---|---|---|---|---|---|---|---|---|\n";
+  for (const MclConfiguration& c : result.configurations) {
+    for (const MclModeResult& m : c.modes) {
+      std::vector<double> ms;
+      for (const MclRun& r : m.runs) ms.push_back(r.update_ms);
+      out << absl::StrFormat(
+          "| %s | %s | %d | %d / %d | %s | %.0f %% | %.1f ± %.1f | %.1f | %.3f |\n", c.name, m.mode,
+          m.runs.size(), m.num_converged, m.runs.size(),
+          m.num_converged > 0
+              ? absl::StrFormat("%.0f / %.0f", m.mean_converge_step, m.median_converge_step)
+              : std::string("—"),
+          100.0 * m.success_rate, m.final_error_mean_m, m.final_error_std_m, m.final_error_median_m,
+          Mean(ms));
+    }
+  }
+  out << absl::StrFormat(
+      "\nReaching vs keeping the pose:\n\n| configuration | mode | runs ever within %.0f m | "
+      "median first step within %.0f m | median error at step 100 (m) | median error at step "
+      "300 (m) |\n|---|---|---|---|---|---|\n",
+      radius_m, radius_m);
+  for (const MclConfiguration& c : result.configurations) {
+    for (const MclModeResult& m : c.modes) {
+      out << absl::StrFormat(
+          "| %s | %s | %d / %d | %s | %.1f | %.1f |\n", c.name, m.mode, m.num_hit, m.runs.size(),
+          m.num_hit > 0 ? absl::StrFormat("%.0f", m.median_first_hit_step) : std::string("—"),
+          m.median_error_step100_m, m.median_error_step300_m);
+    }
+  }
+  out << "\nPer season (steps to converge, final error in m; — = not converged):\n\n";
+  for (const MclConfiguration& c : result.configurations) {
+    out << absl::StrFormat("%s (map %s, %d anchors over %.0f m; %s adapter; %s):\n\n", c.name,
+                           c.map_session, c.map_anchors, c.map_length_m, c.adapter, c.odometry);
+    out << "| query season | classical converge | classical final | diffusion converge | "
+           "diffusion final |\n|---|---|---|---|---|\n";
+    const size_t n = c.modes.empty() ? 0 : c.modes[0].runs.size();
+    for (size_t q = 0; q < n; ++q) {
+      out << "| " << c.modes[0].runs[q].query_session << " |";
+      for (const MclModeResult& m : c.modes) {
+        const MclRun& r = m.runs[q];
+        out << absl::StrFormat(" %s | %.1f |",
+                               r.converge_step >= 0 ? absl::StrCat(r.converge_step) : "—",
+                               r.final_error_m);
+      }
+      out << "\n";
+    }
+    out << "\n";
+  }
+}
+
+absl::StatusOr<MclExperimentResult> RunMclExperiment(const MclExperimentOptions& options,
+                                                     std::ostream& out,
+                                                     const MclProgress& progress) {
+  FLATVPR_RETURN_IF_ERROR(options.Validate());
+  const auto say = [&](const std::string& line) {
+    if (progress) progress(line);
+  };
+  const auto start = std::chrono::steady_clock::now();
+  if (!options.out_dir.empty()) {
+    std::error_code error;
+    std::filesystem::create_directories(options.out_dir, error);
+    if (error) {
+      return absl::InternalError(
+          absl::StrCat("cannot create ", options.out_dir, ": ", error.message()));
+    }
+  }
+  MclExperimentResult result;
+  if (options.run_synthetic) FLATVPR_RETURN_IF_ERROR(RunSynthetic(options, say, &result));
+  if (options.run_nclt) FLATVPR_RETURN_IF_ERROR(RunNclt(options, say, &result));
+  result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  std::ostringstream text;
+  text << absl::StrFormat(
+      "MCL global localization: N = %d, MclOptions defaults (σ_m = 0.10 m, σ_obs = 0.20, "
+      "diffusion M = 3, η = 0.05, σ_diff = 0.01), uniform start over the map's extent, heading "
+      "from the odometry starting at the true initial heading; Δ = %.0f m anchors; at most %d "
+      "steps per run; filter seed %d + query index; radius %.0f m.\n\n",
+      options.num_particles, options.anchor_spacing_m, options.max_steps,
+      static_cast<int>(options.seed), options.radius_m);
+  PrintMclTables(result, options.radius_m, text);
+  for (const std::string& note : result.notes) text << "- " << note << "\n";
+  for (const MclConfiguration& c : result.configurations) {
+    for (const std::string& plot : c.plots) text << "- plot: " << plot << "\n";
+  }
+  text << absl::StrFormat("- total wall time %.1f s\n", result.wall_s);
+  out << text.str();
+  if (!options.out_dir.empty()) {
+    FLATVPR_RETURN_IF_ERROR(WriteText(options.out_dir + "/summary.md", text.str()));
+  }
+  return result;
+}
+
+void AddMclCommand(CLI::App* app, std::function<int()>* run) {
+  auto options = std::make_shared<MclExperimentOptions>();
+  auto odometry = std::make_shared<std::string>("both");
+  auto skip_synthetic = std::make_shared<bool>(false);
+  auto skip_nclt = std::make_shared<bool>(false);
+  CLI::App* cmd = app->add_subcommand(
+      "mcl",
+      "MCL global localization, classical vs diffusion, on the synthetic world and on the "
+      "NCLT 1 Hz routes: steps to converge, success rate, final error, SVG plots");
+  cmd->add_option("--out-dir", options->out_dir, "directory of the SVG plots and summary.md")
+      ->capture_default_str();
+  cmd->add_option("--max-steps", options->max_steps, "frames per run (0 = whole session)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--particles", options->num_particles, "particles N")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--radius", options->radius_m, "convergence / success radius, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--epochs", options->adapter_epochs,
+                  "adapter training epochs on each map session (0 = identity adapter only)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--seed", options->seed, "filter seed base and adapter seed")
+      ->capture_default_str();
+  cmd->add_option("--threads", options->threads, "training threads (0 = all cores)")
+      ->capture_default_str();
+  cmd->add_option("--spacing", options->anchor_spacing_m, "anchor spacing, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--length-m", options->synthetic_length_m, "synthetic route length, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--nclt-dir", options->nclt_dir, "folder of nclt_<date>_1hz.csv")
+      ->capture_default_str();
+  cmd->add_option("--nclt-map", options->nclt_map_session, "NCLT session the map is built from")
+      ->capture_default_str();
+  cmd->add_option("--nclt-odometry", *odometry, "wheels | gt-noise | both")
+      ->check(CLI::IsMember({"wheels", "gt-noise", "both"}))
+      ->capture_default_str();
+  cmd->add_flag("--estimate-heading", options->estimate_heading,
+                "estimate a heading per particle (3-D state, beyond the paper)");
+  cmd->add_flag("--skip-synthetic", *skip_synthetic, "do not run the synthetic world");
+  cmd->add_flag("--skip-nclt", *skip_nclt, "do not run NCLT");
+  cmd->callback([=]() {
+    *run = [=]() {
+      MclExperimentOptions o = *options;
+      o.run_synthetic = !*skip_synthetic;
+      o.run_nclt = !*skip_nclt;
+      o.nclt_odometry.clear();
+      if (*odometry != "gt-noise") o.nclt_odometry.push_back(NcltOdometrySource::kWheels);
+      if (*odometry != "wheels") o.nclt_odometry.push_back(NcltOdometrySource::kGroundTruthNoise);
+      const absl::StatusOr<MclExperimentResult> result = RunMclExperiment(
+          o, std::cout, [](const std::string& line) { std::cerr << line << "\n"; });
+      if (!result.ok()) {
+        std::cerr << "flatvpr-bench mcl: " << result.status().ToString() << "\n";
+        return 1;
+      }
+      return 0;
+    };
+  });
+}
+
+}  // namespace flatvpr::tools
