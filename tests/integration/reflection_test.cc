@@ -116,6 +116,7 @@ TEST_F(ServiceTest, ServerReflectionListsTheServicesAndServesTheirSchemas) {
   for (const char* expected :
        {"flatvpr.v1.SessionService", "flatvpr.v1.AdapterService", "flatvpr.v1.JobService",
         "flatvpr.v1.MapService", "flatvpr.v1.QueryService", "flatvpr.v1.EvaluationService",
+        "flatvpr.v1.PoseGraphService",
         "grpc.health.v1.Health", "grpc.reflection.v1alpha.ServerReflection"}) {
     EXPECT_EQ(services.count(expected), 1u) << expected;
   }
