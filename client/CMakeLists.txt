@@ -9,6 +9,7 @@ find_package(gRPC CONFIG REQUIRED)
 add_library(flatvpr_client STATIC
   client.cc
   grpc_status.cc
+  pose_graph_files.cc
   progress_bar.cc
   session_files.cc
   target.cc)

@@ -15,6 +15,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/time/time.h"
 #include "client/client.h"
+#include "client/pose_graph_files.h"
 #include "client/progress_bar.h"
 #include "client/session_files.h"
 #include "core/io/binary_file.h"

@@ -29,7 +29,6 @@
 #include "absl/time/time.h"
 #include "core/common/types.h"
 #include "core/io/world_folder.h"
-#include "core/pgo/pose_graph.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
 #include "flatvpr/v1/jobs.grpc.pb.h"
@@ -215,17 +214,6 @@ class Client {
   std::unique_ptr<v1::PoseGraphService::Stub> pose_graphs_;
   grpc::GenericStub generic_;  // the health check (no generated stub ships for it)
 };
-
-// `graph` (e.g. read from a g2o file by core/io) as a request graph: node i
-// with id node_ids[i] (or i), its pose as the initial estimate, `fixed` for
-// graph.fixed_nodes; every edge with its full information and class.
-// Precondition: graph.poses_initialized.
-v1::PoseGraphInput PoseGraphToProto(const pgo::PoseGraph& graph);
-// The graph of `graph` with the poses replaced by an answer's optimized
-// ones (same node order). InvalidArgument when the answer's node ids differ
-// from the graph's.
-absl::Status ApplyOptimizedPoses(const v1::OptimizePoseGraphResponse& response,
-                                 pgo::PoseGraph* graph);
 
 // Encodes rows of `descriptors` as the API's little-endian float32 bytes.
 std::string EncodeDescriptors(const DescriptorMatrix& descriptors);

@@ -8,6 +8,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "client/pose_graph_files.h"
 #include "core/io/pose_graph_io.h"
 #include "core/pgo/pose_graph_solver.h"
 #include "tests/integration/service_fixture.h"
