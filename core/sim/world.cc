@@ -511,6 +511,35 @@ SessionAppearance AppearanceForSession(const WorldOptions& options,
 }
 
 // ---------------------------------------------------------------------------
+// The season's conditions of a session dated (year, month, day_of_year),
+// drawn from its own stream `rng` in a fixed order (snow, illumination
+// strength and direction, gain) that GenerateWorld and
+// RenderAlongTrajectories share; the stream goes on with the caller's draws.
+struct SeasonConditions {
+  Eigen::VectorXf illumination;  // a_season · g_season
+  double gain = 0.0;             // κ_season
+};
+
+SeasonConditions DrawSeasonConditions(const WorldOptions& options, int month, int day_of_year,
+                                      Rng& rng, SessionInfo* info) {
+  info->season = SeasonOfMonth(month);
+  info->day_of_year = day_of_year;
+  info->foliage = FoliageOfDay(info->day_of_year);
+  const double snow_draw = rng.Uniform();
+  if (info->season == "winter") {
+    info->snow = options.snow_min + (1.0 - options.snow_min) * snow_draw;
+  } else if (month == 3) {
+    info->snow = options.snow_march_max * snow_draw;
+  }
+  info->illumination = rng.Uniform(options.illumination_min, options.illumination_max);
+  SeasonConditions conditions;
+  conditions.illumination =
+      static_cast<float>(info->illumination) * RandomUnitVector(options.descriptor_dim, rng);
+  conditions.gain =
+      options.nonlinearity_gain * (1.0 + options.gain_jitter * rng.Uniform(-1.0, 1.0));
+  return conditions;
+}
+
 // Sessions.
 
 // A smooth function of arc length with values in [-1, 1]: a normalised sum of
@@ -733,20 +762,10 @@ absl::StatusOr<World> GenerateWorld(const WorldOptions& options) {
     const int64_t day = first_day + static_cast<int64_t>(std::lround(k * step_days));
     const CivilDate date = CivilFromDays(day);
     SessionInfo info;
-    info.season = SeasonOfMonth(date.month);
-    info.day_of_year = static_cast<int>(day - DaysFromCivil(date.year, 1, 1));
-    info.foliage = FoliageOfDay(info.day_of_year);
-    const double snow_draw = rng.Uniform();
-    if (info.season == "winter") {
-      info.snow = options.snow_min + (1.0 - options.snow_min) * snow_draw;
-    } else if (date.month == 3) {
-      info.snow = options.snow_march_max * snow_draw;
-    }
-    info.illumination = rng.Uniform(options.illumination_min, options.illumination_max);
-    const Eigen::VectorXf illumination =
-        static_cast<float>(info.illumination) * RandomUnitVector(options.descriptor_dim, rng);
-    const double gain =
-        options.nonlinearity_gain * (1.0 + options.gain_jitter * rng.Uniform(-1.0, 1.0));
+    const SeasonConditions conditions = DrawSeasonConditions(
+        options, date.month, static_cast<int>(day - DaysFromCivil(date.year, 1, 1)), rng, &info);
+    const Eigen::VectorXf& illumination = conditions.illumination;
+    const double gain = conditions.gain;
     const SmoothProfile speed_profile(options, rng);
     const SmoothProfile offset_profile(options, rng);
     const double mean_offset_m =
@@ -907,21 +926,13 @@ absl::StatusOr<RenderedTrajectories> RenderAlongTrajectories(
     // The season's conditions, drawn in GenerateWorld's order.
     Rng rng(StreamSeed(options.seed, kSessionStream, k));
     SessionInfo info;
-    info.season = SeasonOfMonth(spec.month);
-    info.day_of_year = static_cast<int>(DaysFromCivil(spec.year, spec.month, spec.day) -
-                                        DaysFromCivil(spec.year, 1, 1));
-    info.foliage = FoliageOfDay(info.day_of_year);
-    const double snow_draw = rng.Uniform();
-    if (info.season == "winter") {
-      info.snow = options.snow_min + (1.0 - options.snow_min) * snow_draw;
-    } else if (spec.month == 3) {
-      info.snow = options.snow_march_max * snow_draw;
-    }
-    info.illumination = rng.Uniform(options.illumination_min, options.illumination_max);
-    const Eigen::VectorXf illumination =
-        static_cast<float>(info.illumination) * RandomUnitVector(options.descriptor_dim, rng);
-    const double gain =
-        options.nonlinearity_gain * (1.0 + options.gain_jitter * rng.Uniform(-1.0, 1.0));
+    const SeasonConditions conditions = DrawSeasonConditions(
+        options, spec.month,
+        static_cast<int>(DaysFromCivil(spec.year, spec.month, spec.day) -
+                         DaysFromCivil(spec.year, 1, 1)),
+        rng, &info);
+    const Eigen::VectorXf& illumination = conditions.illumination;
+    const double gain = conditions.gain;
     const int num_frames = static_cast<int>(spec.poses.size());
     info.occluded.assign(num_frames, 0);
 
