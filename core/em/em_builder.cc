@@ -125,6 +125,15 @@ absl::StatusOr<std::vector<double>> Robustness(const learn::Adapter& adapter,
   return map::AcrossTraversalVariance(rectified_primary, aligned);
 }
 
+// The E-step options of `options` for a traversal whose uniform anchors
+// number `uniform_count`: the budget (|S_0| unless set) and the target.
+map::EStepOptions EStepFor(const EmOptions& options, int uniform_count) {
+  map::EStepOptions e_step = options.e_step;
+  e_step.anchor_budget = options.anchor_budget > 0 ? options.anchor_budget : uniform_count;
+  e_step.target_mean_residual = options.target_mean_residual;
+  return e_step;
+}
+
 }  // namespace
 
 absl::Status EmOptions::Validate() const {
@@ -183,11 +192,8 @@ absl::StatusOr<EmResult> RunEm(const std::vector<Session>& traversals, const EmO
   for (const SplitTraversal& split : splits) {
     result.summary.num_validation_frames += static_cast<int>(split.held_truth.size());
   }
-  map::EStepOptions e_step = options.e_step;
   const std::vector<int> uniform = splits[0].train.anchor_indices;
-  e_step.anchor_budget =
-      options.anchor_budget > 0 ? options.anchor_budget : static_cast<int>(uniform.size());
-  e_step.target_mean_residual = options.target_mean_residual;
+  const map::EStepOptions e_step = EStepFor(options, static_cast<int>(uniform.size()));
   FLATVPR_RETURN_IF_ERROR(e_step.Validate());
 
   // Candidates: (adapter, anchors) of every validated row.
@@ -223,14 +229,14 @@ absl::StatusOr<EmResult> RunEm(const std::vector<Session>& traversals, const EmO
   learn::Adapter adapter = std::move(initial);
   std::vector<int> anchors = uniform;
   std::vector<int> previous = uniform;
+  DescriptorMatrix rectified;  // `adapter` applied to the primary's training frames
   for (int k = 0; k <= options.iterations; ++k) {
     if (cancelled()) {
       result.summary.termination = EmTermination::kCancelled;
       break;
     }
     if (k > 0) {
-      // E-step with the adapter of iteration k − 1.
-      const DescriptorMatrix rectified = adapter.Forward(splits[0].train.descriptors);
+      // E-step with the adapter of iteration k − 1 (rectified by its validation).
       std::vector<double> variance;
       if (splits.size() > 1 && e_step.robustness_weight > 0.0) {
         FLATVPR_ASSIGN_OR_RETURN(variance, Robustness(adapter, splits, alignment, rectified));
@@ -266,6 +272,7 @@ absl::StatusOr<EmResult> RunEm(const std::vector<Session>& traversals, const EmO
     row.storage_bytes = scored.storage_bytes;
     record(row, adapter, anchors);
     previous = anchors;
+    rectified = std::move(scored.rectified_primary);
   }
 
   // Rollback: the best validation MRR; ties go to the earlier candidate
@@ -287,11 +294,8 @@ absl::StatusOr<std::vector<int>> SelectAnchorsForMap(const DescriptorMatrix& rec
   FLATVPR_RETURN_IF_ERROR(options.Validate());
   FLATVPR_ASSIGN_OR_RETURN(std::vector<int> uniform,
                            map::SelectUniformAnchors(arc_length_m, options.anchor_spacing_m));
-  map::EStepOptions e_step = options.e_step;
-  e_step.anchor_budget =
-      options.anchor_budget > 0 ? options.anchor_budget : static_cast<int>(uniform.size());
-  e_step.target_mean_residual = options.target_mean_residual;
-  return map::SelectAnchorsEStep(rectified, arc_length_m, uniform, {}, e_step);
+  return map::SelectAnchorsEStep(rectified, arc_length_m, uniform, {},
+                                 EStepFor(options, static_cast<int>(uniform.size())));
 }
 
 }  // namespace flatvpr::em
