@@ -3,6 +3,7 @@
 #include <google/protobuf/util/json_util.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -21,6 +22,7 @@
 #include "core/io/binary_file.h"
 #include "core/io/npy.h"
 #include "core/io/pose_graph_io.h"
+#include "core/io/svg_plot.h"
 
 namespace flatvpr::client::cli {
 namespace {
@@ -881,6 +883,220 @@ absl::Status RunPgo(const GlobalOptions& global, const PgoOptions& options) {
   if (!options.out_path.empty()) {
     std::printf("wrote %s (%s)\n", options.out_path.c_str(), options.tum ? "TUM" : "g2o");
   }
+  return absl::OkStatus();
+}
+
+// ---------------------------------------------------------------- localize
+
+namespace {
+
+// One replay of a session through a Localize stream.
+struct LocalizeRun {
+  std::string mode;
+  std::vector<double> error_m;  // after each frame's observation
+  std::vector<double> std_m;
+  std::vector<double> effective_sample_size;
+  std::vector<int> num_particles;
+  std::vector<bool> converged;
+  double seconds = 0.0;  // wall time of the stream's messages
+  int messages = 0;
+};
+
+// First step from which the error stays within `radius_m`; -1 when the
+// last error is outside it.
+int StepsToConverge(const std::vector<double>& error_m, double radius_m) {
+  int step = static_cast<int>(error_m.size());
+  while (step > 0 && error_m[step - 1] <= radius_m) --step;
+  return step == static_cast<int>(error_m.size()) ? -1 : step;
+}
+
+absl::StatusOr<LocalizeRun> ReplaySession(Client& client, const LocalizeOptions& options,
+                                          const std::string& mode, const Session& session,
+                                          const std::vector<Pose2>& odometry, int first, int last) {
+  v1::LocalizeStart start;
+  start.set_map_id(options.map_id);
+  start.set_mode(mode == "classical" ? v1::LOCALIZATION_MODE_CLASSICAL
+                                     : v1::LOCALIZATION_MODE_DIFFUSION);
+  start.set_num_particles(options.particles);
+  start.set_seed(options.seed);
+  start.set_estimate_heading(options.estimate_heading);
+  start.mutable_global()->set_heading_rad(session.poses[first].theta_rad);
+  start.set_kld_adaptive(options.kld);
+  if (options.kld) {
+    start.set_min_particles(std::min(500, options.particles));
+    start.set_max_particles(std::max(5000, options.particles));
+  }
+  start.set_alpha_slow(options.alpha_slow);
+  start.set_alpha_fast(options.alpha_fast);
+  LocalizeRun run;
+  run.mode = mode;
+  const auto began = std::chrono::steady_clock::now();
+  absl::StatusOr<std::unique_ptr<LocalizeStream>> stream = client.OpenLocalizeStream(start);
+  if (!stream.ok()) return stream.status();
+  run.messages = 1;
+  for (int i = first; i < last; ++i) {
+    if (i > first) {
+      absl::StatusOr<v1::LocalizeResponse> moved = (*stream)->Odometry(odometry[i], i);
+      if (!moved.ok()) return moved.status();
+      ++run.messages;
+    }
+    absl::StatusOr<v1::LocalizeResponse> seen =
+        (*stream)->Observe(session.descriptors.row(i).transpose(), i);
+    if (!seen.ok()) return seen.status();
+    ++run.messages;
+    const Pose2& truth = session.poses[i];
+    run.error_m.push_back(
+        std::hypot(seen->estimate().x_m() - truth.x_m, seen->estimate().y_m() - truth.y_m));
+    run.std_m.push_back(seen->position_std_m());
+    run.effective_sample_size.push_back(seen->effective_sample_size());
+    run.num_particles.push_back(seen->num_particles());
+    run.converged.push_back(seen->converged());
+  }
+  if (absl::Status finished = (*stream)->Finish(); !finished.ok()) return finished;
+  run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - began).count();
+  return run;
+}
+
+absl::Status WriteLocalizeSvg(const std::string& path, const std::string& title,
+                              const std::vector<LocalizeRun>& runs, double radius_m) {
+  constexpr double kMinError = 0.1;
+  double max_error = 10.0 * radius_m;
+  size_t steps = 1;
+  for (const LocalizeRun& run : runs) {
+    for (double e : run.error_m) max_error = std::max(max_error, e);
+    steps = std::max(steps, run.error_m.size());
+  }
+  max_error = std::pow(10.0, std::ceil(std::log10(max_error)));
+  io::SvgPlot plot(title, io::PlotAxis{0.0, static_cast<double>(steps - 1), false, "frame"},
+                   io::PlotAxis{kMinError, max_error, true, "position error (m, log)"});
+  plot.Add(io::PlotSeries{"#888888", 1.0, 1.0, {{0.0, radius_m}, {steps - 1.0, radius_m}},
+                          absl::StrFormat("%.0f m", radius_m)});
+  for (const LocalizeRun& run : runs) {
+    io::PlotSeries series{run.mode == "classical" ? "#1f77b4" : "#d62728", 2.0, 1.0, {}, run.mode};
+    for (size_t k = 0; k < run.error_m.size(); ++k) {
+      series.points.emplace_back(static_cast<double>(k), std::max(kMinError, run.error_m[k]));
+    }
+    plot.Add(std::move(series));
+  }
+  return io::WriteFileBytesAtomic(path, plot.Render());
+}
+
+}  // namespace
+
+absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& options) {
+  std::vector<std::string> modes;
+  if (options.mode == "both") {
+    modes = {"classical", "diffusion"};
+  } else if (options.mode == "classical" || options.mode == "diffusion") {
+    modes = {options.mode};
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--mode must be classical, diffusion or both, got \"", options.mode, "\""));
+  }
+  if (options.first_frame < 0 || options.max_frames < 0) {
+    return absl::InvalidArgumentError("--first-frame and --max-frames must be >= 0");
+  }
+  if (!(options.radius_m > 0.0)) return absl::InvalidArgumentError("--radius-m must be > 0");
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<Session> session = (*client)->DownloadSession(options.session_id);
+  if (!session.ok()) return session.status();
+  const int num_frames = session->num_frames();
+  const int first = options.first_frame;
+  const int last =
+      options.max_frames == 0 ? num_frames : std::min(num_frames, first + options.max_frames);
+  if (first >= last) {
+    return absl::InvalidArgumentError(absl::StrCat("--first-frame ", first, " leaves no frames of ",
+                                                   num_frames));
+  }
+  // The session's own odometry when it has it, else increments between its poses.
+  const bool own_odometry = !session->odometry.empty();
+  std::vector<Pose2> odometry = session->odometry;
+  if (!own_odometry) {
+    odometry.assign(num_frames, Pose2{});
+    for (int i = 1; i < num_frames; ++i) {
+      odometry[i] = RelativePose(session->poses[i - 1], session->poses[i]);
+    }
+  }
+  if (!global.json) {
+    std::printf("localize: map %lld, session %lld \"%s\", frames %d..%d, %d particles, seed %llu\n",
+                static_cast<long long>(options.map_id), static_cast<long long>(options.session_id),
+                session->name.c_str(), first, last - 1, options.particles,
+                static_cast<unsigned long long>(options.seed));
+    std::printf("  odometry: %s; %s\n",
+                own_odometry ? "the session's own" : "increments of its poses (it has none)",
+                options.estimate_heading ? "heading estimated per particle"
+                                         : "shared heading from the first pose, then odometry");
+  }
+  std::vector<LocalizeRun> runs;
+  for (const std::string& mode : modes) {
+    absl::StatusOr<LocalizeRun> run =
+        ReplaySession(**client, options, mode, *session, odometry, first, last);
+    if (!run.ok()) return run.status();
+    runs.push_back(*std::move(run));
+  }
+  if (!options.svg_path.empty()) {
+    const std::string title = absl::StrFormat("MCL replay: map %d, session %d (%s)", options.map_id,
+                                              options.session_id, session->name);
+    if (absl::Status written = WriteLocalizeSvg(options.svg_path, title, runs, options.radius_m);
+        !written.ok()) {
+      return written;
+    }
+  }
+  if (global.json) {
+    nlohmann::json out = {{"map_id", options.map_id},
+                          {"session_id", options.session_id},
+                          {"first_frame", first},
+                          {"radius_m", options.radius_m},
+                          {"runs", nlohmann::json::array()}};
+    for (const LocalizeRun& run : runs) {
+      const int converge = StepsToConverge(run.error_m, options.radius_m);
+      out["runs"].push_back({{"mode", run.mode},
+                             {"error_m", run.error_m},
+                             {"std_m", run.std_m},
+                             {"num_particles", run.num_particles},
+                             {"steps_to_converge", converge},
+                             {"final_error_m", run.error_m.back()},
+                             {"success", run.error_m.back() <= options.radius_m},
+                             {"seconds", run.seconds},
+                             {"messages", run.messages}});
+    }
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  const int steps = last - first;
+  const int every = options.print_every > 0 ? options.print_every : std::max(1, steps / 20);
+  std::printf("\n%6s", "frame");
+  for (const LocalizeRun& run : runs) {
+    std::printf(" | %9s %8s %7s %6s %4s", run.mode.c_str(), "std_m", "N_eff", "N", "conv");
+  }
+  std::printf("\n");
+  for (int k = 0; k < steps; ++k) {
+    if (k % every != 0 && k != steps - 1) continue;
+    std::printf("%6d", first + k);
+    for (const LocalizeRun& run : runs) {
+      std::printf(" | %8.1fm %8.1f %7.0f %6d %4s", run.error_m[k], run.std_m[k],
+                  run.effective_sample_size[k], run.num_particles[k],
+                  run.converged[k] ? "yes" : "no");
+    }
+    std::printf("\n");
+  }
+  std::printf("\n%-10s %18s %14s %13s %8s %16s\n", "mode", "steps to converge", "final error",
+              "mean error", "success", "per message");
+  for (const LocalizeRun& run : runs) {
+    const int converge = StepsToConverge(run.error_m, options.radius_m);
+    double mean = 0.0;
+    for (double e : run.error_m) mean += e;
+    mean /= static_cast<double>(run.error_m.size());
+    std::printf("%-10s %18s %12.1f m %11.1f m %8s %13.3f ms\n", run.mode.c_str(),
+                converge < 0 ? "never" : absl::StrCat(converge).c_str(), run.error_m.back(), mean,
+                run.error_m.back() <= options.radius_m ? "yes" : "no",
+                1e3 * run.seconds / std::max(1, run.messages));
+  }
+  std::printf("(converged: the error stays within %.0f m from that step on; success: final error "
+              "within it)\n",
+              options.radius_m);
+  if (!options.svg_path.empty()) std::printf("error vs frame -> %s\n", options.svg_path.c_str());
   return absl::OkStatus();
 }
 

@@ -139,6 +139,26 @@ struct PgoOptions {
   int places_per_query = -1;       // session: places per loop query
 };
 
+// `flatvpr localize`: replays a stored session through Localize streams on
+// a map — odometry then descriptor per frame — and reports the position
+// error against the session's poses over time.
+struct LocalizeOptions {
+  int64_t map_id = 0;
+  int64_t session_id = 0;
+  std::string mode = "both";  // classical | diffusion | both
+  int particles = 2000;
+  uint64_t seed = 1;
+  bool estimate_heading = false;  // else the shared heading starts at the first pose's
+  bool kld = false;               // KLD-adaptive particle count
+  double alpha_slow = 0.0;        // random-particle injection (0, 0 = off)
+  double alpha_fast = 0.0;
+  int first_frame = 0;
+  int max_frames = 0;          // 0: to the end
+  double radius_m = 20.0;      // success / convergence radius
+  int print_every = 0;         // 0: about 20 rows
+  std::string svg_path;        // error vs step for each mode
+};
+
 absl::Status RunHealth(const GlobalOptions& global);
 absl::Status RunUpload(const GlobalOptions& global, const UploadOptions& options);
 absl::Status RunSessions(const GlobalOptions& global);
@@ -156,6 +176,7 @@ absl::Status RunExport(const GlobalOptions& global, int64_t map_id, const std::s
 absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
                        const std::string& name);
 absl::Status RunPgo(const GlobalOptions& global, const PgoOptions& options);
+absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& options);
 absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions& options);
 
 }  // namespace flatvpr::client::cli

@@ -106,55 +106,41 @@ absl::StatusOr<DescriptorMatrix> DecodeDescriptors(const std::string& bytes, int
   return out;
 }
 
-PlaceQueryStream::PlaceQueryStream(
-    std::string target, int64_t map_id, int k, v1::SearchMode mode,
-    std::unique_ptr<grpc::ClientContext> context,
-    std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest, v1::QueryPlaceResponse>> stream)
-    : target_(std::move(target)),
-      map_id_(map_id),
-      k_(k),
-      mode_(mode),
-      context_(std::move(context)),
-      stream_(std::move(stream)) {}
-
-PlaceQueryStream::~PlaceQueryStream() {
-  if (!final_status_.has_value()) {
-    context_->TryCancel();
-    (void)stream_->Finish();
-  }
-}
-
-absl::Status PlaceQueryStream::FinishCall() {
-  if (!final_status_.has_value()) final_status_ = FromGrpcStatus(stream_->Finish(), target_);
-  return *final_status_;
-}
-
 absl::StatusOr<v1::QueryPlaceResponse> PlaceQueryStream::Query(const DescriptorMatrix& descriptors,
                                                                uint64_t tag) {
-  if (final_status_.has_value()) {
-    return final_status_->ok() ? absl::FailedPreconditionError("the stream is finished")
-                               : *final_status_;
-  }
   v1::QueryPlaceRequest request;
   request.set_map_id(map_id_);
   request.set_mode(mode_);
   request.set_k(k_);
   request.set_request_tag(tag);
   request.set_descriptors_f32(EncodeDescriptors(descriptors));
-  v1::QueryPlaceResponse response;
-  // A failed write or read means the call is over; its status says why.
-  if (!stream_->Write(request) || !stream_->Read(&response)) {
-    const absl::Status status = FinishCall();
-    if (status.ok()) return absl::InternalError("the server ended the stream without an answer");
-    return status;
-  }
-  return response;
+  return call_.Call(request);
 }
 
-absl::Status PlaceQueryStream::Finish() {
-  if (final_status_.has_value()) return *final_status_;
-  stream_->WritesDone();
-  return FinishCall();
+absl::StatusOr<v1::LocalizeResponse> LocalizeStream::Odometry(const Pose2& increment,
+                                                              uint64_t tag) {
+  v1::LocalizeRequest request;
+  request.set_request_tag(tag);
+  request.mutable_odometry()->set_x_m(increment.x_m);
+  request.mutable_odometry()->set_y_m(increment.y_m);
+  request.mutable_odometry()->set_theta_rad(increment.theta_rad);
+  return call_.Call(request);
+}
+
+absl::StatusOr<v1::LocalizeResponse> LocalizeStream::Observe(
+    const Eigen::Ref<const Eigen::VectorXf>& descriptor, uint64_t tag) {
+  v1::LocalizeRequest request;
+  request.set_request_tag(tag);
+  request.set_descriptor_f32(reinterpret_cast<const char*>(descriptor.data()),
+                             sizeof(float) * descriptor.size());
+  return call_.Call(request);
+}
+
+absl::StatusOr<v1::LocalizeResponse> LocalizeStream::SetHeading(double heading_rad, uint64_t tag) {
+  v1::LocalizeRequest request;
+  request.set_request_tag(tag);
+  request.set_heading_rad(heading_rad);
+  return call_.Call(request);
 }
 
 Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::Channel> channel)
@@ -168,6 +154,7 @@ Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::
       queries_(v1::QueryService::NewStub(channel_)),
       evaluation_(v1::EvaluationService::NewStub(channel_)),
       pose_graphs_(v1::PoseGraphService::NewStub(channel_)),
+      localization_(v1::LocalizationService::NewStub(channel_)),
       generic_(channel_) {}
 
 absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& target,
@@ -314,6 +301,52 @@ absl::StatusOr<v1::SessionInfo> Client::GetSession(int64_t session_id) {
   const grpc::Status status = sessions_->GetSession(&context, request, &response);
   if (!status.ok()) return Convert(status);
   return response;
+}
+
+absl::StatusOr<Session> Client::DownloadSession(int64_t session_id) {
+  absl::StatusOr<v1::SessionInfo> info = GetSession(session_id);
+  if (!info.ok()) return info.status();
+  const int dim = info->descriptor_dim();
+  const int64_t num_frames = info->num_frames();
+  Session session;
+  session.name = info->name();
+  session.timestamps_s.reserve(num_frames);
+  session.poses.reserve(num_frames);
+  session.descriptors.resize(num_frames, dim);
+  if (info->has_odometry()) session.odometry.reserve(num_frames);
+
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::GetSessionFramesRequest request;
+  request.set_session_id(session_id);
+  std::unique_ptr<grpc::ClientReader<v1::FrameChunk>> reader =
+      sessions_->GetSessionFrames(&context, request);
+  v1::FrameChunk chunk;
+  int64_t row = 0;
+  const auto pose_of = [](const v1::Pose2& p) { return Pose2{p.x_m(), p.y_m(), p.theta_rad()}; };
+  while (reader->Read(&chunk)) {
+    for (const v1::Frame& frame : chunk.frames()) {
+      if (row >= num_frames ||
+          frame.descriptor_f32().size() != sizeof(float) * static_cast<size_t>(dim)) {
+        context.TryCancel();
+        (void)reader->Finish();
+        return absl::DataLossError(absl::StrCat("session ", session_id, ": frame ", row,
+                                                " does not match the session's metadata"));
+      }
+      session.timestamps_s.push_back(frame.timestamp_s());
+      session.poses.push_back(pose_of(frame.pose()));
+      std::memcpy(session.descriptors.row(row).data(), frame.descriptor_f32().data(),
+                  sizeof(float) * dim);
+      if (info->has_odometry()) session.odometry.push_back(pose_of(frame.odometry()));
+      ++row;
+    }
+  }
+  if (const grpc::Status status = reader->Finish(); !status.ok()) return Convert(status);
+  if (row != num_frames) {
+    return absl::DataLossError(absl::StrCat("session ", session_id, ": received ", row,
+                                            " frames of ", num_frames));
+  }
+  return session;
 }
 
 absl::Status Client::DeleteSession(int64_t session_id) {
@@ -518,6 +551,21 @@ absl::StatusOr<std::unique_ptr<PlaceQueryStream>> Client::OpenPlaceQueryStream(
   if (stream == nullptr) return absl::InternalError("could not open QueryPlaceStream");
   return std::unique_ptr<PlaceQueryStream>(
       new PlaceQueryStream(target_, map_id, k, mode, std::move(context), std::move(stream)));
+}
+
+absl::StatusOr<std::unique_ptr<LocalizeStream>> Client::OpenLocalizeStream(
+    const v1::LocalizeStart& start) {
+  auto context = std::make_unique<grpc::ClientContext>();
+  auto stream = localization_->Localize(context.get());
+  if (stream == nullptr) return absl::InternalError("could not open Localize");
+  std::unique_ptr<LocalizeStream> localize(
+      new LocalizeStream(target_, std::move(context), std::move(stream)));
+  v1::LocalizeRequest request;
+  *request.mutable_start() = start;
+  absl::StatusOr<v1::LocalizeResponse> started = localize->Send(request);
+  if (!started.ok()) return started.status();
+  localize->start_response_ = *std::move(started);
+  return localize;
 }
 
 absl::StatusOr<Reconstruction> Client::ReconstructRaw(const v1::ReconstructRequest& request) {

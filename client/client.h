@@ -27,11 +27,13 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "client/bidi_call.h"
 #include "core/common/types.h"
 #include "core/io/world_folder.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
 #include "flatvpr/v1/jobs.grpc.pb.h"
+#include "flatvpr/v1/localization.grpc.pb.h"
 #include "flatvpr/v1/maps.grpc.pb.h"
 #include "flatvpr/v1/pgo.grpc.pb.h"
 #include "flatvpr/v1/queries.grpc.pb.h"
@@ -74,35 +76,64 @@ struct Reconstruction {
 // (which cancels it).
 class PlaceQueryStream {
  public:
-  ~PlaceQueryStream();
-  PlaceQueryStream(const PlaceQueryStream&) = delete;
-  PlaceQueryStream& operator=(const PlaceQueryStream&) = delete;
-
   // Sends the rows of `descriptors` (raw, the map's dimension) as one
   // request tagged `tag` and waits for its answer. After an error the stream
   // is over: the status is the server's (e.g. InvalidArgument for a bad
   // descriptor) and every later call returns it again.
   absl::StatusOr<v1::QueryPlaceResponse> Query(const DescriptorMatrix& descriptors, uint64_t tag);
   // Half-closes the stream and returns the call's final status.
-  absl::Status Finish();
+  absl::Status Finish() { return call_.Finish(); }
 
  private:
   friend class Client;
   PlaceQueryStream(std::string target, int64_t map_id, int k, v1::SearchMode mode,
                    std::unique_ptr<grpc::ClientContext> context,
                    std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest,
-                                                            v1::QueryPlaceResponse>> stream);
+                                                            v1::QueryPlaceResponse>> stream)
+      : map_id_(map_id),
+        k_(k),
+        mode_(mode),
+        call_(std::move(target), std::move(context), std::move(stream)) {}
 
-  // The call's final status (Finish), with the server's address in errors.
-  absl::Status FinishCall();
-
-  std::string target_;
   int64_t map_id_;
   int k_;
   v1::SearchMode mode_;
-  std::unique_ptr<grpc::ClientContext> context_;
-  std::unique_ptr<grpc::ClientReaderWriter<v1::QueryPlaceRequest, v1::QueryPlaceResponse>> stream_;
-  std::optional<absl::Status> final_status_;  // set once the call is over
+  BidiCall<v1::QueryPlaceRequest, v1::QueryPlaceResponse> call_;
+};
+
+// A Localize call: one particle filter on the server, fed odometry
+// increments and raw descriptors in the robot's order, each answered with
+// the filter's estimate. Not thread-safe (one caller drives it); the filter
+// ends with the call (Finish, or destruction, which cancels it).
+class LocalizeStream {
+ public:
+  // The answer to the start message (step 0: the initial particle cloud).
+  const v1::LocalizeResponse& start_response() const { return start_response_; }
+
+  // A motion update with the increment since the previous message, in the
+  // previous robot frame. Errors end the stream, as PlaceQueryStream::Query.
+  absl::StatusOr<v1::LocalizeResponse> Odometry(const Pose2& increment, uint64_t tag = 0);
+  // An observation update with one raw descriptor of the map's dimension.
+  absl::StatusOr<v1::LocalizeResponse> Observe(const Eigen::Ref<const Eigen::VectorXf>& descriptor,
+                                               uint64_t tag = 0);
+  // Sets the shared heading (e.g. from a compass).
+  absl::StatusOr<v1::LocalizeResponse> SetHeading(double heading_rad, uint64_t tag = 0);
+  // Any message, as is (tests use it to send malformed ones).
+  absl::StatusOr<v1::LocalizeResponse> Send(const v1::LocalizeRequest& request) {
+    return call_.Call(request);
+  }
+  // Half-closes the stream and returns the call's final status.
+  absl::Status Finish() { return call_.Finish(); }
+
+ private:
+  friend class Client;
+  LocalizeStream(std::string target, std::unique_ptr<grpc::ClientContext> context,
+                 std::unique_ptr<grpc::ClientReaderWriter<v1::LocalizeRequest,
+                                                          v1::LocalizeResponse>> stream)
+      : call_(std::move(target), std::move(context), std::move(stream)) {}
+
+  BidiCall<v1::LocalizeRequest, v1::LocalizeResponse> call_;
+  v1::LocalizeResponse start_response_;
 };
 
 // What an upload needs besides the frames.
@@ -136,6 +167,9 @@ class Client {
   absl::StatusOr<std::vector<v1::SessionInfo>> ListSessions();
   absl::StatusOr<v1::SessionInfo> GetSession(int64_t session_id);
   absl::Status DeleteSession(int64_t session_id);
+  // A stored session, frames and all (GetSession + GetSessionFrames): name,
+  // timestamps, poses, raw descriptors and odometry when it has it.
+  absl::StatusOr<Session> DownloadSession(int64_t session_id);
 
   // --- adapters ---
   // Starts a training job; returns its job id.
@@ -176,6 +210,11 @@ class Client {
   // stream has no deadline; errors of the map arrive with the first answer.
   absl::StatusOr<std::unique_ptr<PlaceQueryStream>> OpenPlaceQueryStream(int64_t map_id, int k,
                                                                         v1::SearchMode mode);
+  // Opens a Localize stream with `start` (its map and filter options) and
+  // waits for the start's answer. Errors of the start (unknown map, options
+  // out of range) are returned here. The stream has no deadline.
+  absl::StatusOr<std::unique_ptr<LocalizeStream>> OpenLocalizeStream(
+      const v1::LocalizeStart& start);
   // Pseudo-descriptors of a map at arc lengths (metres along its route) or
   // at planar positions (projected onto the route first).
   absl::StatusOr<Reconstruction> Reconstruct(int64_t map_id,
@@ -212,6 +251,7 @@ class Client {
   std::unique_ptr<v1::QueryService::Stub> queries_;
   std::unique_ptr<v1::EvaluationService::Stub> evaluation_;
   std::unique_ptr<v1::PoseGraphService::Stub> pose_graphs_;
+  std::unique_ptr<v1::LocalizationService::Stub> localization_;
   grpc::GenericStub generic_;  // the health check (no generated stub ships for it)
 };
 

@@ -202,6 +202,30 @@ int main(int argc, char** argv) {
                           "Session: places per loop query (default 8)");
   pgo_command->callback([&] { run(cli::RunPgo(global, pgo_options)); });
 
+  cli::LocalizeOptions localize;
+  CLI::App* localize_command = app.add_subcommand(
+      "localize", "Replay a stored session through Localize (MCL) and report the error over time");
+  localize_command->add_option("--map", localize.map_id, "Map id")->required();
+  localize_command->add_option("--session", localize.session_id, "Stored session id")->required();
+  localize_command->add_option("--mode", localize.mode, "classical | diffusion | both")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"classical", "diffusion", "both"}));
+  localize_command->add_option("--particles", localize.particles, "Particles")
+      ->capture_default_str();
+  localize_command->add_option("--seed", localize.seed, "Filter seed")->capture_default_str();
+  localize_command->add_flag("--estimate-heading", localize.estimate_heading,
+                             "Estimate a heading per particle (else: first pose, then odometry)");
+  localize_command->add_flag("--kld", localize.kld, "KLD-adaptive particle count");
+  localize_command->add_option("--alpha-slow", localize.alpha_slow, "Injection alpha_slow");
+  localize_command->add_option("--alpha-fast", localize.alpha_fast, "Injection alpha_fast");
+  localize_command->add_option("--first-frame", localize.first_frame, "First frame replayed");
+  localize_command->add_option("--max-frames", localize.max_frames, "Frames replayed (0: all)");
+  localize_command->add_option("--radius-m", localize.radius_m, "Success radius, m")
+      ->capture_default_str();
+  localize_command->add_option("--every", localize.print_every, "Print every N frames");
+  localize_command->add_option("--svg", localize.svg_path, "Write error vs frame (SVG)");
+  localize_command->callback([&] { run(cli::RunLocalize(global, localize)); });
+
   int64_t map_id = 0;
   std::string path;
   std::string name;

@@ -29,6 +29,7 @@ set(FLATVPR_PROTO_FILES
   queries
   evaluation
   pgo
+  localization
 )
 
 set(proto_root ${CMAKE_CURRENT_SOURCE_DIR})

@@ -28,6 +28,8 @@ flatvpr_library(NAME server_lib
     evaluation_service.cc
     pgo_convert.cc
     pgo_service.cc
+    localization_convert.cc
+    localization_service.cc
     job_runner.cc
     flatvpr_server.cc
   PUBLIC_DEPS
@@ -39,6 +41,7 @@ flatvpr_library(NAME server_lib
     flatvpr::query
     flatvpr::em
     flatvpr::pgo
+    flatvpr::mcl
     gRPC::grpc++
     gRPC::grpc++_reflection
     spdlog::spdlog

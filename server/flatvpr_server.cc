@@ -13,6 +13,7 @@
 #include "server/adapter_service.h"
 #include "server/evaluation_service.h"
 #include "server/job_service.h"
+#include "server/localization_service.h"
 #include "server/map_service.h"
 #include "server/pgo_service.h"
 #include "server/query_service.h"
@@ -47,6 +48,7 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   server->services_.push_back(std::make_unique<QueryServiceImpl>(state));
   server->services_.push_back(std::make_unique<EvaluationServiceImpl>(state));
   server->services_.push_back(std::make_unique<PoseGraphServiceImpl>(state));
+  server->services_.push_back(std::make_unique<LocalizationServiceImpl>(state));
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();

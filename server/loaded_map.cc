@@ -27,10 +27,13 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher anchors,
                            query::PlaceSearcher::Create(map, anchor_options));
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher segment,
-                           query::PlaceSearcher::Create(std::move(map), segment_options));
+                           query::PlaceSearcher::Create(map, segment_options));
+  FLATVPR_ASSIGN_OR_RETURN(mcl::RouteObservationModel model,
+                           mcl::RouteObservationModel::Create(std::move(map)));
   return std::shared_ptr<const LoadedMap>(
       new LoadedMap(map_id, std::move(adapter), std::move(dense_arc_lengths_m), std::move(dense),
-                    std::move(segment), std::move(anchors)));
+                    std::move(segment), std::move(anchors),
+                    std::make_shared<const mcl::RouteObservationModel>(std::move(model))));
 }
 
 const query::PlaceSearcher& LoadedMap::searcher(query::SearchMode mode) const {

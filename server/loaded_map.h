@@ -1,6 +1,6 @@
-// A stored map made ready for queries: its adapter and one PlaceSearcher per
-// search mode, built once and shared (through MapCache) by every concurrent
-// query on the map.
+// A stored map made ready for queries: its adapter, one PlaceSearcher per
+// search mode and the MCL observation model, built once and shared (through
+// MapCache) by every concurrent query and localization stream on the map.
 //
 // Thread-safety: immutable after Create; every method is const and safe to
 // call concurrently.
@@ -16,6 +16,7 @@
 #include "core/common/types.h"
 #include "core/learn/adapter.h"
 #include "core/map/sparse_map.h"
+#include "core/mcl/route_observation_model.h"
 #include "core/query/place_search.h"
 #include "server/lru_cache.h"
 
@@ -23,7 +24,7 @@ namespace flatvpr::server {
 
 class LoadedMap {
  public:
-  // Builds the searchers over `map`. Dense pseudo-descriptors are
+  // Builds the searchers and the observation model over `map`. Dense pseudo-descriptors are
   // reconstructed at `dense_arc_lengths_m` when given (the source session's
   // frames, as the paper does), otherwise every kDenseStepM metres (maps
   // whose source session is not in this database, e.g. imported ones).
@@ -49,19 +50,27 @@ class LoadedMap {
   // The searcher of `mode` (kDense, kSegment or kAnchors).
   const query::PlaceSearcher& searcher(query::SearchMode mode) const;
 
+  // The observation model of Localize's filters (shared by every stream on
+  // the map; a filter keeps it alive after the map leaves the cache).
+  const std::shared_ptr<const mcl::RouteObservationModel>& observation_model() const {
+    return observation_model_;
+  }
+
   // Applies the adapter to raw descriptors (N × D → N × D).
   DescriptorMatrix Rectify(const DescriptorMatrix& raw) const { return adapter_.Forward(raw); }
 
  private:
   LoadedMap(int64_t map_id, learn::Adapter adapter,
             std::optional<std::vector<double>> dense_arc_lengths_m, query::PlaceSearcher dense,
-            query::PlaceSearcher segment, query::PlaceSearcher anchors)
+            query::PlaceSearcher segment, query::PlaceSearcher anchors,
+            std::shared_ptr<const mcl::RouteObservationModel> observation_model)
       : map_id_(map_id),
         adapter_(std::move(adapter)),
         dense_arc_lengths_m_(std::move(dense_arc_lengths_m)),
         dense_(std::move(dense)),
         segment_(std::move(segment)),
-        anchors_(std::move(anchors)) {}
+        anchors_(std::move(anchors)),
+        observation_model_(std::move(observation_model)) {}
 
   int64_t map_id_;
   learn::Adapter adapter_;
@@ -69,6 +78,7 @@ class LoadedMap {
   query::PlaceSearcher dense_;
   query::PlaceSearcher segment_;
   query::PlaceSearcher anchors_;
+  std::shared_ptr<const mcl::RouteObservationModel> observation_model_;
 };
 
 // Loaded maps by map id, bounded (least recently used dropped).

@@ -9,6 +9,7 @@
 #include "core/map/route.h"
 #include "server/auth.h"
 #include "server/proto_convert.h"
+#include "server/request_response_reactor.h"
 #include "proto/status_mapping.h"
 
 namespace flatvpr::server {
@@ -84,47 +85,25 @@ absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest&
   return absl::OkStatus();
 }
 
-// One bidirectional stream: read a request, answer it, read the next. One
-// request in flight at a time keeps responses in request order.
+// One QueryPlaceStream: each request answered as QueryPlace would.
 class QueryStreamReactor final
-    : public grpc::ServerBidiReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse> {
+    : public RequestResponseReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse> {
  public:
   QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
     if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) {
       Finish(auth);
       return;
     }
-    StartRead(&request_);
+    Begin();
   }
-
-  void OnReadDone(bool ok) override {
-    if (!ok) {  // the client half-closed (or went away)
-      Finish(grpc::Status::OK);
-      return;
-    }
-    response_.Clear();
-    const absl::Status answered = AnswerPlaceQuery(state_, request_, &response_);
-    if (!answered.ok()) {
-      Finish(ToGrpcStatus(answered));
-      return;
-    }
-    StartWrite(&response_);
-  }
-
-  void OnWriteDone(bool ok) override {
-    if (!ok) {
-      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
-      return;
-    }
-    StartRead(&request_);
-  }
-
-  void OnDone() override { delete this; }
 
  private:
+  absl::Status Answer(const v1::QueryPlaceRequest& request,
+                      v1::QueryPlaceResponse* response) override {
+    return AnswerPlaceQuery(state_, request, response);
+  }
+
   ServerState* state_;
-  v1::QueryPlaceRequest request_;
-  v1::QueryPlaceResponse response_;
 };
 
 // The arc lengths of the frames of a map's source session (where the

@@ -32,6 +32,8 @@ struct ServerState {
   // Raised when shutdown begins: jobs stopped by it are recorded as failed
   // ("interrupted by server shutdown"), not as cancelled by a client.
   std::atomic<bool> shutting_down{false};
+  // Localize streams open now (LocalizationService).
+  std::atomic<int> localize_streams{0};
 };
 
 }  // namespace flatvpr::server

@@ -112,4 +112,42 @@ grpc::Status SessionServiceImpl::DeleteSession(grpc::ServerContext* context,
   return ToGrpcStatus(state_->repository->DeleteSession(storage::SessionId{request->session_id()}));
 }
 
+grpc::Status SessionServiceImpl::GetSessionFrames(grpc::ServerContext* context,
+                                                  const v1::GetSessionFramesRequest* request,
+                                                  grpc::ServerWriter<v1::FrameChunk>* writer) {
+  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (request->first_frame() < 0) return Invalid("first_frame must be >= 0");
+  if (request->max_frames() < 0) return Invalid("max_frames must be >= 0");
+  const int chunk_frames = request->chunk_frames() == 0 ? kDefaultChunkFrames : request->chunk_frames();
+  if (chunk_frames < 1 || chunk_frames > kMaxChunkFrames) {
+    return Invalid(absl::StrCat("chunk_frames must be in [1, ", kMaxChunkFrames, "], got ",
+                                request->chunk_frames()));
+  }
+  absl::StatusOr<Session> session =
+      state_->repository->LoadSession(storage::SessionId{request->session_id()});
+  if (!session.ok()) return ToGrpcStatus(session.status());
+  const int64_t num_frames = session->num_frames();
+  const int64_t first = std::min(request->first_frame(), num_frames);
+  const int64_t last =
+      request->max_frames() == 0 ? num_frames : std::min(num_frames, first + request->max_frames());
+  const bool has_odometry = !session->odometry.empty();
+  v1::FrameChunk chunk;
+  for (int64_t begin = first; begin < last; begin += chunk_frames) {
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    chunk.Clear();
+    const int64_t end = std::min(last, begin + chunk_frames);
+    for (int64_t i = begin; i < end; ++i) {
+      v1::Frame* frame = chunk.add_frames();
+      frame->set_timestamp_s(session->timestamps_s[i]);
+      PoseToProto(session->poses[i], frame->mutable_pose());
+      AppendDescriptorBytes(absl::Span<const float>(session->descriptors.row(i).data(),
+                                                    session->descriptors.cols()),
+                            frame->mutable_descriptor_f32());
+      if (has_odometry) PoseToProto(session->odometry[i], frame->mutable_odometry());
+    }
+    if (!writer->Write(chunk)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+  }
+  return grpc::Status::OK;
+}
+
 }  // namespace flatvpr::server

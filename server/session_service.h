@@ -1,5 +1,5 @@
-// flatvpr.v1.SessionService: upload (client stream, atomic), list, get and
-// delete stored sessions. Thin: validate (proto_convert's SessionAssembler)
+// flatvpr.v1.SessionService: upload (client stream, atomic), list, get,
+// download (GetSessionFrames, server stream) and delete stored sessions. Thin: validate (proto_convert's SessionAssembler)
 // → storage → proto, one status mapping.
 //
 // Thread-safety: handlers run concurrently on gRPC's threads; all shared
@@ -15,6 +15,9 @@ namespace flatvpr::server {
 // Largest session accepted by UploadSession, in descriptor bytes (4·D·N):
 // larger uploads are refused with RESOURCE_EXHAUSTED before they are stored.
 inline constexpr int64_t kMaxSessionDescriptorBytes = int64_t{2} << 30;
+// Frames per GetSessionFrames message: the default and the largest allowed.
+inline constexpr int kDefaultChunkFrames = 1000;
+inline constexpr int kMaxChunkFrames = 10000;
 
 class SessionServiceImpl final : public v1::SessionService::Service {
  public:
@@ -30,6 +33,9 @@ class SessionServiceImpl final : public v1::SessionService::Service {
   grpc::Status DeleteSession(grpc::ServerContext* context,
                              const v1::DeleteSessionRequest* request,
                              v1::DeleteSessionResponse* response) override;
+  grpc::Status GetSessionFrames(grpc::ServerContext* context,
+                                const v1::GetSessionFramesRequest* request,
+                                grpc::ServerWriter<v1::FrameChunk>* writer) override;
 
  private:
   ServerState* state_;

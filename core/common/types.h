@@ -5,6 +5,7 @@
 #ifndef FLATVPR_CORE_COMMON_TYPES_H_
 #define FLATVPR_CORE_COMMON_TYPES_H_
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -26,6 +27,15 @@ struct Pose2 {
   double y_m = 0.0;
   double theta_rad = 0.0;
 };
+
+// The motion from `from` to `to` in `from`'s frame (an odometry increment):
+// R(−θ_from)·(p_to − p_from) and the heading change wrapped to (−π, π].
+inline Pose2 RelativePose(const Pose2& from, const Pose2& to) {
+  const double dx = to.x_m - from.x_m, dy = to.y_m - from.y_m;
+  const double c = std::cos(from.theta_rad), s = std::sin(from.theta_rad);
+  const double dtheta = to.theta_rad - from.theta_rad;
+  return {c * dx + s * dy, -s * dx + c * dy, std::atan2(std::sin(dtheta), std::cos(dtheta))};
+}
 
 // One traversal of the route: a frame per pose, row i of `descriptors` belongs
 // to poses[i]. Odometry, when present, has one entry per frame: the motion

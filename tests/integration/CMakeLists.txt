@@ -23,6 +23,9 @@ foreach(name service validation queries reflection pgo)
   flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
     LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
 endforeach()
+flatvpr_add_test(NAME integration_localize_test SOURCES localize_test.cc
+  LIBS flatvpr_integration_harness flatvpr::mcl flatvpr::map flatvpr::learn
+    nlohmann_json::nlohmann_json LABEL large)
 # The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
 target_compile_definitions(integration_pgo_test PRIVATE
   FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

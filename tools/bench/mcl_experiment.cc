@@ -22,6 +22,7 @@
 #include "core/common/status_macros.h"
 #include "core/common/types.h"
 #include "core/io/binary_file.h"
+#include "core/io/svg_plot.h"
 #include "core/learn/adapter.h"
 #include "core/learn/trainer.h"
 #include "core/map/anchors.h"
@@ -38,13 +39,6 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 
 double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
-
-// The motion from pose a to pose b in a's frame.
-Pose2 Between(const Pose2& a, const Pose2& b) {
-  const double dx = b.x_m - a.x_m, dy = b.y_m - a.y_m;
-  const double c = std::cos(a.theta_rad), s = std::sin(a.theta_rad);
-  return {c * dx + s * dy, -s * dx + c * dy, WrapAngle(b.theta_rad - a.theta_rad)};
-}
 
 // A query or map traversal: truth, raw descriptors and odometry.
 struct Traversal {
@@ -144,7 +138,7 @@ absl::StatusOr<WheelCalibration> CalibrateWheels(const NcltSession& s) {
   for (int i = 1; i < n; ++i) {
     double left, right;
     StepWheelSpeeds(s, i, &left, &right);
-    const Pose2 step = Between(s.poses[i - 1], s.poses[i]);
+    const Pose2 step = RelativePose(s.poses[i - 1], s.poses[i]);
     const double diff = left - right, v = 0.5 * (left + right);
     const double distance = std::hypot(step.x_m, step.y_m);
     dd += diff * diff;
@@ -162,7 +156,7 @@ absl::StatusOr<WheelCalibration> CalibrateWheels(const NcltSession& s) {
   for (int i = 1; i < n; ++i) {
     double left, right;
     StepWheelSpeeds(s, i, &left, &right);
-    const Pose2 step = Between(s.poses[i - 1], s.poses[i]);
+    const Pose2 step = RelativePose(s.poses[i - 1], s.poses[i]);
     const double e = step.theta_rad - (left - right) / cal.wheel_base_m;
     ry += e * e;
     rr += step.theta_rad * step.theta_rad;
@@ -196,7 +190,7 @@ std::vector<Pose2> NoisyGroundTruthOdometry(const std::vector<Pose2>& poses, uin
   std::vector<Pose2> odometry(poses.size());
   const double heading_noise_rad = world.odometry_heading_noise_deg_per_m * kPi / 180.0;
   for (size_t i = 1; i < poses.size(); ++i) {
-    const Pose2 step = Between(poses[i - 1], poses[i]);
+    const Pose2 step = RelativePose(poses[i - 1], poses[i]);
     const double root = std::sqrt(std::hypot(step.x_m, step.y_m));
     const double sigma = world.odometry_translation_noise * root;
     odometry[i] = {step.x_m + sigma * rng.Normal(), step.y_m + sigma * rng.Normal(),
@@ -237,129 +231,6 @@ int ConvergeStep(const std::vector<double>& error_m, double radius_m) {
   return step == static_cast<int>(error_m.size()) ? -1 : step;
 }
 
-// ---------------------------------------------------------------------------
-// SVG plots (hand-written: a frame, log or linear axes, polylines).
-
-struct Series {
-  std::string colour;
-  double width = 1.0;
-  double opacity = 1.0;
-  std::vector<std::pair<double, double>> points;  // data coordinates
-  std::string label;                              // legend entry when not empty
-};
-
-struct Axis {
-  double min = 0.0, max = 1.0;
-  bool log = false;
-  std::string label;
-};
-
-class SvgPlot {
- public:
-  SvgPlot(std::string title, Axis x, Axis y) : title_(std::move(title)), x_(x), y_(y) {}
-  void Add(Series s) { series_.push_back(std::move(s)); }
-
-  std::string Render() const {
-    std::ostringstream svg;
-    svg << absl::StrFormat(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%d\" height=\"%d\" "
-        "font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%%\" height=\"100%%\" "
-        "fill=\"white\"/>\n",
-        kWidth, kHeight);
-    svg << absl::StrFormat(
-        "<text x=\"%d\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">%s</text>\n", kWidth / 2,
-        title_);
-    // Grid and ticks.
-    for (const double v : Ticks(x_)) {
-      const double px = Px(v);
-      svg << absl::StrFormat(
-          "<line x1=\"%.1f\" y1=\"%d\" x2=\"%.1f\" y2=\"%d\" stroke=\"#ddd\"/>"
-          "<text x=\"%.1f\" y=\"%d\" text-anchor=\"middle\">%s</text>\n",
-          px, kTop, px, kHeight - kBottom, px, kHeight - kBottom + 16, TickLabel(v));
-    }
-    for (const double v : Ticks(y_)) {
-      const double py = Py(v);
-      svg << absl::StrFormat(
-          "<line x1=\"%d\" y1=\"%.1f\" x2=\"%d\" y2=\"%.1f\" stroke=\"#ddd\"/>"
-          "<text x=\"%d\" y=\"%.1f\" text-anchor=\"end\">%s</text>\n",
-          kLeft, py, kWidth - kRight, py, kLeft - 6, py + 4, TickLabel(v));
-    }
-    svg << absl::StrFormat(
-        "<rect x=\"%d\" y=\"%d\" width=\"%d\" height=\"%d\" fill=\"none\" stroke=\"black\"/>\n",
-        kLeft, kTop, kWidth - kLeft - kRight, kHeight - kTop - kBottom);
-    svg << absl::StrFormat("<text x=\"%d\" y=\"%d\" text-anchor=\"middle\">%s</text>\n",
-                           (kLeft + kWidth - kRight) / 2, kHeight - 8, x_.label);
-    svg << absl::StrFormat(
-        "<text x=\"16\" y=\"%d\" text-anchor=\"middle\" transform=\"rotate(-90 16 "
-        "%d)\">%s</text>\n",
-        (kTop + kHeight - kBottom) / 2, (kTop + kHeight - kBottom) / 2, y_.label);
-    for (const Series& s : series_) {
-      if (s.points.empty()) continue;
-      svg << absl::StrFormat(
-          "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"%.1f\" stroke-opacity=\"%.2f\" "
-          "points=\"",
-          s.colour, s.width, s.opacity);
-      for (const auto& [x, y] : s.points) svg << absl::StrFormat("%.1f,%.1f ", Px(x), Py(y));
-      svg << "\"/>\n";
-    }
-    int legend_row = 0;
-    for (const Series& s : series_) {
-      if (s.label.empty()) continue;
-      const int y = kTop + 16 + 18 * legend_row++;
-      svg << absl::StrFormat(
-          "<line x1=\"%d\" y1=\"%d\" x2=\"%d\" y2=\"%d\" stroke=\"%s\" stroke-width=\"3\"/>"
-          "<text x=\"%d\" y=\"%d\">%s</text>\n",
-          kWidth - kRight - 200, y, kWidth - kRight - 175, y, s.colour, kWidth - kRight - 168,
-          y + 4, s.label);
-    }
-    svg << "</svg>\n";
-    return svg.str();
-  }
-
- private:
-  static constexpr int kWidth = 720, kHeight = 440;
-  static constexpr int kLeft = 64, kRight = 16, kTop = 32, kBottom = 44;
-
-  static double Map(const Axis& a, double v) {
-    if (a.log) {
-      v = std::clamp(v, a.min, a.max);
-      return (std::log10(v) - std::log10(a.min)) / (std::log10(a.max) - std::log10(a.min));
-    }
-    return (std::clamp(v, a.min, a.max) - a.min) / (a.max - a.min);
-  }
-  double Px(double v) const { return kLeft + Map(x_, v) * (kWidth - kLeft - kRight); }
-  double Py(double v) const { return kHeight - kBottom - Map(y_, v) * (kHeight - kTop - kBottom); }
-
-  static std::vector<double> Ticks(const Axis& a) {
-    std::vector<double> ticks;
-    if (a.log) {
-      for (double v = std::pow(10.0, std::ceil(std::log10(a.min))); v <= a.max * 1.0001; v *= 10.0)
-        ticks.push_back(v);
-      return ticks;
-    }
-    const double raw = (a.max - a.min) / 6.0;
-    const double magnitude = std::pow(10.0, std::floor(std::log10(raw)));
-    double step = magnitude;
-    for (const double m : {1.0, 2.0, 5.0, 10.0}) {
-      if (m * magnitude >= raw) {
-        step = m * magnitude;
-        break;
-      }
-    }
-    for (double v = std::ceil(a.min / step) * step; v <= a.max + 1e-9; v += step)
-      ticks.push_back(v);
-    return ticks;
-  }
-  static std::string TickLabel(double v) {
-    if (std::fabs(v) >= 1.0 || v == 0.0) return absl::StrFormat("%g", v);
-    return absl::StrFormat("%.2g", v);
-  }
-
-  std::string title_;
-  Axis x_, y_;
-  std::vector<Series> series_;
-};
-
 const char* ModeColour(const std::string& mode) {
   return mode == "classical" ? "#1f77b4" : "#d62728";
 }
@@ -382,22 +253,22 @@ absl::Status WritePlots(const std::string& dir, MclConfiguration* config) {
   }
   const std::string title =
       absl::StrCat(config->dataset, ", ", config->adapter, " adapter, ", config->odometry);
-  SvgPlot curve(absl::StrCat("MCL error vs step: ", title),
-                Axis{0.0, static_cast<double>(max_len - 1), false, "step (frame, 1 Hz)"},
-                Axis{kMinError, kMaxError, true, "position error (m, log)"});
-  SvgPlot cdf(absl::StrCat("MCL error CDF over all steps: ", title),
-              Axis{kMinError, kMaxError, true, "position error (m, log)"},
-              Axis{0.0, 1.0, false, "fraction of steps"});
+  io::SvgPlot curve(absl::StrCat("MCL error vs step: ", title),
+                io::PlotAxis{0.0, static_cast<double>(max_len - 1), false, "step (frame, 1 Hz)"},
+                io::PlotAxis{kMinError, kMaxError, true, "position error (m, log)"});
+  io::SvgPlot cdf(absl::StrCat("MCL error CDF over all steps: ", title),
+              io::PlotAxis{kMinError, kMaxError, true, "position error (m, log)"},
+              io::PlotAxis{0.0, 1.0, false, "fraction of steps"});
   for (const MclModeResult& m : config->modes) {
     const std::string colour = ModeColour(m.mode);
     for (const MclRun& r : m.runs) {
-      Series s{colour, 0.8, 0.25, {}, ""};
+      io::PlotSeries s{colour, 0.8, 0.25, {}, ""};
       const int stride = std::max<int>(1, r.error_m.size() / 800);
       for (size_t k = 0; k < r.error_m.size(); k += stride)
         s.points.emplace_back(k, std::max(kMinError, r.error_m[k]));
       curve.Add(std::move(s));
     }
-    Series median{colour, 2.5, 1.0, {}, absl::StrCat(m.mode, " (median of seasons)")};
+    io::PlotSeries median{colour, 2.5, 1.0, {}, absl::StrCat(m.mode, " (median of seasons)")};
     std::vector<double> all;
     for (int k = 0; k < max_len; ++k) {
       std::vector<double> at;
@@ -411,7 +282,7 @@ absl::Status WritePlots(const std::string& dir, MclConfiguration* config) {
     curve.Add(std::move(median));
     for (const MclRun& r : m.runs) all.insert(all.end(), r.error_m.begin(), r.error_m.end());
     std::sort(all.begin(), all.end());
-    Series c{colour, 2.5, 1.0, {}, m.mode};
+    io::PlotSeries c{colour, 2.5, 1.0, {}, m.mode};
     const size_t stride = std::max<size_t>(1, all.size() / 1000);
     for (size_t k = 0; k < all.size(); k += stride) {
       c.points.emplace_back(std::max(kMinError, all[k]), static_cast<double>(k + 1) / all.size());
@@ -419,7 +290,7 @@ absl::Status WritePlots(const std::string& dir, MclConfiguration* config) {
     if (!all.empty()) c.points.emplace_back(std::max(kMinError, all.back()), 1.0);
     cdf.Add(std::move(c));
   }
-  SvgPlot* plots[2] = {&curve, &cdf};
+  io::SvgPlot* plots[2] = {&curve, &cdf};
   const char* suffix[2] = {"_error_vs_step.svg", "_error_cdf.svg"};
   for (int p = 0; p < 2; ++p) {
     const std::string path = absl::StrCat(dir, "/", config->name, suffix[p]);

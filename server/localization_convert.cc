@@ -1,0 +1,125 @@
+#include "server/localization_convert.h"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "server/proto_convert.h"
+
+namespace flatvpr::server {
+namespace {
+
+bool Finite(const v1::Pose2& pose) {
+  return std::isfinite(pose.x_m()) && std::isfinite(pose.y_m()) && std::isfinite(pose.theta_rad());
+}
+
+}  // namespace
+
+absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& start,
+                                                     int max_particles_allowed) {
+  LocalizeSetup setup;
+  setup.map_id = start.map_id();
+  mcl::MclOptions& options = setup.options;
+  switch (start.mode()) {
+    case v1::LOCALIZATION_MODE_UNSPECIFIED:
+    case v1::LOCALIZATION_MODE_DIFFUSION:
+      options.mode = mcl::MclMode::kDiffusion;
+      break;
+    case v1::LOCALIZATION_MODE_CLASSICAL:
+      options.mode = mcl::MclMode::kClassical;
+      break;
+    default:
+      return absl::InvalidArgumentError(absl::StrCat("start.mode: unknown value ", start.mode()));
+  }
+  if (start.has_num_particles()) options.num_particles = start.num_particles();
+  if (start.has_seed()) options.seed = start.seed();
+  options.estimate_heading = start.estimate_heading();
+  if (start.has_sigma_obs()) options.sigma_obs = start.sigma_obs();
+  if (start.has_motion_noise_std_m()) options.motion_noise_std_m = start.motion_noise_std_m();
+  if (start.has_heading_noise_std_rad()) {
+    options.heading_noise_std_rad = start.heading_noise_std_rad();
+  }
+  options.kld_adaptive = start.kld_adaptive();
+  if (start.has_min_particles()) options.min_particles = start.min_particles();
+  if (start.has_max_particles()) options.max_particles = start.max_particles();
+  options.alpha_slow = start.alpha_slow();
+  options.alpha_fast = start.alpha_fast();
+  if (start.has_converged_std_m()) options.converged_std_m = start.converged_std_m();
+  FLATVPR_RETURN_IF_ERROR(options.Validate());
+  const int most = options.kld_adaptive ? std::max(options.num_particles, options.max_particles)
+                                        : options.num_particles;
+  if (most > max_particles_allowed) {
+    return absl::ResourceExhaustedError(absl::StrCat("start: ", most,
+                                                     " particles requested, the server allows at most ",
+                                                     max_particles_allowed));
+  }
+
+  switch (start.initialization_case()) {
+    case v1::LocalizeStart::kPrior: {
+      const v1::PosePrior& prior = start.prior();
+      if (!Finite(prior.mean())) return absl::InvalidArgumentError("start.prior.mean is not finite");
+      if (prior.covariance_size() != 9) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "start.prior.covariance must have 9 values (3x3, row-major), got ",
+            prior.covariance_size()));
+      }
+      setup.gaussian_prior = true;
+      setup.prior_mean = PoseFromProto(prior.mean());
+      for (int k = 0; k < 9; ++k) setup.prior_covariance(k / 3, k % 3) = prior.covariance(k);
+      break;
+    }
+    case v1::LocalizeStart::kGlobal:
+      setup.heading_rad = start.global().heading_rad();
+      if (!std::isfinite(setup.heading_rad)) {
+        return absl::InvalidArgumentError("start.global.heading_rad is not finite");
+      }
+      break;
+    case v1::LocalizeStart::INITIALIZATION_NOT_SET:
+      break;
+  }
+  if (start.snapshot_every() < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("start.snapshot_every must be >= 0, got ", start.snapshot_every()));
+  }
+  setup.snapshot_every = start.snapshot_every();
+  if (start.has_snapshot_max_particles()) {
+    if (start.snapshot_max_particles() < 1) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "start.snapshot_max_particles must be >= 1, got ", start.snapshot_max_particles()));
+    }
+    setup.snapshot_max_particles = start.snapshot_max_particles();
+  }
+  return setup;
+}
+
+void EstimateToProto(const mcl::MclEstimate& estimate, const mcl::RouteObservationModel& model,
+                     v1::LocalizeResponse* out) {
+  PoseToProto(estimate.pose, out->mutable_estimate());
+  out->clear_covariance();
+  for (int k = 0; k < 9; ++k) out->add_covariance(estimate.covariance(k / 3, k % 3));
+  out->set_position_std_m(
+      std::sqrt(std::max(0.0, estimate.covariance(0, 0) + estimate.covariance(1, 1))));
+  out->set_converged(estimate.converged);
+  const mcl::RouteProjection projection =
+      model.Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m));
+  out->set_arc_length_m(projection.arc_length_m);
+  out->set_distance_to_route_m(projection.distance_m);
+}
+
+void SnapshotToProto(const mcl::MonteCarloLocalizer& filter, int max_particles,
+                     v1::LocalizeResponse* out) {
+  const std::vector<mcl::Particle> particles = filter.Particles();
+  const size_t n = particles.size();
+  const size_t count = std::min(n, static_cast<size_t>(std::max(1, max_particles)));
+  for (size_t k = 0; k < count; ++k) {
+    const mcl::Particle& p = particles[k * n / count];
+    v1::LocalizeParticle* particle = out->add_particles();
+    PoseToProto(p.pose, particle->mutable_pose());
+    particle->set_weight(p.weight);
+  }
+}
+
+}  // namespace flatvpr::server

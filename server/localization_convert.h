@@ -1,0 +1,54 @@
+// Conversions between flatvpr.v1 localization messages (localization.proto)
+// and the core's particle filter (core/mcl), in one place, with the
+// validation of what a stream's start may contain. The particle limit is
+// the service's.
+//
+// Thread-safety: pure functions.
+#ifndef FLATVPR_SERVER_LOCALIZATION_CONVERT_H_
+#define FLATVPR_SERVER_LOCALIZATION_CONVERT_H_
+
+#include <Eigen/Core>
+#include <cstdint>
+
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/route_observation_model.h"
+#include "flatvpr/v1/localization.pb.h"
+
+namespace flatvpr::server {
+
+// What a LocalizeStart asks for.
+struct LocalizeSetup {
+  int64_t map_id = 0;
+  mcl::MclOptions options;
+  // Uniform over the map's extent with shared heading `heading_rad`, or
+  // Gaussian around `prior_mean` with `prior_covariance`.
+  bool gaussian_prior = false;
+  double heading_rad = 0.0;
+  Pose2 prior_mean;
+  Eigen::Matrix3d prior_covariance = Eigen::Matrix3d::Zero();
+  int snapshot_every = 0;  // 0: never
+  int snapshot_max_particles = 500;
+};
+
+// The setup of `start`. InvalidArgument naming the field (options out of
+// range, a non-finite heading or prior, a covariance without 9 values);
+// ResourceExhausted when num_particles or max_particles exceeds
+// `max_particles_allowed`. Positive-definiteness of the prior is checked by
+// the filter when it initialises.
+absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& start,
+                                                     int max_particles_allowed);
+
+// Fills the estimate fields of `out` (pose, covariance, spread, convergence,
+// projection onto the route) from `estimate`; the caller sets the rest.
+void EstimateToProto(const mcl::MclEstimate& estimate, const mcl::RouteObservationModel& model,
+                     v1::LocalizeResponse* out);
+
+// Appends up to `max_particles` of `filter`'s particles, evenly subsampled.
+void SnapshotToProto(const mcl::MonteCarloLocalizer& filter, int max_particles,
+                     v1::LocalizeResponse* out);
+
+}  // namespace flatvpr::server
+
+#endif  // FLATVPR_SERVER_LOCALIZATION_CONVERT_H_

@@ -1,0 +1,173 @@
+#include "server/localization_service.h"
+
+#include <cmath>
+#include <memory>
+#include <optional>
+#include <utility>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "server/auth.h"
+#include "server/localization_convert.h"
+#include "server/proto_convert.h"
+#include "server/query_service.h"
+#include "server/request_response_reactor.h"
+#include "proto/status_mapping.h"
+
+namespace flatvpr::server {
+namespace {
+
+// One Localize stream: each message updates the filter and is answered.
+// The filter exists from the start message to the stream's end.
+class LocalizeReactor final
+    : public RequestResponseReactor<v1::LocalizeRequest, v1::LocalizeResponse> {
+ public:
+  LocalizeReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
+    if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    if (state_->localize_streams.fetch_add(1) >= kMaxLocalizeStreams) {
+      state_->localize_streams.fetch_sub(1);
+      Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          absl::StrCat("too many Localize streams open (the server allows ",
+                                       kMaxLocalizeStreams, ")")));
+      return;
+    }
+    counted_ = true;
+    Begin();
+  }
+
+  ~LocalizeReactor() override {
+    if (counted_) state_->localize_streams.fetch_sub(1);
+  }
+
+ private:
+  absl::Status Answer(const v1::LocalizeRequest& request,
+                      v1::LocalizeResponse* response) override {
+    response->set_request_tag(request.request_tag());
+    return Handle(request, response);
+  }
+
+  // Applies `request` to the filter and fills `*response`.
+  absl::Status Handle(const v1::LocalizeRequest& request, v1::LocalizeResponse* response) {
+    using Payload = v1::LocalizeRequest::PayloadCase;
+    const Payload payload = request.payload_case();
+    if (!filter_.has_value()) {
+      if (payload != Payload::kStart) {
+        return absl::InvalidArgumentError(
+            "the first message of a Localize stream must carry `start`");
+      }
+      return Start(request.start(), response);
+    }
+    ++step_;
+    response->set_step(step_);
+    switch (payload) {
+      case Payload::kStart:
+        return absl::InvalidArgumentError(
+            absl::StrCat("message ", step_, ": `start` again (a stream localizes on one map; "
+                         "open a new stream)"));
+      case Payload::kOdometry: {
+        const v1::Pose2& odometry = request.odometry();
+        if (!std::isfinite(odometry.x_m()) || !std::isfinite(odometry.y_m()) ||
+            !std::isfinite(odometry.theta_rad())) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("message ", step_, ": odometry is not finite"));
+        }
+        FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
+                                 filter_->Predict(PoseFromProto(odometry)));
+        response->set_kind(v1::LOCALIZE_UPDATE_KIND_ODOMETRY);
+        return Fill(stats, response);
+      }
+      case Payload::kDescriptorF32: {
+        raw_.resize(1, map_->descriptor_dim());
+        FLATVPR_RETURN_IF_ERROR(DescriptorRowFromBytes(
+            request.descriptor_f32(), "message", step_,
+            absl::Span<float>(raw_.data(), static_cast<size_t>(raw_.cols()))));
+        const DescriptorMatrix adapted = map_->Rectify(raw_);
+        FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
+                                 filter_->Correct(adapted.row(0).transpose()));
+        response->set_kind(v1::LOCALIZE_UPDATE_KIND_OBSERVATION);
+        return Fill(stats, response);
+      }
+      case Payload::kHeadingRad: {
+        if (!std::isfinite(request.heading_rad())) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("message ", step_, ": heading_rad is not finite"));
+        }
+        filter_->SetHeading(request.heading_rad());
+        response->set_kind(v1::LOCALIZE_UPDATE_KIND_HEADING);
+        return Fill(CurrentStats(), response);
+      }
+      case Payload::PAYLOAD_NOT_SET:
+        break;
+    }
+    return absl::InvalidArgumentError(
+        absl::StrCat("message ", step_, ": empty (no odometry, descriptor_f32 or heading_rad)"));
+  }
+
+  absl::Status Start(const v1::LocalizeStart& start, v1::LocalizeResponse* response) {
+    FLATVPR_ASSIGN_OR_RETURN(LocalizeSetup setup,
+                             LocalizeSetupFromProto(start, kMaxLocalizeParticles));
+    FLATVPR_ASSIGN_OR_RETURN(map_, GetLoadedMap(state_, setup.map_id));
+    FLATVPR_ASSIGN_OR_RETURN(
+        mcl::MonteCarloLocalizer filter,
+        mcl::MonteCarloLocalizer::Create(map_->observation_model(), setup.options));
+    if (setup.gaussian_prior) {
+      const absl::Status prior =
+          filter.InitializeGaussian(setup.prior_mean, setup.prior_covariance);
+      if (!prior.ok()) return absl::InvalidArgumentError(absl::StrCat("start.prior: ", prior.message()));
+    } else {
+      filter.InitializeUniform(setup.heading_rad);
+    }
+    filter_.emplace(std::move(filter));
+    snapshot_every_ = setup.snapshot_every;
+    snapshot_max_particles_ = setup.snapshot_max_particles;
+    response->set_step(0);
+    response->set_kind(v1::LOCALIZE_UPDATE_KIND_START);
+    return Fill(CurrentStats(), response);
+  }
+
+  // The filter as it stands, for answers that do not update it (start, heading).
+  mcl::MclUpdateStats CurrentStats() const {
+    mcl::MclUpdateStats stats;
+    stats.num_particles = filter_->num_particles();
+    double sum_sq = 0.0;
+    for (const mcl::Particle& p : filter_->Particles()) sum_sq += p.weight * p.weight;
+    stats.effective_sample_size = sum_sq > 0.0 ? 1.0 / sum_sq : 0.0;
+    stats.estimate = filter_->Estimate();
+    return stats;
+  }
+
+  absl::Status Fill(const mcl::MclUpdateStats& stats, v1::LocalizeResponse* response) {
+    EstimateToProto(stats.estimate, *map_->observation_model(), response);
+    response->set_effective_sample_size(stats.effective_sample_size);
+    response->set_num_particles(stats.num_particles);
+    response->set_resampled(stats.resampled);
+    response->set_num_injected(stats.num_injected);
+    response->set_log_mean_likelihood(stats.log_mean_likelihood);
+    if (snapshot_every_ > 0 && step_ % snapshot_every_ == 0) {
+      SnapshotToProto(*filter_, snapshot_max_particles_, response);
+    }
+    return absl::OkStatus();
+  }
+
+  ServerState* state_;
+  bool counted_ = false;
+  std::shared_ptr<const LoadedMap> map_;
+  std::optional<mcl::MonteCarloLocalizer> filter_;
+  int64_t step_ = 0;
+  int snapshot_every_ = 0;
+  int snapshot_max_particles_ = 500;
+  DescriptorMatrix raw_;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::LocalizeRequest, v1::LocalizeResponse>*
+LocalizationServiceImpl::Localize(grpc::CallbackServerContext* context) {
+  return new LocalizeReactor(state_, context);
+}
+
+}  // namespace flatvpr::server
