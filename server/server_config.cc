@@ -55,7 +55,10 @@ absl::Status ServerConfig::Validate() const {
 }
 
 absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
-  const nlohmann::json json = nlohmann::json::parse(json_text, nullptr, /*allow_exceptions=*/false);
+  // JSON with // and /* */ comments (nlohmann ≥ 3.9), so that the example
+  // deploy/flatvpr-server.jsonc can document every key in place.
+  const nlohmann::json json = nlohmann::json::parse(json_text, nullptr, /*allow_exceptions=*/false,
+                                                    /*ignore_comments=*/true);
   if (json.is_discarded()) return absl::InvalidArgumentError("config file is not valid JSON");
   if (!json.is_object()) return absl::InvalidArgumentError("config file must be a JSON object");
   for (const auto& [key, value] : json.items()) {

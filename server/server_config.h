@@ -2,10 +2,12 @@
 // command-line flags, in that order of precedence (a flag overrides the file,
 // the file overrides the default).
 //
-// JSON keys are the flag names with '_' for '-', e.g.
+// JSON keys are the field names below, e.g.
 //   {"listen_address": "0.0.0.0:50051", "database_path": "/var/lib/flatvpr.db",
 //    "job_threads": 1, "log_level": "debug"}
-// Unknown keys are refused so that a misspelt setting is not silently ignored.
+// The file may carry // and /* */ comments; deploy/flatvpr-server.jsonc
+// documents every key. Unknown keys are refused so that a misspelt setting
+// is not silently ignored.
 //
 // Thread-safety: plain values and pure functions.
 #ifndef FLATVPR_SERVER_SERVER_CONFIG_H_
@@ -45,7 +47,7 @@ struct ServerConfig {
   absl::Status Validate() const;
 };
 
-// Applies the keys of the JSON object `json_text` to `config`.
+// Applies the keys of the JSON object `json_text` (comments allowed) to `config`.
 // InvalidArgument for malformed JSON, a non-object, an unknown key or a
 // value of the wrong type.
 absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config);

@@ -1,7 +1,9 @@
 #include "server/server_config.h"
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -77,6 +79,68 @@ TEST(ServerConfigTest, BadFlagAsksToExitWithUsage) {
   EXPECT_TRUE(help->exit_now);
   EXPECT_EQ(help->exit_code, 0);
   EXPECT_NE(help->message.find("--db"), std::string::npos);
+}
+
+TEST(ServerConfigTest, JsonCommentsAreAccepted) {
+  ServerConfig config;
+  const absl::Status status = ApplyJsonConfig(R"({
+    // a line comment
+    "job_threads": 3,  /* a block comment */
+    /* spanning
+       lines */ "auth_token": "a//b/*c*/"
+  })",
+                                              &config);
+  ASSERT_TRUE(status.ok()) << status;
+  EXPECT_EQ(config.job_threads, 3);
+  EXPECT_EQ(config.auth_token, "a//b/*c*/");  // comment markers inside a string are text
+  EXPECT_EQ(ApplyJsonConfig("{\"job_threads\": 2 /* unterminated", &config).code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// deploy/flatvpr-server.jsonc, found from this source file's path (the build
+// passes absolute source paths to the compiler).
+std::string ReadExampleConfig() {
+  const std::filesystem::path path =
+      std::filesystem::path(__FILE__).parent_path() / "../../deploy/flatvpr-server.jsonc";
+  std::ifstream in(path);
+  EXPECT_TRUE(in.good()) << "cannot read " << path;
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+TEST(ServerConfigTest, DeployExampleConfigParsesAndValidates) {
+  ServerConfig config;
+  const absl::Status status = ApplyJsonConfig(ReadExampleConfig(), &config);
+  ASSERT_TRUE(status.ok()) << status;
+  EXPECT_TRUE(config.Validate().ok()) << config.Validate();
+  EXPECT_EQ(config.database_path, "/var/lib/flatvpr/flatvpr.db");
+}
+
+TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
+  // Every field starts at a value no sane config holds; after the file is
+  // applied, none may be left. A field added to ServerConfig must be added
+  // here and to deploy/flatvpr-server.jsonc.
+  ServerConfig config;
+  config.listen_address = "<unset>";
+  config.database_path = "<unset>";
+  config.worker_threads = -7;
+  config.job_threads = -7;
+  config.job_queue_capacity = -7;
+  config.max_message_bytes = -7;
+  config.log_level = "<unset>";
+  config.map_cache_capacity = -7;
+  config.auth_token = "<unset>";
+  ASSERT_TRUE(ApplyJsonConfig(ReadExampleConfig(), &config).ok());
+  EXPECT_NE(config.listen_address, "<unset>");
+  EXPECT_NE(config.database_path, "<unset>");
+  EXPECT_NE(config.worker_threads, -7);
+  EXPECT_NE(config.job_threads, -7);
+  EXPECT_NE(config.job_queue_capacity, -7);
+  EXPECT_NE(config.max_message_bytes, -7);
+  EXPECT_NE(config.log_level, "<unset>");
+  EXPECT_NE(config.map_cache_capacity, -7);
+  EXPECT_NE(config.auth_token, "<unset>");
 }
 
 }  // namespace
