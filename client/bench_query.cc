@@ -70,6 +70,9 @@ absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions&
         "bench-query only targets this machine (127.0.0.1 / localhost / [::1]); refusing '",
         global.server, "'"));
   }
+  if (!global.tls_ca_path.empty()) {
+    return absl::InvalidArgumentError("bench-query measures plaintext loopback calls; drop --tls-ca");
+  }
   if (options.connections < 1 || options.connections > kMaxConnections || options.in_flight < 1 ||
       options.in_flight > kMaxInFlight || options.count < 1 || options.count > kMaxCount ||
       !(options.duration_s > 0) || options.duration_s > kMaxDurationS || options.warmup < 0 ||
@@ -102,9 +105,8 @@ absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions&
 
   // Check the map answers before loading it, so errors are reported plainly.
   {
-    ClientOptions client_options;
-    client_options.connect_timeout = absl::Seconds(global.connect_timeout_s);
-    absl::StatusOr<std::unique_ptr<Client>> probe = Client::Connect(global.server, client_options);
+    absl::StatusOr<std::unique_ptr<Client>> probe =
+        Client::Connect(global.server, ClientOptionsOf(global));
     if (!probe.ok()) return probe.status();
     absl::StatusOr<v1::QueryPlaceResponse> first = (*probe)->QueryPlaceRaw(requests[0]);
     if (!first.ok()) return first.status();
@@ -144,6 +146,9 @@ absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions&
         auto* call = new Call;
         call->counted = index >= options.warmup;
         call->context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+        if (!global.api_key.empty()) {
+          call->context.AddMetadata("authorization", absl::StrCat("Bearer ", global.api_key));
+        }
         call->start = Clock::now();
         call->reader =
             stub->AsyncQueryPlace(&call->context, requests[index % requests.size()], &queue);

@@ -25,12 +25,21 @@
 #include "core/io/svg_plot.h"
 
 namespace flatvpr::client::cli {
+
+ClientOptions ClientOptionsOf(const GlobalOptions& global) {
+  ClientOptions options;
+  options.connect_timeout = absl::Seconds(global.connect_timeout_s);
+  options.api_key = global.api_key;
+  options.tls_ca_path = global.tls_ca_path;
+  options.tls_cert_path = global.tls_cert_path;
+  options.tls_key_path = global.tls_key_path;
+  return options;
+}
+
 namespace {
 
 absl::StatusOr<std::unique_ptr<Client>> ConnectTo(const GlobalOptions& global) {
-  ClientOptions options;
-  options.connect_timeout = absl::Seconds(global.connect_timeout_s);
-  return Client::Connect(global.server, options);
+  return Client::Connect(global.server, ClientOptionsOf(global));
 }
 
 // Proto message -> JSON value (field names as in the .proto files).

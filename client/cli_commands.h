@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
+#include "client/client.h"
 
 namespace flatvpr::client::cli {
 
@@ -21,7 +22,12 @@ struct GlobalOptions {
   bool json = false;                       // machine-readable output (JSON on stdout)
   double connect_timeout_s = 5.0;          // wait for the connection this long
   bool quiet = false;                      // no progress bars
+  std::string api_key;                     // --api-key or $FLATVPR_API_KEY
+  std::string tls_ca_path;                 // TLS: the server's CA (empty: plaintext)
+  std::string tls_cert_path;               // mutual TLS: this client's certificate …
+  std::string tls_key_path;                // … and key
 };
+
 
 struct UploadOptions {
   std::string session_dir;      // one session folder
@@ -158,6 +164,9 @@ struct LocalizeOptions {
   int print_every = 0;         // 0: about 20 rows
   std::string svg_path;        // error vs step for each mode
 };
+
+// The client library's options for the global flags.
+ClientOptions ClientOptionsOf(const GlobalOptions& global);
 
 absl::Status RunHealth(const GlobalOptions& global);
 absl::Status RunUpload(const GlobalOptions& global, const UploadOptions& options);

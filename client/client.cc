@@ -10,7 +10,9 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstring>
+#include <fstream>
 #include <mutex>
+#include <sstream>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -82,8 +84,48 @@ absl::Status ClientOptions::Validate() const {
     return absl::InvalidArgumentError("max_receive_message_bytes must be > 0");
   }
   if (upload_chunk_bytes <= 0) return absl::InvalidArgumentError("upload_chunk_bytes must be > 0");
+  if (tls_cert_path.empty() != tls_key_path.empty()) {
+    return absl::InvalidArgumentError("a TLS client certificate needs its key, and the key its certificate");
+  }
+  if (!tls_cert_path.empty() && tls_ca_path.empty()) {
+    return absl::InvalidArgumentError("a TLS client certificate needs the server's CA (--tls-ca)");
+  }
   return absl::OkStatus();
 }
+
+namespace {
+
+absl::StatusOr<std::string> ReadPemFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read ", path));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (text.str().find("-----BEGIN ") == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(path, " is not a PEM file"));
+  }
+  return text.str();
+}
+
+// Plaintext, or TLS with the CA (and the client's certificate for mutual TLS).
+absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentialsFor(
+    const ClientOptions& options) {
+  if (options.tls_ca_path.empty()) return grpc::InsecureChannelCredentials();
+  grpc::SslCredentialsOptions ssl;
+  absl::StatusOr<std::string> ca = ReadPemFile(options.tls_ca_path);
+  if (!ca.ok()) return ca.status();
+  ssl.pem_root_certs = *std::move(ca);
+  if (!options.tls_cert_path.empty()) {
+    absl::StatusOr<std::string> cert = ReadPemFile(options.tls_cert_path);
+    if (!cert.ok()) return cert.status();
+    absl::StatusOr<std::string> key = ReadPemFile(options.tls_key_path);
+    if (!key.ok()) return key.status();
+    ssl.pem_cert_chain = *std::move(cert);
+    ssl.pem_private_key = *std::move(key);
+  }
+  return grpc::SslCredentials(ssl);
+}
+
+}  // namespace
 
 std::string EncodeDescriptors(const DescriptorMatrix& descriptors) {
   // Row-major float32 in memory is the wire layout on little-endian hosts.
@@ -163,8 +205,10 @@ absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& targe
   if (target.empty()) return absl::InvalidArgumentError("empty server address");
   grpc::ChannelArguments arguments;
   arguments.SetMaxReceiveMessageSize(options.max_receive_message_bytes);
-  std::shared_ptr<grpc::Channel> channel =
-      grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), arguments);
+  absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> credentials =
+      ChannelCredentialsFor(options);
+  if (!credentials.ok()) return credentials.status();
+  std::shared_ptr<grpc::Channel> channel = grpc::CreateCustomChannel(target, *credentials, arguments);
   // Wait for READY, but give up at the first TRANSIENT_FAILURE (a refused
   // connection) instead of retrying until the deadline.
   const auto deadline = DeadlineAfter(options.connect_timeout);
@@ -186,8 +230,15 @@ absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& targe
   return std::unique_ptr<Client>(new Client(target, options, std::move(channel)));
 }
 
+void Client::Authorize(grpc::ClientContext* context) const {
+  if (!options_.api_key.empty()) {
+    context->AddMetadata("authorization", absl::StrCat("Bearer ", options_.api_key));
+  }
+}
+
 void Client::PrepareUnary(grpc::ClientContext* context) const {
   context->set_deadline(DeadlineAfter(options_.call_timeout));
+  Authorize(context);
 }
 
 absl::Status Client::Convert(const grpc::Status& status) const {
@@ -398,6 +449,7 @@ absl::Status Client::DeleteAdapter(int64_t adapter_id) {
 
 absl::StatusOr<v1::JobProgress> Client::WatchJob(int64_t job_id, const JobProgressFn& progress) {
   grpc::ClientContext context;  // no deadline: a job may run for long
+  Authorize(&context);
   v1::WatchJobRequest request;
   request.set_job_id(job_id);
   std::unique_ptr<grpc::ClientReader<v1::JobProgress>> reader = jobs_->WatchJob(&context, request);
@@ -547,6 +599,7 @@ absl::StatusOr<std::vector<v1::PlaceList>> Client::QueryPlace(int64_t map_id,
 absl::StatusOr<std::unique_ptr<PlaceQueryStream>> Client::OpenPlaceQueryStream(
     int64_t map_id, int k, v1::SearchMode mode) {
   auto context = std::make_unique<grpc::ClientContext>();
+  Authorize(context.get());
   auto stream = queries_->QueryPlaceStream(context.get());
   if (stream == nullptr) return absl::InternalError("could not open QueryPlaceStream");
   return std::unique_ptr<PlaceQueryStream>(
@@ -556,6 +609,7 @@ absl::StatusOr<std::unique_ptr<PlaceQueryStream>> Client::OpenPlaceQueryStream(
 absl::StatusOr<std::unique_ptr<LocalizeStream>> Client::OpenLocalizeStream(
     const v1::LocalizeStart& start) {
   auto context = std::make_unique<grpc::ClientContext>();
+  Authorize(context.get());
   auto stream = localization_->Localize(context.get());
   if (stream == nullptr) return absl::InternalError("could not open Localize");
   std::unique_ptr<LocalizeStream> localize(

@@ -53,8 +53,17 @@ struct ClientOptions {
   // Frames per upload message are chosen so a message stays under this size,
   // well below the server's 4 MiB default limit.
   int upload_chunk_bytes = 1 << 20;
+  // API key sent on every call as "authorization: Bearer <api_key>" (empty:
+  // none, for a server without keys).
+  std::string api_key;
+  // TLS: the PEM CA that signed the server's certificate (empty: plaintext),
+  // and for mutual TLS the client's own PEM certificate chain and key.
+  std::string tls_ca_path;
+  std::string tls_cert_path;
+  std::string tls_key_path;
 
-  // InvalidArgument for a non-positive timeout or size.
+  // InvalidArgument for a non-positive timeout or size, a client
+  // certificate without its key (or without a CA), or an unreadable PEM.
   absl::Status Validate() const;
 };
 
@@ -230,13 +239,16 @@ class Client {
   absl::StatusOr<v1::OptimizePoseGraphResponse> OptimizePoseGraph(
       const v1::OptimizePoseGraphRequest& request);
 
-  // The query stub, for callers that drive asynchronous calls themselves.
+  // The query stub, for callers that drive asynchronous calls themselves;
+  // they call Authorize on each call's context.
   v1::QueryService::Stub* query_stub() { return queries_.get(); }
+  // Adds the API key's metadata (when there is one) to `context`.
+  void Authorize(grpc::ClientContext* context) const;
 
  private:
   Client(std::string target, ClientOptions options, std::shared_ptr<grpc::Channel> channel);
 
-  // Sets the per-call deadline on `context`.
+  // Sets the per-call deadline and the API key on `context`.
   void PrepareUnary(grpc::ClientContext* context) const;
   absl::Status Convert(const grpc::Status& status) const;
   absl::StatusOr<Reconstruction> ReconstructRaw(const v1::ReconstructRequest& request);

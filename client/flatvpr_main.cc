@@ -38,6 +38,11 @@ int main(int argc, char** argv) {
   app.add_option("--connect-timeout-s", global.connect_timeout_s,
                  "Seconds to wait for the connection")
       ->capture_default_str();
+  app.add_option("--api-key", global.api_key, "API key (default: $FLATVPR_API_KEY)")
+      ->envname("FLATVPR_API_KEY");
+  app.add_option("--tls-ca", global.tls_ca_path, "TLS: PEM CA of the server's certificate");
+  app.add_option("--tls-cert", global.tls_cert_path, "Mutual TLS: this client's PEM certificate");
+  app.add_option("--tls-key", global.tls_key_path, "Mutual TLS: this client's PEM key");
 
   absl::Status status = absl::OkStatus();
   auto run = [&status](absl::Status result) { status = std::move(result); };

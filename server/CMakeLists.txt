@@ -9,6 +9,7 @@ endif()
 # Imported targets are directory-scoped: find them here too.
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)  # SHA-256 and constant-time comparison of API keys
 
 flatvpr_library(NAME server_lib
   SOURCES
@@ -47,7 +48,8 @@ flatvpr_library(NAME server_lib
     spdlog::spdlog
   PRIVATE_DEPS
     CLI11::CLI11
-    nlohmann_json::nlohmann_json)
+    nlohmann_json::nlohmann_json
+    OpenSSL::Crypto)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
   add_executable(flatvpr-server main.cc)

@@ -14,7 +14,7 @@ namespace flatvpr::server {
 grpc::Status AdapterServiceImpl::TrainAdapter(grpc::ServerContext* context,
                                               const v1::TrainAdapterRequest* request,
                                               v1::TrainAdapterResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "TrainAdapter"); !auth.ok()) return auth;
   if (request->session_ids().empty()) {
     return ToGrpcStatus(absl::InvalidArgumentError("session_ids is empty"));
   }
@@ -72,7 +72,7 @@ void AdapterServiceImpl::ToProto(const storage::AdapterInfo& info,
 grpc::Status AdapterServiceImpl::ListAdapters(grpc::ServerContext* context,
                                               const v1::ListAdaptersRequest*,
                                               v1::ListAdaptersResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListAdapters"); !auth.ok()) return auth;
   absl::StatusOr<std::vector<storage::AdapterInfo>> adapters = state_->repository->ListAdapters();
   if (!adapters.ok()) return ToGrpcStatus(adapters.status());
   absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
@@ -84,7 +84,7 @@ grpc::Status AdapterServiceImpl::ListAdapters(grpc::ServerContext* context,
 grpc::Status AdapterServiceImpl::GetAdapter(grpc::ServerContext* context,
                                             const v1::GetAdapterRequest* request,
                                             v1::AdapterInfo* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetAdapter"); !auth.ok()) return auth;
   absl::StatusOr<storage::AdapterInfo> info =
       state_->repository->GetAdapter(storage::AdapterId{request->adapter_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -97,7 +97,7 @@ grpc::Status AdapterServiceImpl::GetAdapter(grpc::ServerContext* context,
 grpc::Status AdapterServiceImpl::DeleteAdapter(grpc::ServerContext* context,
                                                const v1::DeleteAdapterRequest* request,
                                                v1::DeleteAdapterResponse*) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteAdapter"); !auth.ok()) return auth;
   return ToGrpcStatus(state_->repository->DeleteAdapter(storage::AdapterId{request->adapter_id()}));
 }
 

@@ -1,20 +1,82 @@
-// Bearer-token check of the optional shared secret (ServerConfig::auth_token).
-// A request must carry the metadata "authorization: Bearer <token>".
+// API-key authentication and role-based authorisation of RPCs.
 //
-// Thread-safety: pure.
+// A request carries "authorization: Bearer <key>" in its metadata. The
+// server stores only the SHA-256 of each key (ServerConfig::api_keys, hex),
+// hashes the presented key and compares it with every stored hash in
+// constant time (CRYPTO_memcmp, and no early exit over the keys), so that
+// neither a key nor which key nearly matched leaks through timing.
+//
+// Roles are ordered, each including the ones before it:
+//   read  — queries, Localize, Reconstruct, evaluation, pose graphs, get/list/
+//           watch, export and session download;
+//   write — uploads, builds, training, imports, deletes, cancels;
+//   admin — everything (backups and administration).
+// With no key configured (and no legacy auth_token) every RPC is allowed:
+// the server then refuses to listen beyond loopback unless started with
+// --insecure (FlatVprServer::Start). Health checks and reflection never ask.
+//
+// Errors: UNAUTHENTICATED without the metadata or with a key that matches
+// none; PERMISSION_DENIED for a valid key whose role is below the RPC's.
+// Messages name the key (its configured name) and the roles, never the key.
+//
+// Thread-safety: immutable after Create; Check is const and safe to call
+// concurrently.
 #ifndef FLATVPR_SERVER_AUTH_H_
 #define FLATVPR_SERVER_AUTH_H_
 
+#include <array>
+#include <cstdint>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include <grpcpp/server_context.h>
 
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "server/server_config.h"
+
 namespace flatvpr::server {
 
-// OK when `expected_token` is empty (auth disabled) or the context carries
-// it; UNAUTHENTICATED when the metadata is missing, PERMISSION_DENIED when it
-// carries another token.
-grpc::Status CheckAuth(const grpc::ServerContextBase& context, const std::string& expected_token);
+enum class Role : int { kRead = 1, kWrite = 2, kAdmin = 3 };
+
+// "read" | "write" | "admin"; InvalidArgument otherwise.
+absl::StatusOr<Role> ParseRole(absl::string_view name);
+const char* RoleName(Role role);
+
+// SHA-256 of `text` as 64 lowercase hex digits (as `sha256sum` prints it).
+std::string Sha256Hex(absl::string_view text);
+
+class Authenticator {
+ public:
+  // Keys from the configuration, plus the legacy shared `auth_token` (when
+  // not empty) as an admin key named "auth_token". InvalidArgument naming
+  // the key: an empty or duplicate name, an unknown role, a hash that is not
+  // 64 hex digits.
+  static absl::StatusOr<Authenticator> Create(const std::vector<ApiKeyConfig>& keys,
+                                              const std::string& auth_token = "");
+
+  // True when at least one key is configured.
+  bool enabled() const { return !keys_.empty(); }
+
+  // OK, UNAUTHENTICATED or PERMISSION_DENIED for a request whose
+  // "authorization" metadata is `authorization` (nullopt when absent) and
+  // that needs `required`; `method` names the RPC in the message.
+  grpc::Status CheckHeader(std::optional<absl::string_view> authorization, Role required,
+                           absl::string_view method) const;
+
+  // CheckHeader with the metadata of `context`.
+  grpc::Status Check(const grpc::ServerContextBase& context, Role required,
+                     absl::string_view method) const;
+
+ private:
+  struct Key {
+    std::string name;
+    Role role;
+    std::array<uint8_t, 32> sha256;
+  };
+  std::vector<Key> keys_;
+};
 
 }  // namespace flatvpr::server
 

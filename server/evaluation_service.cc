@@ -158,7 +158,7 @@ absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
 grpc::Status EvaluationServiceImpl::EvaluateMap(grpc::ServerContext* context,
                                                 const v1::EvaluateMapRequest* request,
                                                 v1::EvaluateMapResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "EvaluateMap"); !auth.ok()) return auth;
   return ToGrpcStatus(Evaluate(state_, context, *request, response));
 }
 

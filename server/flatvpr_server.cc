@@ -1,5 +1,7 @@
 #include "server/flatvpr_server.h"
 
+#include <fstream>
+#include <sstream>
 #include <utility>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
@@ -21,10 +23,60 @@
 #include "server/session_service.h"
 
 namespace flatvpr::server {
+namespace {
+
+absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (!in.good() && !in.eof()) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot read ", what));
+  }
+  if (text.str().find("-----BEGIN ") == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(what, " is not a PEM file (or is unreadable)"));
+  }
+  return text.str();
+}
+
+// Plaintext, TLS, or mutual TLS, from the config's certificate paths. The
+// messages name the setting, never a file's contents.
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> ServerCredentialsFor(
+    const ServerConfig& config) {
+  if (config.tls_cert_path.empty()) return grpc::InsecureServerCredentials();
+  grpc::SslServerCredentialsOptions options;
+  grpc::SslServerCredentialsOptions::PemKeyCertPair pair;
+  FLATVPR_ASSIGN_OR_RETURN(pair.private_key, ReadPem(config.tls_key_path, "tls_key_path"));
+  FLATVPR_ASSIGN_OR_RETURN(pair.cert_chain, ReadPem(config.tls_cert_path, "tls_cert_path"));
+  options.pem_key_cert_pairs.push_back(std::move(pair));
+  if (!config.tls_client_ca_path.empty()) {
+    FLATVPR_ASSIGN_OR_RETURN(options.pem_root_certs,
+                             ReadPem(config.tls_client_ca_path, "tls_client_ca_path"));
+    options.client_certificate_request =
+        GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+  }
+  return grpc::SslServerCredentials(options);
+}
+
+}  // namespace
 
 absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const ServerConfig& config) {
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   spdlog::set_level(spdlog::level::from_str(config.log_level));
+  FLATVPR_ASSIGN_OR_RETURN(Authenticator auth,
+                           Authenticator::Create(config.api_keys, config.auth_token));
+  if (!auth.enabled() && !IsLoopbackAddress(config.listen_address)) {
+    if (!config.insecure) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "refusing to serve ", config.listen_address,
+          " without API keys: configure api_keys (or auth_token), listen on loopback, or pass "
+          "--insecure"));
+    }
+    spdlog::warn("serving {} without API keys (--insecure): anyone who reaches it may read, "
+                 "change and delete every map",
+                 config.listen_address);
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ServerCredentials> credentials,
+                           ServerCredentialsFor(config));
   FLATVPR_ASSIGN_OR_RETURN(std::unique_ptr<storage::Repository> repository,
                            storage::Repository::Open(config.database_path));
   FLATVPR_ASSIGN_OR_RETURN(int64_t interrupted,
@@ -39,7 +91,8 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   }
 
   std::unique_ptr<FlatVprServer> server(new FlatVprServer());
-  server->state_ = std::make_unique<ServerState>(config, std::move(repository));
+  server->state_ =
+      std::make_unique<ServerState>(config, std::move(auth), std::move(repository));
   ServerState* state = server->state_.get();
   server->services_.push_back(std::make_unique<SessionServiceImpl>(state));
   server->services_.push_back(std::make_unique<AdapterServiceImpl>(state));
@@ -53,8 +106,7 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(config.listen_address, grpc::InsecureServerCredentials(),
-                           &server->port_);
+  builder.AddListeningPort(config.listen_address, credentials, &server->port_);
   builder.SetMaxReceiveMessageSize(config.max_message_bytes);
   builder.SetMaxSendMessageSize(config.max_message_bytes);
   if (config.worker_threads > 0) {
@@ -70,8 +122,12 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
     server->state_->jobs.Shutdown();
     return absl::UnavailableError(absl::StrCat("cannot listen on ", config.listen_address));
   }
-  spdlog::info("flatvpr-server listening on port {} (database {}, {} job thread(s))",
-               server->port_, config.database_path, config.job_threads);
+  spdlog::info("flatvpr-server listening on port {} (database {}, {} job thread(s), {}, {})",
+               server->port_, config.database_path, config.job_threads,
+               config.tls_cert_path.empty()           ? "plaintext"
+               : config.tls_client_ca_path.empty()    ? "TLS"
+                                                      : "mutual TLS",
+               state->auth.enabled() ? "API keys required" : "no API keys");
   return server;
 }
 

@@ -66,7 +66,7 @@ absl::Status JobServiceImpl::Snapshot(int64_t job_id, v1::JobProgress* out) cons
 grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
                                       const v1::WatchJobRequest* request,
                                       grpc::ServerWriter<v1::JobProgress>* writer) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "WatchJob"); !auth.ok()) return auth;
   const int64_t job_id = request->job_id();
   v1::JobProgress progress;
   if (absl::Status status = Snapshot(job_id, &progress); !status.ok()) return ToGrpcStatus(status);
@@ -107,7 +107,7 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
 grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
                                        const v1::CancelJobRequest* request,
                                        v1::JobProgress* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "CancelJob"); !auth.ok()) return auth;
   // A queued job is cancelled at once; a running one stops at its next epoch
   // boundary; a finished or unknown one is left as it is.
   if (state_->jobs.Cancel(request->job_id()) == JobPool::CancelOutcome::kDequeued) {
@@ -118,7 +118,7 @@ grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
 
 grpc::Status JobServiceImpl::GetJob(grpc::ServerContext* context, const v1::GetJobRequest* request,
                                     v1::JobProgress* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetJob"); !auth.ok()) return auth;
   return ToGrpcStatus(Snapshot(request->job_id(), response));
 }
 

@@ -24,7 +24,7 @@ class LocalizeReactor final
     : public RequestResponseReactor<v1::LocalizeRequest, v1::LocalizeResponse> {
  public:
   LocalizeReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
-    if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) {
+    if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "Localize"); !auth.ok()) {
       Finish(auth);
       return;
     }

@@ -17,7 +17,7 @@ namespace flatvpr::server {
 grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
                                       const v1::BuildMapRequest* request,
                                       v1::BuildMapResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "BuildMap"); !auth.ok()) return auth;
   absl::StatusOr<storage::SessionInfo> session =
       state_->repository->GetSessionInfo(storage::SessionId{request->session_id()});
   if (!session.ok()) return ToGrpcStatus(session.status());
@@ -145,7 +145,7 @@ absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* 
 
 grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::ListMapsRequest*,
                                       v1::ListMapsResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListMaps"); !auth.ok()) return auth;
   absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
   if (!maps.ok()) return ToGrpcStatus(maps.status());
   for (const storage::MapInfo& info : *maps) {
@@ -158,7 +158,7 @@ grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::Li
 
 grpc::Status MapServiceImpl::GetMap(grpc::ServerContext* context,
                                     const v1::GetMapRequest* request, v1::MapInfo* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetMap"); !auth.ok()) return auth;
   absl::StatusOr<storage::MapInfo> info =
       state_->repository->GetMapInfo(storage::MapId{request->map_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -168,7 +168,7 @@ grpc::Status MapServiceImpl::GetMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::DeleteMap(grpc::ServerContext* context,
                                        const v1::DeleteMapRequest* request,
                                        v1::DeleteMapResponse*) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteMap"); !auth.ok()) return auth;
   const absl::Status deleted = state_->repository->DeleteMap(storage::MapId{request->map_id()});
   if (deleted.ok()) state_->maps.Erase(request->map_id());
   return ToGrpcStatus(deleted);
@@ -177,7 +177,7 @@ grpc::Status MapServiceImpl::DeleteMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::ExportMap(grpc::ServerContext* context,
                                        const v1::ExportMapRequest* request,
                                        grpc::ServerWriter<v1::MapFileChunk>* writer) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ExportMap"); !auth.ok()) return auth;
   absl::StatusOr<std::string> file =
       state_->repository->ExportMapFile(storage::MapId{request->map_id()});
   if (!file.ok()) return ToGrpcStatus(file.status());
@@ -195,7 +195,7 @@ grpc::Status MapServiceImpl::ExportMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::ImportMap(grpc::ServerContext* context,
                                        grpc::ServerReader<v1::MapFileChunk>* reader,
                                        v1::ImportMapResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "ImportMap"); !auth.ok()) return auth;
   std::string file;
   std::string name;
   v1::MapFileChunk chunk;

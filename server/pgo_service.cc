@@ -189,7 +189,7 @@ absl::Status Optimize(ServerState* state, const grpc::ServerContext& context,
 grpc::Status PoseGraphServiceImpl::OptimizePoseGraph(grpc::ServerContext* context,
                                                      const v1::OptimizePoseGraphRequest* request,
                                                      v1::OptimizePoseGraphResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "OptimizePoseGraph"); !auth.ok()) return auth;
   return ToGrpcStatus(Optimize(state_, *context, *request, response));
 }
 

@@ -90,7 +90,7 @@ class QueryStreamReactor final
     : public RequestResponseReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse> {
  public:
   QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
-    if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) {
+    if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "QueryPlaceStream"); !auth.ok()) {
       Finish(auth);
       return;
     }
@@ -157,7 +157,7 @@ grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerConte
                                                        const v1::QueryPlaceRequest* request,
                                                        v1::QueryPlaceResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = CheckAuth(*context, state_->config.auth_token);
+  grpc::Status status = state_->auth.Check(*context, Role::kRead, "QueryPlace");
   if (status.ok()) status = ToGrpcStatus(AnswerPlaceQuery(state_, *request, response));
   reactor->Finish(status);
   return reactor;
@@ -172,7 +172,7 @@ grpc::ServerUnaryReactor* QueryServiceImpl::Reconstruct(grpc::CallbackServerCont
                                                         const v1::ReconstructRequest* request,
                                                         v1::ReconstructResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = CheckAuth(*context, state_->config.auth_token);
+  grpc::Status status = state_->auth.Check(*context, Role::kRead, "Reconstruct");
   if (status.ok()) status = ToGrpcStatus(AnswerReconstruct(state_, *request, response));
   reactor->Finish(status);
   return reactor;

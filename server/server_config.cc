@@ -51,7 +51,23 @@ absl::Status ServerConfig::Validate() const {
   if (map_cache_capacity < 1) {
     return absl::InvalidArgumentError("map_cache_capacity must be >= 1");
   }
+  if (tls_cert_path.empty() != tls_key_path.empty()) {
+    return absl::InvalidArgumentError("tls_cert_path and tls_key_path go together: give both");
+  }
+  if (!tls_client_ca_path.empty() && tls_cert_path.empty()) {
+    return absl::InvalidArgumentError(
+        "tls_client_ca_path (mutual TLS) needs tls_cert_path and tls_key_path");
+  }
   return absl::OkStatus();
+}
+
+bool IsLoopbackAddress(std::string_view listen_address) {
+  const size_t colon = listen_address.rfind(':');
+  std::string_view host = listen_address.substr(0, colon == std::string_view::npos ? 0 : colon);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
+    host = host.substr(1, host.size() - 2);
+  }
+  return host == "localhost" || host == "::1" || host.substr(0, 4) == "127.";
 }
 
 absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
@@ -95,6 +111,41 @@ absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
       FLATVPR_RETURN_IF_ERROR(want_int(&config->map_cache_capacity));
     } else if (key == "auth_token") {
       FLATVPR_RETURN_IF_ERROR(want_string(&config->auth_token));
+    } else if (key == "insecure") {
+      if (!value.is_boolean()) {
+        return absl::InvalidArgumentError("config key 'insecure' must be true or false");
+      }
+      config->insecure = value.get<bool>();
+    } else if (key == "tls_cert_path") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_cert_path));
+    } else if (key == "tls_key_path") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_key_path));
+    } else if (key == "tls_client_ca_path") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_client_ca_path));
+    } else if (key == "api_keys") {
+      if (!value.is_array()) {
+        return absl::InvalidArgumentError("config key 'api_keys' must be an array");
+      }
+      config->api_keys.clear();
+      for (size_t i = 0; i < value.size(); ++i) {
+        const nlohmann::json& entry = value[i];
+        ApiKeyConfig key_config;
+        std::string* fields[3] = {&key_config.name, &key_config.role, &key_config.sha256_hex};
+        const char* names[3] = {"name", "role", "sha256"};
+        if (!entry.is_object() || entry.size() != 3) {
+          return absl::InvalidArgumentError(absl::StrCat(
+              "api_keys[", i, "] must be an object with exactly name, role and sha256"));
+        }
+        for (int f = 0; f < 3; ++f) {
+          const auto it = entry.find(names[f]);
+          if (it == entry.end() || !it->is_string()) {
+            return absl::InvalidArgumentError(
+                absl::StrCat("api_keys[", i, "].", names[f], " must be a string"));
+          }
+          *fields[f] = it->get<std::string>();
+        }
+        config->api_keys.push_back(std::move(key_config));
+      }
     } else {
       return absl::InvalidArgumentError(absl::StrCat("unknown config key '", key, "'"));
     }
@@ -121,7 +172,13 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
                                    "trace|debug|info|warn|error|critical|off");
   auto* cache = app.add_option("--map-cache", flags.map_cache_capacity, "loaded maps kept");
   auto* auth = app.add_option("--auth-token", flags.auth_token,
-                              "require 'authorization: Bearer <token>'");
+                              "an admin key: require 'authorization: Bearer <token>'");
+  auto* insecure = app.add_flag("--insecure", flags.insecure,
+                                "allow serving without API keys beyond loopback");
+  auto* tls_cert = app.add_option("--tls-cert", flags.tls_cert_path, "PEM certificate chain");
+  auto* tls_key = app.add_option("--tls-key", flags.tls_key_path, "PEM private key");
+  auto* tls_client_ca = app.add_option("--tls-client-ca", flags.tls_client_ca_path,
+                                       "PEM CA of client certificates (mutual TLS)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {
@@ -149,6 +206,10 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   if (log_level->count() > 0) config.log_level = flags.log_level;
   if (cache->count() > 0) config.map_cache_capacity = flags.map_cache_capacity;
   if (auth->count() > 0) config.auth_token = flags.auth_token;
+  if (insecure->count() > 0) config.insecure = flags.insecure;
+  if (tls_cert->count() > 0) config.tls_cert_path = flags.tls_cert_path;
+  if (tls_key->count() > 0) config.tls_key_path = flags.tls_key_path;
+  if (tls_client_ca->count() > 0) config.tls_client_ca_path = flags.tls_client_ca_path;
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   parsed.config = std::move(config);
   return parsed;

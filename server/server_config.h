@@ -16,11 +16,21 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 
 namespace flatvpr::server {
+
+// One API key (see server/auth.h): a name for logs and errors, a role
+// (read, write or admin) and the SHA-256 of the key, 64 hex digits
+// (`printf %s KEY | sha256sum`). JSON: {"name": .., "role": .., "sha256": ..}.
+struct ApiKeyConfig {
+  std::string name;
+  std::string role;
+  std::string sha256_hex;
+};
 
 struct ServerConfig {
   // host:port to listen on; port 0 picks a free port (see FlatVprServer::port()).
@@ -39,9 +49,22 @@ struct ServerConfig {
   std::string log_level = "info";
   // Loaded maps kept in memory (least recently used are dropped). ≥ 1.
   int map_cache_capacity = 8;
-  // When not empty, every RPC but health checks and reflection must carry
-  // the metadata "authorization: Bearer <auth_token>".
+  // API keys with roles (JSON only). When any key (or auth_token) is set,
+  // every RPC but health checks and reflection must carry
+  // "authorization: Bearer <key>" of a key whose role allows it.
+  std::vector<ApiKeyConfig> api_keys;
+  // A legacy shared secret: when not empty, an admin key (stored hashed).
   std::string auth_token;
+  // Serve without any key on a non-loopback address. Without it the server
+  // refuses to start there, so that a misconfiguration cannot expose the
+  // maps to the network.
+  bool insecure = false;
+  // TLS: PEM certificate chain and private key of the server (both or
+  // neither); with tls_client_ca_path, clients must present a certificate
+  // signed by that CA (mutual TLS).
+  std::string tls_cert_path;
+  std::string tls_key_path;
+  std::string tls_client_ca_path;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;
@@ -62,9 +85,13 @@ struct [[nodiscard]] ParsedCommandLine {
   std::string message;
 };
 
+// True when the host of `listen_address` (host:port) is a loopback one:
+// localhost, 127.0.0.0/8 or [::1].
+bool IsLoopbackAddress(std::string_view listen_address);
+
 // Parses argv (flags: --listen, --db, --worker-threads, --job-threads,
 // --job-queue, --max-message-bytes, --log-level, --map-cache, --auth-token,
-// --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
+// --insecure, --tls-cert, --tls-key, --tls-client-ca, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
 // message; an unreadable or invalid config file or an invalid final config
 // gives InvalidArgument.
 absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* argv);

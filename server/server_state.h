@@ -1,5 +1,5 @@
 // What every service of one flatvpr-server shares: the configuration, the
-// repository, the job pool with its live progress, and the loaded-map cache.
+// authenticator, the repository, the job pool with its live progress, and the loaded-map cache.
 //
 // Thread-safety: every member is itself safe for concurrent use; the struct
 // is created once by FlatVprServer and outlives the services.
@@ -9,6 +9,7 @@
 #include <atomic>
 #include <memory>
 
+#include "server/auth.h"
 #include "server/job_pool.h"
 #include "server/job_tracker.h"
 #include "server/loaded_map.h"
@@ -18,13 +19,16 @@
 namespace flatvpr::server {
 
 struct ServerState {
-  ServerState(ServerConfig server_config, std::unique_ptr<storage::Repository> repo)
+  ServerState(ServerConfig server_config, Authenticator authenticator,
+              std::unique_ptr<storage::Repository> repo)
       : config(std::move(server_config)),
+        auth(std::move(authenticator)),
         repository(std::move(repo)),
         jobs(config.job_threads, config.job_queue_capacity),
         maps(config.map_cache_capacity) {}
 
   const ServerConfig config;
+  const Authenticator auth;
   std::unique_ptr<storage::Repository> repository;
   JobPool jobs;
   JobTracker tracker;

@@ -32,7 +32,7 @@ void SessionInfoToProto(const storage::SessionInfo& info, v1::SessionInfo* out) 
 grpc::Status SessionServiceImpl::UploadSession(
     grpc::ServerContext* context, grpc::ServerReader<v1::UploadSessionRequest>* reader,
     v1::UploadSessionResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "UploadSession"); !auth.ok()) return auth;
   // Everything is buffered and validated first; storage sees the session
   // only once the client has half-closed after its last frame, and writes it
   // in one transaction. A stream that breaks before leaves nothing.
@@ -85,7 +85,7 @@ grpc::Status SessionServiceImpl::UploadSession(
 grpc::Status SessionServiceImpl::ListSessions(grpc::ServerContext* context,
                                               const v1::ListSessionsRequest*,
                                               v1::ListSessionsResponse* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListSessions"); !auth.ok()) return auth;
   absl::StatusOr<std::vector<storage::SessionInfo>> sessions = state_->repository->ListSessions();
   if (!sessions.ok()) return ToGrpcStatus(sessions.status());
   for (const storage::SessionInfo& info : *sessions) {
@@ -97,7 +97,7 @@ grpc::Status SessionServiceImpl::ListSessions(grpc::ServerContext* context,
 grpc::Status SessionServiceImpl::GetSession(grpc::ServerContext* context,
                                             const v1::GetSessionRequest* request,
                                             v1::SessionInfo* response) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetSession"); !auth.ok()) return auth;
   absl::StatusOr<storage::SessionInfo> info =
       state_->repository->GetSessionInfo(storage::SessionId{request->session_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -108,14 +108,14 @@ grpc::Status SessionServiceImpl::GetSession(grpc::ServerContext* context,
 grpc::Status SessionServiceImpl::DeleteSession(grpc::ServerContext* context,
                                                const v1::DeleteSessionRequest* request,
                                                v1::DeleteSessionResponse*) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteSession"); !auth.ok()) return auth;
   return ToGrpcStatus(state_->repository->DeleteSession(storage::SessionId{request->session_id()}));
 }
 
 grpc::Status SessionServiceImpl::GetSessionFrames(grpc::ServerContext* context,
                                                   const v1::GetSessionFramesRequest* request,
                                                   grpc::ServerWriter<v1::FrameChunk>* writer) {
-  if (grpc::Status auth = CheckAuth(*context, state_->config.auth_token); !auth.ok()) return auth;
+  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetSessionFrames"); !auth.ok()) return auth;
   if (request->first_frame() < 0) return Invalid("first_frame must be >= 0");
   if (request->max_frames() < 0) return Invalid("max_frames must be >= 0");
   const int chunk_frames = request->chunk_frames() == 0 ? kDefaultChunkFrames : request->chunk_frames();

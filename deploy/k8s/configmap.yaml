@@ -4,10 +4,10 @@
 # text. listen_address and database_path are overridden by the image's
 # ENTRYPOINT flags (0.0.0.0:50051, /var/lib/flatvpr/flatvpr.db).
 #
-# auth_token is a secret: when you set it, move this file into a Secret
-# (kubectl create secret generic flatvpr-server-config
-#  --from-file=flatvpr-server.jsonc) and use `secret: {secretName: ...}` for
-# the config volume instead of `configMap:`.
+# api_keys holds only SHA-256 hashes of the keys, so this file is no secret
+# (auth_token would be: prefer api_keys). The server refuses to listen on
+# 0.0.0.0 without a key; replace the placeholder hash with your key's
+# (`printf %s "$KEY" | sha256sum`).
 ---
 apiVersion: v1
 kind: ConfigMap
@@ -25,8 +25,18 @@ data:
       "listen_address": "0.0.0.0:50051",
       "max_message_bytes": 4194304,
       "worker_threads": 0,
-      // Required before the Service is reachable from outside the namespace.
+      // Replace the placeholder (it matches no key) with your keys' SHA-256.
+      "api_keys": [
+        {"name": "ops", "role": "admin", "sha256":
+          "0000000000000000000000000000000000000000000000000000000000000000"}
+      ],
       "auth_token": "",
+      "insecure": false,
+      // TLS (PEM files, e.g. from a Secret mounted beside the config);
+      // empty: plaintext inside the cluster.
+      "tls_cert_path": "",
+      "tls_key_path": "",
+      "tls_client_ca_path": "",
       // Overridden by the image: --db /var/lib/flatvpr/flatvpr.db (the PVC).
       "database_path": "/var/lib/flatvpr/flatvpr.db",
       // Memory: see resources.limits.memory in deployment.yaml.

@@ -26,6 +26,10 @@ endforeach()
 flatvpr_add_test(NAME integration_localize_test SOURCES localize_test.cc
   LIBS flatvpr_integration_harness flatvpr::mcl flatvpr::map flatvpr::learn
     nlohmann_json::nlohmann_json LABEL large)
+flatvpr_add_test(NAME integration_security_test SOURCES security_test.cc
+  LIBS flatvpr_integration_harness flatvpr::server_lib nlohmann_json::nlohmann_json LABEL large)
+target_compile_definitions(integration_security_test PRIVATE
+  FLATVPR_SERVER_BIN_FOR_TEST="$<TARGET_FILE:flatvpr-server>")
 # The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
 target_compile_definitions(integration_pgo_test PRIVATE
   FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

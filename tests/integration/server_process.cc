@@ -98,7 +98,8 @@ TempDir::~TempDir() {
 }
 
 absl::StatusOr<std::unique_ptr<ServerProcess>> ServerProcess::Start(
-    const std::string& db_path, const std::vector<std::string>& extra_flags) {
+    const std::string& db_path, const std::vector<std::string>& extra_flags,
+    const client::ClientOptions& probe) {
   absl::StatusOr<int> port = PickFreeLoopbackPort();
   if (!port.ok()) return port.status();
   const std::string target = absl::StrCat("127.0.0.1:", *port);
@@ -110,7 +111,7 @@ absl::StatusOr<std::unique_ptr<ServerProcess>> ServerProcess::Start(
   std::unique_ptr<ServerProcess> server(new ServerProcess(pid, target, log_path));
 
   const auto deadline = Clock::now() + std::chrono::seconds(20);
-  client::ClientOptions options;
+  client::ClientOptions options = probe;
   options.connect_timeout = absl::Milliseconds(250);
   options.call_timeout = absl::Seconds(2);
   while (Clock::now() < deadline) {

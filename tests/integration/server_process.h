@@ -17,6 +17,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "client/client.h"
 
 namespace flatvpr::integration {
 
@@ -42,9 +43,11 @@ class ServerProcess {
  public:
   // Starts flatvpr-server --listen 127.0.0.1:<free port> --db `db_path`
   // (plus `extra_flags`), its output appended to `db_path`.log, and waits up
-  // to 20 s until its health check answers SERVING.
+  // to 20 s until its health check answers SERVING (probed with
+  // `probe`'s TLS settings, for a server started with TLS flags).
   static absl::StatusOr<std::unique_ptr<ServerProcess>> Start(
-      const std::string& db_path, const std::vector<std::string>& extra_flags = {});
+      const std::string& db_path, const std::vector<std::string>& extra_flags = {},
+      const client::ClientOptions& probe = {});
   ~ServerProcess();
   ServerProcess(const ServerProcess&) = delete;
   ServerProcess& operator=(const ServerProcess&) = delete;

@@ -9,7 +9,7 @@ flatvpr_add_test(NAME server_convert_test
 # server in-process on an ephemeral loopback port (medium).
 if(TARGET flatvpr::server_lib)
 flatvpr_optional_test(NAME server_unit_test
-  SOURCES job_pool_test.cc job_tracker_test.cc lru_cache_test.cc server_config_test.cc
+  SOURCES job_pool_test.cc job_tracker_test.cc lru_cache_test.cc server_config_test.cc auth_test.cc
   LIBS flatvpr::server_lib
   LABEL small)
 flatvpr_optional_test(NAME server_pgo_convert_test

@@ -131,6 +131,11 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   config.log_level = "<unset>";
   config.map_cache_capacity = -7;
   config.auth_token = "<unset>";
+  config.api_keys = {{"<unset>", "<unset>", "<unset>"}};
+  config.insecure = true;
+  config.tls_cert_path = "<unset>";
+  config.tls_key_path = "<unset>";
+  config.tls_client_ca_path = "<unset>";
   ASSERT_TRUE(ApplyJsonConfig(ReadExampleConfig(), &config).ok());
   EXPECT_NE(config.listen_address, "<unset>");
   EXPECT_NE(config.database_path, "<unset>");
@@ -141,6 +146,12 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   EXPECT_NE(config.log_level, "<unset>");
   EXPECT_NE(config.map_cache_capacity, -7);
   EXPECT_NE(config.auth_token, "<unset>");
+  ASSERT_FALSE(config.api_keys.empty());
+  EXPECT_NE(config.api_keys[0].name, "<unset>");
+  EXPECT_FALSE(config.insecure);
+  EXPECT_NE(config.tls_cert_path, "<unset>");
+  EXPECT_NE(config.tls_key_path, "<unset>");
+  EXPECT_NE(config.tls_client_ca_path, "<unset>");
 }
 
 }  // namespace

@@ -405,8 +405,9 @@ TEST_F(ServerE2eTest, AuthTokenIsRequiredWhenConfigured) {
     grpc::ClientContext context;
     context.AddMetadata("authorization", "Bearer wrong");
     v1::ListSessionsResponse list;
+    // A key that matches none is not an identity: UNAUTHENTICATED.
     EXPECT_EQ(sessions_->ListSessions(&context, {}, &list).error_code(),
-              grpc::StatusCode::PERMISSION_DENIED);
+              grpc::StatusCode::UNAUTHENTICATED);
   }
   {
     grpc::ClientContext context;
