@@ -8,9 +8,10 @@ proto/flatvpr/v1/*.proto (into <build>/python).
 
     python3 examples/python/flatvpr_example.py \
         --stubs build/python --server 127.0.0.1:50051 \
-        [--session-dir world/2012-01-08] [--epochs 3]
+        [--session-dir world/2012-01-08] [--epochs 3] [--tls-ca ca.pem] [--api-key KEY]
 
---stubs may instead be given as the environment variable FLATVPR_PYTHON_STUBS.
+--tls-ca opens a TLS channel trusting that CA; --api-key (or FLATVPR_API_KEY)
+is sent as "authorization: Bearer <key>" with every call. --stubs may instead be given as the environment variable FLATVPR_PYTHON_STUBS.
 Without --session-dir a small synthetic session (a 300 m straight route with
 smoothly varying descriptors) is made up with numpy.
 
@@ -83,6 +84,10 @@ def upload_requests(name, poses, descriptors, chunk_frames=500):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--server", default="127.0.0.1:50051")
+    parser.add_argument("--api-key", default=os.environ.get("FLATVPR_API_KEY", ""),
+                        help="API key (default: $FLATVPR_API_KEY)")
+    parser.add_argument("--tls-ca", default="",
+                        help="PEM CA of the server's certificate (default: plaintext)")
     parser.add_argument("--stubs", default=os.environ.get("FLATVPR_PYTHON_STUBS", ""))
     parser.add_argument("--session-dir", default="")
     parser.add_argument("--epochs", type=int, default=3)
@@ -97,7 +102,13 @@ def main():
     else:
         name, poses, descriptors = synthetic_session()
 
-    channel = grpc.insecure_channel(args.server)
+    if args.tls_ca:
+        with open(args.tls_ca, "rb") as f:
+            channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(f.read()))
+    else:
+        channel = grpc.insecure_channel(args.server)
+    # Sent with every call when the server has API keys.
+    auth = [("authorization", f"Bearer {args.api_key}")] if args.api_key else None
     try:
         grpc.channel_ready_future(channel).result(timeout=5)
     except grpc.FutureTimeoutError:
@@ -109,16 +120,19 @@ def main():
 
     try:
         # 1. Upload (client streaming; committed atomically when the stream closes).
-        uploaded = sessions.UploadSession(upload_requests(name, poses, descriptors), timeout=60)
+        uploaded = sessions.UploadSession(upload_requests(name, poses, descriptors), timeout=60,
+                                         metadata=auth)
         print(f"uploaded session {uploaded.session_id} '{name}': {uploaded.num_frames} frames")
 
         # 2. Build a map, training its adapter on the same session first.
         training = adapters_pb2.TrainingParameters(
             epochs=args.epochs, adapter=adapters_pb2.AdapterConfig(hidden_dim=args.hidden_dim))
         started = maps.BuildMap(maps_pb2.BuildMapRequest(
-            session_id=uploaded.session_id, train=training, anchor_spacing_m=100.0), timeout=30)
+            session_id=uploaded.session_id, train=training, anchor_spacing_m=100.0), timeout=30,
+            metadata=auth)
         last = None
-        for progress in jobs.WatchJob(jobs_pb2.WatchJobRequest(job_id=started.job_id)):
+        for progress in jobs.WatchJob(jobs_pb2.WatchJobRequest(job_id=started.job_id),
+                                     metadata=auth):
             last = progress
             print(f"  job {progress.job_id}: {progress.stage} "
                   f"epoch {progress.epoch}/{progress.epochs}")
@@ -131,7 +145,8 @@ def main():
         frame = args.query_frame if args.query_frame >= 0 else len(poses) // 2
         answer = queries.QueryPlace(queries_pb2.QueryPlaceRequest(
             map_id=map_id, k=3, mode=common_pb2.SEARCH_MODE_DENSE,
-            descriptors_f32=descriptors[frame].astype("<f4").tobytes()), timeout=10)
+            descriptors_f32=descriptors[frame].astype("<f4").tobytes()), timeout=10,
+            metadata=auth)
         true_x, true_y = poses[frame][1], poses[frame][2]
         for rank, place in enumerate(answer.results[0].places, start=1):
             error_m = float(np.hypot(place.pose.x_m - true_x, place.pose.y_m - true_y))

@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Runs examples/python/flatvpr_example.py against a real flatvpr-server.
 
-Starts the server on a free loopback port with a temporary database, writes a
+Starts the server on a free loopback port with a temporary database, TLS (a
+CA and certificate made by openssl) and one API key, checks that the example
+without the key is refused (UNAUTHENTICATED), writes a
 small world with flatvpr-sim (a 600 m route, 1 session, D = 32, seed 7), runs the
 example on its session, checks that it uploaded, built and queried, and always
 stops the server. Every wait is bounded.
@@ -10,6 +12,8 @@ import argparse
 import os
 import re
 import socket
+import hashlib
+import json
 import subprocess
 import sys
 import tempfile
@@ -50,18 +54,49 @@ def main():
                        stdout=subprocess.DEVNULL)
         session_dir = os.path.join(world, sorted(d for d in os.listdir(world)
                                                  if os.path.isdir(os.path.join(world, d)))[0])
+        # The server with TLS (a CA and a certificate made here by openssl) and
+        # one write-role API key, as a deployment would run it.
+        ca, ca_key = os.path.join(tmp, "ca.pem"), os.path.join(tmp, "ca.key")
+        cert, key = os.path.join(tmp, "server.pem"), os.path.join(tmp, "server.key")
+        csr, ext = os.path.join(tmp, "server.csr"), os.path.join(tmp, "san.ext")
+        quiet = {"check": True, "timeout": 60, "stdout": subprocess.DEVNULL,
+                 "stderr": subprocess.DEVNULL}
+        subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout",
+                        ca_key, "-out", ca, "-days", "2", "-subj", "/CN=flatvpr test CA"], **quiet)
+        subprocess.run(["openssl", "req", "-new", "-newkey", "rsa:2048", "-nodes", "-keyout", key,
+                        "-out", csr, "-subj", "/CN=localhost"], **quiet)
+        with open(ext, "w") as f:
+            f.write("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
+        subprocess.run(["openssl", "x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key,
+                        "-CAcreateserial", "-out", cert, "-days", "2", "-extfile", ext], **quiet)
+        api_key = "python-example-key"
+        config = os.path.join(tmp, "server.jsonc")
+        with open(config, "w") as f:
+            json.dump({"api_keys": [{"name": "example", "role": "write",
+                                     "sha256": hashlib.sha256(api_key.encode()).hexdigest()}]}, f)
         port = free_port()
         log = open(os.path.join(tmp, "server.log"), "w")
         server = subprocess.Popen([args.server_bin, "--listen", f"127.0.0.1:{port}",
-                                   "--db", os.path.join(tmp, "flatvpr.db"),
+                                   "--db", os.path.join(tmp, "flatvpr.db"), "--config", config,
+                                   "--tls-cert", cert, "--tls-key", key,
                                    "--log-level", "warn"], stdout=log, stderr=log)
         try:
             if not wait_for_port(port, server):
                 print("flatvpr-server did not start:", open(log.name).read(), file=sys.stderr)
                 return 1
+            # Without the key the server refuses the upload.
+            refused = subprocess.run(
+                [sys.executable, args.example, "--server", f"127.0.0.1:{port}", "--stubs",
+                 args.stubs, "--session-dir", session_dir, "--tls-ca", ca, "--api-key", ""],
+                capture_output=True, text=True, timeout=90, env={**os.environ, "FLATVPR_API_KEY": ""})
+            if refused.returncode == 0 or "UNAUTHENTICATED" not in refused.stderr:
+                print("the example without a key was not refused:", refused.stdout,
+                      refused.stderr, file=sys.stderr)
+                return 1
             example = subprocess.run(
                 [sys.executable, args.example, "--server", f"127.0.0.1:{port}", "--stubs",
-                 args.stubs, "--session-dir", session_dir, "--epochs", "2"],
+                 args.stubs, "--session-dir", session_dir, "--epochs", "2", "--tls-ca", ca,
+                 "--api-key", api_key],
                 capture_output=True, text=True, timeout=90)
             print(example.stdout)
             print(example.stderr, file=sys.stderr)
