@@ -140,12 +140,15 @@ absl::StatusOr<DescriptorMatrix> ParseNpyMatrix(absl::string_view bytes, absl::s
   if (rows > std::numeric_limits<int32_t>::max() || cols > std::numeric_limits<int32_t>::max()) {
     return absl::InvalidArgumentError(absl::StrCat("NPY file '", name, "': shape too large"));
   }
+  // Both extents are below 2^31, so `count` fits in 64 bits but count *
+  // item_size may not: compare in values, so that a shape whose byte size
+  // wraps around cannot pass for a small file.
   const size_t count = static_cast<size_t>(rows) * static_cast<size_t>(cols);
   const absl::string_view data = bytes.substr(prefix + header_len);
-  if (data.size() < count * item_size) {
+  if (data.size() / item_size < count) {
     return absl::DataLossError(absl::StrCat("NPY file '", name, "': data truncated: expected ",
-                                            count * item_size, " bytes for shape (", rows, ", ",
-                                            cols, "), found ", data.size()));
+                                            count, " values of ", item_size, " bytes for shape (",
+                                            rows, ", ", cols, "), found ", data.size(), " bytes"));
   }
   if (data.size() > count * item_size) {
     return absl::DataLossError(absl::StrCat("NPY file '", name,
@@ -170,12 +173,15 @@ absl::StatusOr<DescriptorMatrix> ParseNpyMatrix(absl::string_view bytes, absl::s
       matrix.data()[i] = static_cast<float>(value);
     }
   }
-  for (int64_t r = 0; r < rows; ++r) {
-    for (int64_t c = 0; c < cols; ++c) {
-      if (!std::isfinite(matrix(r, c))) {
-        return absl::InvalidArgumentError(absl::StrCat("NPY file '", name, "': row ", r, " column ",
-                                                       c, " is not finite (", matrix(r, c), ")"));
-      }
+  // One pass over the values, not over rows × columns: a shape like
+  // (2^31 - 1, 0) holds no value but would take 2^31 empty row iterations.
+  const size_t row_length = static_cast<size_t>(cols);
+  for (size_t i = 0; i < count; ++i) {
+    const float value = matrix.data()[i];
+    if (!std::isfinite(value)) {
+      return absl::InvalidArgumentError(absl::StrCat("NPY file '", name, "': row ", i / row_length,
+                                                     " column ", i % row_length, " is not finite (",
+                                                     value, ")"));
     }
   }
   return matrix;

@@ -171,6 +171,30 @@ TEST(Npy, TruncatedDataIsDataLoss) {
   EXPECT_NE(status.message().find("truncated"), absl::string_view::npos);
 }
 
+// Found by fuzz/npy_fuzz (fuzz/regressions/npy_fuzz/): 1073807362 ×
+// 2147352580 = 2^61 + 8 float64 values are 2^64 + 64 bytes, which wrapped to
+// 64 in size_t, so 64 data bytes passed the size check and the reader tried
+// to allocate 2^63 bytes.
+TEST(Npy, ShapeWhoseByteSizeOverflowsIsTruncatedNotAllocated) {
+  const std::string bytes =
+      MakeNpy("{'descr': '<f8', 'fortran_order': False, 'shape': (1073807362, 2147352580), }",
+              std::string(64, '\0'));
+  const absl::Status status = ParseNpyMatrix(bytes, "huge.npy").status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+  EXPECT_NE(status.message().find("truncated"), absl::string_view::npos) << status;
+}
+
+// Found by fuzz/npy_fuzz (a timeout): a (1516411477, 0) array holds no value,
+// but the finiteness check walked its 1.5e9 empty rows one by one.
+TEST(Npy, ManyRowsOfZeroColumnsParseAsAnEmptyMatrix) {
+  const std::string bytes =
+      MakeNpy("{'descr': '<f4', 'fortran_order': False, 'shape': (2147483647, 0), }", "");
+  const absl::StatusOr<DescriptorMatrix> matrix = ParseNpyMatrix(bytes, "tall.npy");
+  ASSERT_TRUE(matrix.ok()) << matrix.status();
+  EXPECT_EQ(matrix->rows(), 2147483647);
+  EXPECT_EQ(matrix->cols(), 0);
+}
+
 TEST(Npy, TrailingBytesAreDataLoss) {
   const std::string bytes = EncodeNpyMatrix(Sample()) + "xx";
   EXPECT_EQ(ParseNpyMatrix(bytes, "long.npy").status().code(), absl::StatusCode::kDataLoss);
