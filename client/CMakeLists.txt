@@ -5,6 +5,7 @@
 # Imported targets are directory-scoped: find them here too.
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)  # SHA-256 of backups
 
 add_library(flatvpr_client STATIC
   client.cc
@@ -16,7 +17,7 @@ add_library(flatvpr_client STATIC
 add_library(flatvpr::client ALIAS flatvpr_client)
 target_link_libraries(flatvpr_client
   PUBLIC flatvpr::common flatvpr::io flatvpr::proto flatvpr::grpc_status gRPC::grpc++ absl::statusor absl::time
-  PRIVATE flatvpr::warnings absl::str_format absl::strings)
+  PRIVATE flatvpr::warnings absl::str_format absl::strings OpenSSL::Crypto)
 
 add_executable(flatvpr
   flatvpr_main.cc

@@ -1109,4 +1109,23 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
   return absl::OkStatus();
 }
 
+absl::Status RunBackup(const GlobalOptions& global, const std::string& out_path) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<BackupResult> backup = (*client)->Backup(out_path);
+  if (!backup.ok()) return backup.status();
+  if (global.json) {
+    PrintJson({{"path", out_path},
+               {"bytes", backup->bytes},
+               {"sha256", backup->sha256_hex},
+               {"schema_version", backup->schema_version}});
+    return absl::OkStatus();
+  }
+  std::printf("backup -> %s: %lld bytes, schema %d, sha256 %s (checked)\n", out_path.c_str(),
+              static_cast<long long>(backup->bytes), backup->schema_version,
+              backup->sha256_hex.c_str());
+  std::printf("restore with: flatvpr-server --restore %s --db NEW.db\n", out_path.c_str());
+  return absl::OkStatus();
+}
+
 }  // namespace flatvpr::client::cli

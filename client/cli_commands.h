@@ -186,6 +186,8 @@ absl::Status RunImport(const GlobalOptions& global, const std::string& in_path,
                        const std::string& name);
 absl::Status RunPgo(const GlobalOptions& global, const PgoOptions& options);
 absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& options);
+// `flatvpr backup --out FILE`: an online backup of the server's database.
+absl::Status RunBackup(const GlobalOptions& global, const std::string& out_path);
 absl::Status RunBenchQuery(const GlobalOptions& global, const BenchQueryOptions& options);
 
 }  // namespace flatvpr::client::cli

@@ -1,6 +1,7 @@
 #include "client/client.h"
 
 #include <grpcpp/create_channel.h>
+#include <openssl/evp.h>
 #include <grpcpp/security/credentials.h>
 #include <grpcpp/support/byte_buffer.h>
 #include <grpcpp/support/channel_arguments.h>
@@ -9,12 +10,14 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <mutex>
 #include <sstream>
 #include <utility>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
 
@@ -197,6 +200,7 @@ Client::Client(std::string target, ClientOptions options, std::shared_ptr<grpc::
       evaluation_(v1::EvaluationService::NewStub(channel_)),
       pose_graphs_(v1::PoseGraphService::NewStub(channel_)),
       localization_(v1::LocalizationService::NewStub(channel_)),
+      admin_(v1::AdminService::NewStub(channel_)),
       generic_(channel_) {}
 
 absl::StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& target,
@@ -620,6 +624,51 @@ absl::StatusOr<std::unique_ptr<LocalizeStream>> Client::OpenLocalizeStream(
   if (!started.ok()) return started.status();
   localize->start_response_ = *std::move(started);
   return localize;
+}
+
+absl::StatusOr<BackupResult> Client::Backup(const std::string& out_path) {
+  const std::string partial = out_path + ".partial";
+  std::ofstream out(partial, std::ios::binary | std::ios::trunc);
+  if (!out) return absl::InternalError(absl::StrCat("cannot write ", partial));
+  std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> digest(EVP_MD_CTX_new(),
+                                                                 &EVP_MD_CTX_free);
+  EVP_DigestInit_ex(digest.get(), EVP_sha256(), nullptr);
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  std::unique_ptr<grpc::ClientReader<v1::BackupChunk>> reader =
+      admin_->Backup(&context, v1::BackupRequest());
+  v1::BackupChunk chunk;
+  BackupResult result;
+  std::optional<v1::BackupChunk> last;
+  while (reader->Read(&chunk)) {
+    out.write(chunk.data().data(), static_cast<std::streamsize>(chunk.data().size()));
+    EVP_DigestUpdate(digest.get(), chunk.data().data(), chunk.data().size());
+    result.bytes += static_cast<int64_t>(chunk.data().size());
+    if (chunk.last()) last = chunk;
+  }
+  const grpc::Status status = reader->Finish();
+  out.close();
+  const auto discard = [&](absl::Status error) {
+    std::remove(partial.c_str());
+    return error;
+  };
+  if (!status.ok()) return discard(Convert(status));
+  if (!out) return discard(absl::InternalError(absl::StrCat("cannot write ", partial)));
+  unsigned char hash[EVP_MAX_MD_SIZE];
+  unsigned int length = 0;
+  EVP_DigestFinal_ex(digest.get(), hash, &length);
+  result.sha256_hex = absl::BytesToHexString(absl::string_view(reinterpret_cast<char*>(hash), length));
+  if (!last.has_value() || last->total_bytes() != result.bytes || last->sha256() != result.sha256_hex) {
+    return discard(absl::DataLossError(absl::StrCat(
+        "backup from ", target_, " arrived damaged: ", result.bytes, " bytes with SHA-256 ",
+        result.sha256_hex, ", the server sent ", last ? last->total_bytes() : -1, " bytes with ",
+        last ? last->sha256() : std::string("no checksum"))));
+  }
+  result.schema_version = last->schema_version();
+  if (std::rename(partial.c_str(), out_path.c_str()) != 0) {
+    return discard(absl::InternalError(absl::StrCat("cannot rename the backup onto ", out_path)));
+  }
+  return result;
 }
 
 absl::StatusOr<Reconstruction> Client::ReconstructRaw(const v1::ReconstructRequest& request) {

@@ -31,6 +31,7 @@
 #include "core/common/types.h"
 #include "core/io/world_folder.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
+#include "flatvpr/v1/admin.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
 #include "flatvpr/v1/jobs.grpc.pb.h"
 #include "flatvpr/v1/localization.grpc.pb.h"
@@ -145,6 +146,13 @@ class LocalizeStream {
   v1::LocalizeResponse start_response_;
 };
 
+// A backup written by Client::Backup.
+struct BackupResult {
+  int64_t bytes = 0;
+  std::string sha256_hex;  // checked against the server's
+  int schema_version = 0;
+};
+
 // What an upload needs besides the frames.
 struct UploadSpec {
   std::string name;             // session name (the Session's own name when empty)
@@ -231,6 +239,12 @@ class Client {
   absl::StatusOr<Reconstruction> ReconstructAtPositions(
       int64_t map_id, const std::vector<Eigen::Vector2d>& positions_m);
 
+  // --- administration ---
+  // An online backup of the server's database into the local file
+  // `out_path` (written as `<out_path>.partial`, renamed when the size and
+  // SHA-256 match what the server sent; DataLoss otherwise). Admin role.
+  absl::StatusOr<BackupResult> Backup(const std::string& out_path);
+
   // --- evaluation ---
   absl::StatusOr<v1::EvaluateMapResponse> Evaluate(const v1::EvaluateMapRequest& request);
 
@@ -264,6 +278,7 @@ class Client {
   std::unique_ptr<v1::EvaluationService::Stub> evaluation_;
   std::unique_ptr<v1::PoseGraphService::Stub> pose_graphs_;
   std::unique_ptr<v1::LocalizationService::Stub> localization_;
+  std::unique_ptr<v1::AdminService::Stub> admin_;
   grpc::GenericStub generic_;  // the health check (no generated stub ships for it)
 };
 

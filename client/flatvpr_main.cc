@@ -231,6 +231,12 @@ int main(int argc, char** argv) {
   localize_command->add_option("--svg", localize.svg_path, "Write error vs frame (SVG)");
   localize_command->callback([&] { run(cli::RunLocalize(global, localize)); });
 
+  std::string backup_path;
+  CLI::App* backup_command = app.add_subcommand(
+      "backup", "Online backup of the server's database into a local file (admin key)");
+  backup_command->add_option("--out", backup_path, "Backup file")->required();
+  backup_command->callback([&] { run(cli::RunBackup(global, backup_path)); });
+
   int64_t map_id = 0;
   std::string path;
   std::string name;

@@ -30,6 +30,7 @@ set(FLATVPR_PROTO_FILES
   evaluation
   pgo
   localization
+  admin
 )
 
 set(proto_root ${CMAKE_CURRENT_SOURCE_DIR})

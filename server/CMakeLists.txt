@@ -10,6 +10,7 @@ endif()
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(OpenSSL REQUIRED)  # SHA-256 and constant-time comparison of API keys
+find_package(prometheus-cpp CONFIG REQUIRED)  # /metrics (Debian prometheus-cpp-dev)
 
 flatvpr_library(NAME server_lib
   SOURCES
@@ -17,6 +18,7 @@ flatvpr_library(NAME server_lib
     job_pool.cc
     job_tracker.cc
     loaded_map.cc
+    metrics.cc
     request_log.cc
     shutdown_signal.cc
     proto_convert.cc
@@ -31,6 +33,7 @@ flatvpr_library(NAME server_lib
     pgo_service.cc
     localization_convert.cc
     localization_service.cc
+    admin_service.cc
     job_runner.cc
     flatvpr_server.cc
   PUBLIC_DEPS
@@ -49,7 +52,8 @@ flatvpr_library(NAME server_lib
   PRIVATE_DEPS
     CLI11::CLI11
     nlohmann_json::nlohmann_json
-    OpenSSL::Crypto)
+    OpenSSL::Crypto
+    prometheus-cpp::pull)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
   add_executable(flatvpr-server main.cc)

@@ -13,10 +13,12 @@
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 #include "server/adapter_service.h"
+#include "server/admin_service.h"
 #include "server/evaluation_service.h"
 #include "server/job_service.h"
 #include "server/localization_service.h"
 #include "server/map_service.h"
+#include "server/metrics.h"
 #include "server/pgo_service.h"
 #include "server/query_service.h"
 #include "server/request_log.h"
@@ -102,6 +104,21 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   server->services_.push_back(std::make_unique<EvaluationServiceImpl>(state));
   server->services_.push_back(std::make_unique<PoseGraphServiceImpl>(state));
   server->services_.push_back(std::make_unique<LocalizationServiceImpl>(state));
+  server->services_.push_back(std::make_unique<AdminServiceImpl>(state));
+
+  if (!config.metrics_address.empty()) {
+    FLATVPR_RETURN_IF_ERROR(state->metrics.Serve(config.metrics_address, [state] {
+      ServerMetrics::Snapshot snapshot;
+      snapshot.jobs_queued = state->jobs.num_queued();
+      snapshot.jobs_running = state->jobs.num_running();
+      snapshot.map_cache_hits = state->maps.hits();
+      snapshot.map_cache_misses = state->maps.misses();
+      snapshot.map_cache_entries = state->maps.size();
+      snapshot.database_size_bytes = DatabaseSizeBytes(state->config.database_path);
+      snapshot.localize_streams = state->localize_streams.load();
+      return snapshot;
+    }));
+  }
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
@@ -115,7 +132,7 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   }
   for (auto& service : server->services_) builder.RegisterService(service.get());
   std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
-  interceptors.push_back(std::make_unique<RequestLogInterceptorFactory>());
+  interceptors.push_back(std::make_unique<RequestLogInterceptorFactory>(&state->metrics));
   builder.experimental().SetInterceptorCreators(std::move(interceptors));
   server->server_ = builder.BuildAndStart();
   if (server->server_ == nullptr || server->port_ == 0) {
@@ -128,6 +145,10 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
                : config.tls_client_ca_path.empty()    ? "TLS"
                                                       : "mutual TLS",
                state->auth.enabled() ? "API keys required" : "no API keys");
+  if (const int metrics_port = state->metrics.port(); metrics_port != 0) {
+    spdlog::info("Prometheus metrics at http://{}:{}/metrics",
+                 config.metrics_address.substr(0, config.metrics_address.rfind(':')), metrics_port);
+  }
   return server;
 }
 
@@ -143,6 +164,8 @@ void FlatVprServer::Shutdown(std::chrono::milliseconds grace) {
     // Stops accepting at once; RPCs still running after the grace period are cancelled.
     server_->Shutdown(std::chrono::system_clock::now() + grace);
   }
+  // Before the job pool and the cache that its sampler reads.
+  state_->metrics.StopServing();
   // Every job stops at its next check and records itself failed.
   state_->jobs.Shutdown();
   state_->repository.reset();  // closes the database

@@ -1,9 +1,10 @@
 // The flatvpr-server process in one object: opens the database (marking jobs
 // a previous process left running as failed), registers the services, the
-// health and reflection services and the request log, and listens.
+// health and reflection services and the request log, serves the metrics
+// (when configured), and listens.
 //
 // Shutdown order (graceful): mark the state shutting down, stop accepting
-// and give in-flight RPCs a grace period, cancel the job pool and wait for
+// and give in-flight RPCs a grace period, stop the metrics endpoint, cancel the job pool and wait for
 // its threads (interrupted jobs are recorded failed), then close the
 // database. Used by main.cc and, in-process on an ephemeral port, by tests.
 //
@@ -31,13 +32,15 @@ class FlatVprServer {
   // (port 0 picks a free port). Errors: InvalidArgument for an invalid
   // config; the repository's errors (FailedPrecondition for a database of a
   // newer schema, DataLoss for a damaged file); Unavailable when the address
-  // cannot be bound.
+  // or config.metrics_address cannot be bound.
   static absl::StatusOr<std::unique_ptr<FlatVprServer>> Start(const ServerConfig& config);
 
   ~FlatVprServer();  // Shutdown()
 
   // The port actually bound.
   int port() const { return port_; }
+  // The port of the metrics endpoint (config.metrics_address), 0 when none.
+  int metrics_port() const { return state_->metrics.port(); }
   ServerState& state() { return *state_; }
 
   // Graceful shutdown (see the header comment). Idempotent.

@@ -71,6 +71,11 @@ class JobReporter {
   // Records the final state in storage first (durable), then in the tracker.
   void Finish(JobState final_state, const absl::Status& error,
               std::optional<storage::AdapterId> adapter_id, std::optional<storage::MapId> map_id) {
+    // First, so that whoever sees the final state (WatchJob, GetJob) sees it counted.
+    if (std::optional<JobProgress> progress = state_->tracker.Get(job_id_.value)) {
+      state_->metrics.RecordJob(progress->kind, JobStateName(final_state),
+                                std::chrono::duration<double>(Clock::now() - start_).count());
+    }
     Update([&](JobProgress* p) {
       p->phase = final_state == JobState::kSucceeded ? "done" : JobStateName(final_state);
       p->eta_s = 0.0;

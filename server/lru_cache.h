@@ -12,6 +12,7 @@
 #ifndef FLATVPR_SERVER_LRU_CACHE_H_
 #define FLATVPR_SERVER_LRU_CACHE_H_
 
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
@@ -41,9 +42,16 @@ class LruCache {
   }
 
   // The cached value, or nullptr. A hit makes the key most recently used.
+  // Counts a hit or a miss (hits(), misses()).
   ValuePtr Get(const Key& key) {
     std::lock_guard<std::mutex> lock(mu_);
-    return GetLocked(key);
+    ValuePtr value = GetLocked(key);
+    if (value != nullptr) {
+      ++hits_;
+    } else {
+      ++misses_;
+    }
+    return value;
   }
 
   // Inserts or replaces, evicting the least recently used beyond capacity.
@@ -53,7 +61,7 @@ class LruCache {
   }
 
   // The cached value, or the result of `load` (cached when OK). Errors of
-  // `load` are returned and not cached.
+  // `load` are returned and not cached. One hit or one miss, as Get().
   absl::StatusOr<ValuePtr> GetOrLoad(const Key& key, const Loader& load) {
     if (ValuePtr hit = Get(key)) return hit;
     absl::StatusOr<ValuePtr> loaded = load();
@@ -78,6 +86,17 @@ class LruCache {
     return static_cast<int>(order_.size());
   }
   int capacity() const { return capacity_; }
+
+  // Lookups by Get() and GetOrLoad() since construction that found their
+  // key (hits) or did not (misses, whether or not a load followed).
+  int64_t hits() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return hits_;
+  }
+  int64_t misses() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return misses_;
+  }
 
  private:
   using Entry = std::pair<Key, ValuePtr>;
@@ -108,6 +127,8 @@ class LruCache {
   mutable std::mutex mu_;
   std::list<Entry> order_ ABSL_GUARDED_BY(mu_);  // most recently used first
   std::unordered_map<Key, typename std::list<Entry>::iterator> index_ ABSL_GUARDED_BY(mu_);
+  int64_t hits_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t misses_ ABSL_GUARDED_BY(mu_) = 0;
 };
 
 }  // namespace flatvpr::server

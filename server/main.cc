@@ -8,6 +8,7 @@
 #include "server/flatvpr_server.h"
 #include "server/server_config.h"
 #include "server/shutdown_signal.h"
+#include "storage/backup.h"
 
 int main(int argc, char** argv) {
   using flatvpr::server::FlatVprServer;
@@ -22,6 +23,20 @@ int main(int argc, char** argv) {
   if (parsed->exit_now) {
     std::fputs(parsed->message.c_str(), parsed->exit_code == 0 ? stdout : stderr);
     return parsed->exit_code;
+  }
+  if (!parsed->restore_from.empty()) {
+    auto restored =
+        flatvpr::storage::RestoreDatabase(parsed->restore_from, parsed->config.database_path);
+    if (!restored.ok()) {
+      std::fprintf(stderr, "flatvpr-server: restore failed: %s\n",
+                   std::string(restored.status().message()).c_str());
+      return 1;
+    }
+    std::printf("restored %s into %s: %lld bytes, schema %d, sha256 %s\n",
+                parsed->restore_from.c_str(), parsed->config.database_path.c_str(),
+                static_cast<long long>(restored->bytes), restored->schema_version,
+                restored->sha256_hex.c_str());
+    return 0;
   }
   auto server = FlatVprServer::Start(parsed->config);
   if (!server.ok()) {

@@ -1,5 +1,7 @@
 #include "server/map_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 
 #include <nlohmann/json.hpp>
@@ -149,9 +151,16 @@ grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::Li
   absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
   if (!maps.ok()) return ToGrpcStatus(maps.status());
   for (const storage::MapInfo& info : *maps) {
-    if (absl::Status status = ToProto(info, response->add_maps()); !status.ok()) {
-      return ToGrpcStatus(status);
+    const absl::Status status = ToProto(info, response->add_maps());
+    // A map deleted between the listing and the read of its file is gone:
+    // leave it out rather than fail the whole list (seen under the soak).
+    if (absl::IsNotFound(status)) {
+      response->mutable_maps()->RemoveLast();
+      continue;
     }
+    // Any other failure to read one map's file (e.g. a state change racing
+    // the listing) leaves that entry without its polyline figures.
+    if (!status.ok()) spdlog::warn("ListMaps: map {}: {}", info.id.value, status.ToString());
   }
   return grpc::Status::OK;
 }

@@ -1,8 +1,11 @@
 #include "server/request_log.h"
 
 #include <chrono>
+#include <cstdint>
+#include <random>
 #include <string>
 
+#include <grpcpp/server_context.h>
 #include <spdlog/spdlog.h>
 
 namespace flatvpr::server {
@@ -12,39 +15,82 @@ using grpc::experimental::InterceptionHookPoints;
 
 class RequestLogInterceptor : public grpc::experimental::Interceptor {
  public:
-  explicit RequestLogInterceptor(const char* method)
-      : method_(method != nullptr ? method : "?"), start_(std::chrono::steady_clock::now()) {}
+  RequestLogInterceptor(grpc::experimental::ServerRpcInfo* info, ServerMetrics* metrics)
+      : info_(info),
+        metrics_(metrics),
+        method_(info->method() != nullptr ? info->method() : "?"),
+        start_(std::chrono::steady_clock::now()) {}
 
   ~RequestLogInterceptor() override {
     if (!logged_) {
-      spdlog::info("rpc method={} status=CANCELLED_BY_CLIENT latency_ms={:.3f}", method_,
-                   ElapsedMs());
+      const double seconds = ElapsedSeconds();
+      spdlog::info("rpc method={} code=CANCELLED_BY_CLIENT ms={:.3f} request_id={} peer={}",
+                   method_, 1e3 * seconds, RequestId(), peer_);
+      if (metrics_ != nullptr) metrics_->RecordRpc(method_, "CANCELLED", seconds);
     }
   }
 
   void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) {
+      if (const auto* received = methods->GetRecvInitialMetadata(); received != nullptr) {
+        const auto it = received->find(kRequestIdKey);
+        if (it != received->end()) {
+          const std::string_view id(it->second.data(), it->second.size());
+          if (IsValidRequestId(id)) request_id_ = std::string(id);
+        }
+      }
+      if (info_->server_context() != nullptr) peer_ = info_->server_context()->peer();
+    }
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_INITIAL_METADATA)) {
+      if (auto* sent = methods->GetSendInitialMetadata(); sent != nullptr) {
+        sent->emplace(kRequestIdKey, RequestId());
+      }
+    }
     if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS)) {
       const grpc::Status status = methods->GetSendStatus();
-      const double latency_ms = ElapsedMs();
+      const double seconds = ElapsedSeconds();
+      const char* code = GrpcCodeName(status.error_code());
       if (status.ok()) {
-        spdlog::info("rpc method={} status=OK latency_ms={:.3f}", method_, latency_ms);
+        spdlog::info("rpc method={} code=OK ms={:.3f} request_id={} peer={}", method_,
+                     1e3 * seconds, RequestId(), peer_);
       } else {
-        spdlog::warn("rpc method={} status={} latency_ms={:.3f} error=\"{}\"", method_,
-                     GrpcCodeName(status.error_code()), latency_ms, status.error_message());
+        spdlog::warn("rpc method={} code={} ms={:.3f} request_id={} peer={} error=\"{}\"", method_,
+                     code, 1e3 * seconds, RequestId(), peer_, Escaped(status.error_message()));
       }
+      if (metrics_ != nullptr) metrics_->RecordRpc(method_, code, seconds);
       logged_ = true;
     }
     methods->Proceed();
   }
 
  private:
-  double ElapsedMs() const {
-    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_)
-        .count();
+  double ElapsedSeconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   }
 
+  // The client's id, or a fresh one made on first use.
+  const std::string& RequestId() {
+    if (request_id_.empty()) request_id_ = NewRequestId();
+    return request_id_;
+  }
+
+  // `text` with " and \ escaped, so that error="..." stays one value.
+  static std::string Escaped(const std::string& text) {
+    std::string out;
+    out.reserve(text.size());
+    for (char c : text) {
+      if (c == '"' || c == '\\') out.push_back('\\');
+      out.push_back(c == '\n' ? ' ' : c);
+    }
+    return out;
+  }
+
+  grpc::experimental::ServerRpcInfo* info_;
+  ServerMetrics* metrics_;
   std::string method_;
   std::chrono::steady_clock::time_point start_;
+  std::string request_id_;
+  std::string peer_ = "?";
   bool logged_ = false;
 };
 
@@ -52,7 +98,30 @@ class RequestLogInterceptor : public grpc::experimental::Interceptor {
 
 grpc::experimental::Interceptor* RequestLogInterceptorFactory::CreateServerInterceptor(
     grpc::experimental::ServerRpcInfo* info) {
-  return new RequestLogInterceptor(info->method());
+  return new RequestLogInterceptor(info, metrics_);
+}
+
+bool IsValidRequestId(std::string_view id) {
+  if (id.empty() || id.size() > 64) return false;
+  for (char c : id) {
+    const bool ok = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') ||
+                    c == '.' || c == '_' || c == '-';
+    if (!ok) return false;
+  }
+  return true;
+}
+
+std::string NewRequestId() {
+  thread_local std::mt19937_64 generator = [] {
+    std::random_device device;
+    std::seed_seq seed{device(), device(), device(), device()};
+    return std::mt19937_64(seed);
+  }();
+  static constexpr char kHex[] = "0123456789abcdef";
+  uint64_t bits = generator();
+  std::string id(16, '0');
+  for (int i = 15; i >= 0; --i, bits >>= 4) id[i] = kHex[bits & 0xf];
+  return id;
 }
 
 const char* GrpcCodeName(grpc::StatusCode code) {

@@ -1,29 +1,63 @@
-// One structured log line per RPC (spdlog): method, status code, latency,
-// and the error message when the status is not OK, e.g.
+// One structured log line per RPC (spdlog, key=value): method, status code,
+// latency in milliseconds, request id and peer, and the error message when
+// the status is not OK, e.g.
 //
-//   rpc method=/flatvpr.v1.QueryService/QueryPlace status=OK latency_ms=0.412
+//   rpc method=/flatvpr.v1.QueryService/QueryPlace code=OK ms=0.412
+//       request_id=abc-123 peer=ipv4:127.0.0.1:53412
+//   rpc method=/flatvpr.v1.MapService/GetMap code=NOT_FOUND ms=0.120
+//       request_id=9f3c01d2a4b5e6f7 peer=ipv4:127.0.0.1:53412 error="map 42 not found"
+//
+// (one line each; wrapped here). A made-up method name of a client is
+// logged as sent and counted under its name, up to ServerMetrics::kMaxMethods.
 //
 // Installed as a gRPC server interceptor, so no handler has to remember it.
-// An RPC that ends without the server sending a status (the client went
-// away first) is logged with status=CANCELLED_BY_CLIENT.
+// It also counts the RPC and its latency in ServerMetrics, and tags it with
+// a request id: the client's "x-request-id" metadata when valid (see
+// IsValidRequestId), otherwise a fresh one (NewRequestId); the id is sent
+// back as initial metadata "x-request-id". An RPC that ends without the
+// server sending a status (the client went away first) is logged with
+// code=CANCELLED_BY_CLIENT and counted as CANCELLED.
 //
-// Thread-safety: interceptors are per RPC; the factory is stateless.
+// Thread-safety: interceptors are per RPC; the factory only holds the
+// (thread-safe) metrics, which must outlive the gRPC server.
 #ifndef FLATVPR_SERVER_REQUEST_LOG_H_
 #define FLATVPR_SERVER_REQUEST_LOG_H_
 
+#include <string>
+#include <string_view>
+
 #include <grpcpp/support/server_interceptor.h>
 
+#include "server/metrics.h"
+
 namespace flatvpr::server {
+
+// The metadata key of the request id, in both directions.
+inline constexpr char kRequestIdKey[] = "x-request-id";
 
 class RequestLogInterceptorFactory
     : public grpc::experimental::ServerInterceptorFactoryInterface {
  public:
+  // `metrics` may be null (nothing counted); otherwise it must outlive the server.
+  explicit RequestLogInterceptorFactory(ServerMetrics* metrics = nullptr) : metrics_(metrics) {}
+
   grpc::experimental::Interceptor* CreateServerInterceptor(
       grpc::experimental::ServerRpcInfo* info) override;
+
+ private:
+  ServerMetrics* metrics_;
 };
 
 // The name of a gRPC status code, e.g. "INVALID_ARGUMENT".
 const char* GrpcCodeName(grpc::StatusCode code);
+
+// True for 1 to 64 characters of [A-Za-z0-9._-]: what a client's
+// x-request-id must be to be kept (safe to log and to echo unquoted).
+bool IsValidRequestId(std::string_view id);
+
+// A fresh request id: 16 lowercase hex digits from a per-thread generator
+// seeded from std::random_device.
+std::string NewRequestId();
 
 }  // namespace flatvpr::server
 

@@ -58,6 +58,11 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(
         "tls_client_ca_path (mutual TLS) needs tls_cert_path and tls_key_path");
   }
+  if (!metrics_address.empty() && (metrics_address.find(':') == std::string::npos ||
+                                   metrics_address.find(',') != std::string::npos)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "metrics_address must be empty or one IP:port, got '", metrics_address, "'"));
+  }
   return absl::OkStatus();
 }
 
@@ -122,6 +127,8 @@ absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
       FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_key_path));
     } else if (key == "tls_client_ca_path") {
       FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_client_ca_path));
+    } else if (key == "metrics_address") {
+      FLATVPR_RETURN_IF_ERROR(want_string(&config->metrics_address));
     } else if (key == "api_keys") {
       if (!value.is_array()) {
         return absl::InvalidArgumentError("config key 'api_keys' must be an array");
@@ -160,6 +167,8 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   CLI::App app("flatvpr-server: the FlatVPR map service (gRPC)", "flatvpr-server");
   app.set_version_flag("--version", "flatvpr-server 0.1.0");
   app.add_option("--config", config_path, "JSON config file (flags override it)");
+  app.add_option("--restore", parsed.restore_from,
+                 "restore this backup (flatvpr backup) into --db, then exit");
   auto* listen = app.add_option("--listen", flags.listen_address, "host:port to listen on");
   auto* db = app.add_option("--db", flags.database_path, "SQLite database file");
   auto* workers = app.add_option("--worker-threads", flags.worker_threads,
@@ -179,6 +188,8 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   auto* tls_key = app.add_option("--tls-key", flags.tls_key_path, "PEM private key");
   auto* tls_client_ca = app.add_option("--tls-client-ca", flags.tls_client_ca_path,
                                        "PEM CA of client certificates (mutual TLS)");
+  auto* metrics = app.add_option("--metrics-listen", flags.metrics_address,
+                                 "IP:port of the Prometheus /metrics endpoint (empty: none)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {
@@ -210,6 +221,7 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   if (tls_cert->count() > 0) config.tls_cert_path = flags.tls_cert_path;
   if (tls_key->count() > 0) config.tls_key_path = flags.tls_key_path;
   if (tls_client_ca->count() > 0) config.tls_client_ca_path = flags.tls_client_ca_path;
+  if (metrics->count() > 0) config.metrics_address = flags.metrics_address;
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   parsed.config = std::move(config);
   return parsed;

@@ -65,6 +65,11 @@ struct ServerConfig {
   std::string tls_cert_path;
   std::string tls_key_path;
   std::string tls_client_ca_path;
+  // IP:port of the Prometheus metrics HTTP endpoint (GET /metrics, plain
+  // HTTP, no authentication: the metrics carry no secret, see
+  // server/metrics.h); port 0 picks a free port (FlatVprServer::metrics_port()).
+  // Empty: no metrics endpoint. No loopback rule applies.
+  std::string metrics_address;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;
@@ -78,6 +83,9 @@ absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config);
 // What ParseServerConfig decided.
 struct [[nodiscard]] ParsedCommandLine {
   ServerConfig config;
+  // --restore FILE: restore this backup into config.database_path and exit
+  // instead of serving.
+  std::string restore_from;
   // True when the process should exit without serving (--help, --version
   // or a parse error); `exit_code` and `message` say how.
   bool exit_now = false;
@@ -91,7 +99,8 @@ bool IsLoopbackAddress(std::string_view listen_address);
 
 // Parses argv (flags: --listen, --db, --worker-threads, --job-threads,
 // --job-queue, --max-message-bytes, --log-level, --map-cache, --auth-token,
-// --insecure, --tls-cert, --tls-key, --tls-client-ca, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
+// --insecure, --tls-cert, --tls-key, --tls-client-ca, --metrics-listen,
+// --restore FILE, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
 // message; an unreadable or invalid config file or an invalid final config
 // gives InvalidArgument.
 absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* argv);

@@ -1,5 +1,6 @@
 // What every service of one flatvpr-server shares: the configuration, the
-// authenticator, the repository, the job pool with its live progress, and the loaded-map cache.
+// authenticator, the repository, the metrics, the job pool with its live
+// progress, and the loaded-map cache.
 //
 // Thread-safety: every member is itself safe for concurrent use; the struct
 // is created once by FlatVprServer and outlives the services.
@@ -13,6 +14,7 @@
 #include "server/job_pool.h"
 #include "server/job_tracker.h"
 #include "server/loaded_map.h"
+#include "server/metrics.h"
 #include "server/server_config.h"
 #include "storage/repository.h"
 
@@ -30,6 +32,10 @@ struct ServerState {
   const ServerConfig config;
   const Authenticator auth;
   std::unique_ptr<storage::Repository> repository;
+  // Before `jobs`, so that it outlives the job threads that record into it;
+  // FlatVprServer stops its HTTP server (whose sampler reads `jobs` and
+  // `maps`) at shutdown.
+  ServerMetrics metrics;
   JobPool jobs;
   JobTracker tracker;
   MapCache maps;

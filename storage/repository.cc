@@ -1261,7 +1261,25 @@ absl::StatusOr<std::vector<JobRecord>> Repository::ListJobs() {
 }
 
 absl::StatusOr<int64_t> Repository::MarkRunningJobsFailed(std::string_view message) {
+  constexpr char kContext[] = "marking interrupted jobs failed";
   std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, kContext));
+  {
+    // A build job whose map is ready did succeed: CompleteMap commits before
+    // the job's final UpdateJob, and a crash between the two lost only the
+    // latter. Record the success rather than contradict the map.
+    FLATVPR_ASSIGN_OR_RETURN(
+        Statement s,
+        Statement::Prepare(db_,
+                           "UPDATE jobs SET state = 'succeeded', message = '', updated_at_ms = ?, "
+                           "adapter_id = (SELECT maps.adapter_id FROM maps "
+                           "WHERE maps.id = jobs.map_id) "
+                           "WHERE state IN ('queued', 'running') AND "
+                           "map_id IN (SELECT id FROM maps WHERE state = 'ready')"));
+    s.BindInt64(1, NowUnixMs());
+    FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
+  }
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -1269,8 +1287,10 @@ absl::StatusOr<int64_t> Repository::MarkRunningJobsFailed(std::string_view messa
                          "WHERE state IN ('queued', 'running')"));
   s.BindText(1, message);
   s.BindInt64(2, NowUnixMs());
-  FLATVPR_RETURN_IF_ERROR(s.Run("marking interrupted jobs failed"));
-  return static_cast<int64_t>(sqlite3_changes(db_));
+  FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
+  const auto failed = static_cast<int64_t>(sqlite3_changes(db_));
+  FLATVPR_RETURN_IF_ERROR(txn.Commit(kContext));
+  return failed;
 }
 
 }  // namespace flatvpr::storage

@@ -325,8 +325,11 @@ class Repository {
   // All jobs, newest first.
   absl::StatusOr<std::vector<JobRecord>> ListJobs();
   // Marks every queued or running job failed with `message` (called at
-  // server start: a job interrupted by a restart never stays running).
-  // Returns how many jobs were marked.
+  // server start: a job interrupted by a restart never stays running),
+  // except a build job whose map is already ready, which is marked
+  // succeeded (the crash came between CompleteMap and the job's final
+  // update; found by integration_crash_test). One transaction. Returns how
+  // many jobs were marked failed.
   absl::StatusOr<int64_t> MarkRunningJobsFailed(std::string_view message);
 
  private:

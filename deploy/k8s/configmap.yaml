@@ -44,5 +44,8 @@ data:
       // CPU: keep job_threads below resources.limits.cpu.
       "job_threads": 1,
       "job_queue_capacity": 16,
+      // Prometheus /metrics on the container port "metrics" (no secrets in
+      // it; see deployment.yaml's prometheus.io annotations).
+      "metrics_address": "0.0.0.0:9464",
       "log_level": "info"
     }

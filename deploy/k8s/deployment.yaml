@@ -22,6 +22,12 @@ spec:
       labels:
         app.kubernetes.io/name: flatvpr-server
         app.kubernetes.io/component: server
+      # Prometheus' kubernetes_sd "pod" role, with the usual relabelling,
+      # scrapes http://<pod>:9464/metrics (metrics_address in the ConfigMap).
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
     spec:
       # The server talks to no Kubernetes API.
       automountServiceAccountToken: false
@@ -52,6 +58,10 @@ spec:
           ports:
             - name: grpc
               containerPort: 50051
+              protocol: TCP
+            # Prometheus /metrics, plain HTTP (metrics_address, ConfigMap).
+            - name: metrics
+              containerPort: 9464
               protocol: TCP
           # Native gRPC probes call grpc.health.v1.Health/Check (service ""),
           # which the server registers and which needs no auth token. It

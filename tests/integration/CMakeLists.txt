@@ -28,8 +28,12 @@ flatvpr_add_test(NAME integration_localize_test SOURCES localize_test.cc
     nlohmann_json::nlohmann_json LABEL large)
 flatvpr_add_test(NAME integration_security_test SOURCES security_test.cc
   LIBS flatvpr_integration_harness flatvpr::server_lib nlohmann_json::nlohmann_json LABEL large)
-target_compile_definitions(integration_security_test PRIVATE
-  FLATVPR_SERVER_BIN_FOR_TEST="$<TARGET_FILE:flatvpr-server>")
+flatvpr_add_test(NAME integration_backup_test SOURCES backup_test.cc
+  LIBS flatvpr_integration_harness flatvpr::server_lib nlohmann_json::nlohmann_json LABEL large)
+foreach(name security backup)
+  target_compile_definitions(integration_${name}_test PRIVATE
+    FLATVPR_SERVER_BIN_FOR_TEST="$<TARGET_FILE:flatvpr-server>")
+endforeach()
 # The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
 target_compile_definitions(integration_pgo_test PRIVATE
   FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
@@ -46,3 +50,7 @@ if(FLATVPR_TEST_PYTHON AND TARGET flatvpr_python_stubs)
       --stubs ${CMAKE_BINARY_DIR}/python)
   set_tests_properties(integration_python_example PROPERTIES LABELS large TIMEOUT 120)
 endif()
+# Crash consistency: SIGKILLs the real server during writes (FLATVPR_CRASH_KILLS
+# kills, default 50; the soak script passes more).
+flatvpr_add_test(NAME integration_crash_test SOURCES crash_test.cc
+  LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)

@@ -209,7 +209,7 @@ TEST_F(QueriesTest, EvaluateMapHonoursTheCallDeadline) {
   // The server stopped the work itself (its own status, in its request log),
   // rather than finishing an evaluation nobody waits for.
   const std::string expected =
-      "method=/flatvpr.v1.EvaluationService/EvaluateMap status=DEADLINE_EXCEEDED";
+      "method=/flatvpr.v1.EvaluationService/EvaluateMap code=DEADLINE_EXCEEDED";
   bool logged = false;
   for (int attempt = 0; attempt < 100 && !logged; ++attempt) {
     logged = server_->Log().find(expected) != std::string::npos;

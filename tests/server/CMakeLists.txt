@@ -20,4 +20,9 @@ flatvpr_optional_test(NAME server_e2e_test
   SOURCES server_e2e_test.cc
   LIBS flatvpr::server_lib
   LABEL medium)
+# Prometheus endpoint scraped over loopback HTTP, request ids (medium).
+flatvpr_optional_test(NAME server_metrics_test
+  SOURCES metrics_test.cc
+  LIBS flatvpr::server_lib
+  LABEL medium)
 endif()

@@ -69,6 +69,22 @@ TEST(ServerConfigTest, InvalidValuesAreRefused) {
             absl::StatusCode::kInvalidArgument);
 }
 
+TEST(ServerConfigTest, MetricsAddressIsOffByDefaultAndSetByKeyOrFlag) {
+  auto defaults = Parse({});
+  ASSERT_TRUE(defaults.ok()) << defaults.status();
+  EXPECT_EQ(defaults->config.metrics_address, "");
+  ServerConfig config;
+  ASSERT_TRUE(ApplyJsonConfig(R"({"metrics_address": "0.0.0.0:9464"})", &config).ok());
+  EXPECT_EQ(config.metrics_address, "0.0.0.0:9464");
+  auto flag = Parse({"--metrics-listen", "127.0.0.1:0"});
+  ASSERT_TRUE(flag.ok()) << flag.status();
+  EXPECT_EQ(flag->config.metrics_address, "127.0.0.1:0");
+  EXPECT_EQ(Parse({"--metrics-listen", "9464"}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(Parse({"--metrics-listen", "127.0.0.1:1,127.0.0.1:2"}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ServerConfigTest, BadFlagAsksToExitWithUsage) {
   auto parsed = Parse({"--no-such-flag"});
   ASSERT_TRUE(parsed.ok());
@@ -136,6 +152,7 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   config.tls_cert_path = "<unset>";
   config.tls_key_path = "<unset>";
   config.tls_client_ca_path = "<unset>";
+  config.metrics_address = "<unset>";
   ASSERT_TRUE(ApplyJsonConfig(ReadExampleConfig(), &config).ok());
   EXPECT_NE(config.listen_address, "<unset>");
   EXPECT_NE(config.database_path, "<unset>");
@@ -152,6 +169,7 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   EXPECT_NE(config.tls_cert_path, "<unset>");
   EXPECT_NE(config.tls_key_path, "<unset>");
   EXPECT_NE(config.tls_client_ca_path, "<unset>");
+  EXPECT_NE(config.metrics_address, "<unset>");
 }
 
 }  // namespace

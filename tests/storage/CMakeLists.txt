@@ -5,3 +5,5 @@ flatvpr_optional_test(NAME storage_repository_test SOURCES repository_test.cc
   LIBS flatvpr::storage flatvpr::learn SQLite::SQLite3 LABEL medium)
 flatvpr_optional_test(NAME storage_sqlite_util_test SOURCES sqlite_util_test.cc
   LIBS flatvpr::storage SQLite::SQLite3 LABEL small)
+flatvpr_optional_test(NAME storage_backup_test SOURCES backup_test.cc
+  LIBS flatvpr::storage SQLite::SQLite3 LABEL small)
