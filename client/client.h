@@ -29,7 +29,6 @@
 #include "absl/time/time.h"
 #include "client/bidi_call.h"
 #include "core/common/types.h"
-#include "core/io/world_folder.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/admin.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
