@@ -123,6 +123,9 @@ absl::StatusOr<v1::JobProgress> FollowJob(Client& client, const GlobalOptions& g
   ProgressBar bar(stderr, title);
   auto describe = [](const v1::JobProgress& progress) {
     std::string detail = absl::StrCat(progress.stage());
+    if (progress.state() == v1::JOB_STATE_QUEUED && progress.queue_position() > 0) {
+      absl::StrAppend(&detail, " (place ", progress.queue_position(), " in the job queue)");
+    }
     if (progress.epochs() > 0) {
       absl::StrAppendFormat(&detail, "  epoch %d/%d  loss %.4g", progress.epoch(),
                             progress.epochs(), progress.losses().total());
@@ -396,10 +399,16 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   if (!started.ok()) return started.status();
   if (options.no_wait) {
     if (global.json) {
-      PrintJson({{"job_id", started->job_id()}, {"map_id", started->map_id()}});
+      PrintJson({{"job_id", started->job_id()},
+                 {"map_id", started->map_id()},
+                 {"queue_position", started->queue_position()}});
     } else {
-      std::printf("map %lld  (job %lld, building)\n", static_cast<long long>(started->map_id()),
-                  static_cast<long long>(started->job_id()));
+      std::printf("map %lld  (job %lld, building%s)\n", static_cast<long long>(started->map_id()),
+                  static_cast<long long>(started->job_id()),
+                  started->queue_position() > 0
+                      ? absl::StrCat("; place ", started->queue_position(), " in the job queue")
+                            .c_str()
+                      : "");
     }
     return absl::OkStatus();
   }

@@ -15,6 +15,8 @@ find_package(prometheus-cpp CONFIG REQUIRED)  # /metrics (Debian prometheus-cpp-
 flatvpr_library(NAME server_lib
   SOURCES
     server_config.cc
+    admission.cc
+    server_state.cc
     job_pool.cc
     job_tracker.cc
     loaded_map.cc

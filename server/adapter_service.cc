@@ -14,7 +14,11 @@ namespace flatvpr::server {
 grpc::Status AdapterServiceImpl::TrainAdapter(grpc::ServerContext* context,
                                               const v1::TrainAdapterRequest* request,
                                               v1::TrainAdapterResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "TrainAdapter"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "TrainAdapter", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   if (request->session_ids().empty()) {
     return ToGrpcStatus(absl::InvalidArgumentError("session_ids is empty"));
   }
@@ -42,13 +46,16 @@ grpc::Status AdapterServiceImpl::TrainAdapter(grpc::ServerContext* context,
   job.plan = *setup;
   job.name = request->name();
   ServerState* state = state_;
+  int queue_position = 0;
   absl::StatusOr<storage::JobId> job_id = SubmitJob(
       state_, "train_adapter", *request,
       [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
         RunTrainAdapterJob(state, id, job, cancel);
-      });
+      },
+      std::nullopt, &queue_position);
   if (!job_id.ok()) return ToGrpcStatus(job_id.status());
   response->set_job_id(job_id->value);
+  response->set_queue_position(queue_position);
   return grpc::Status::OK;
 }
 
@@ -72,7 +79,11 @@ void AdapterServiceImpl::ToProto(const storage::AdapterInfo& info,
 grpc::Status AdapterServiceImpl::ListAdapters(grpc::ServerContext* context,
                                               const v1::ListAdaptersRequest*,
                                               v1::ListAdaptersResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListAdapters"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ListAdapters", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<std::vector<storage::AdapterInfo>> adapters = state_->repository->ListAdapters();
   if (!adapters.ok()) return ToGrpcStatus(adapters.status());
   absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
@@ -84,7 +95,11 @@ grpc::Status AdapterServiceImpl::ListAdapters(grpc::ServerContext* context,
 grpc::Status AdapterServiceImpl::GetAdapter(grpc::ServerContext* context,
                                             const v1::GetAdapterRequest* request,
                                             v1::AdapterInfo* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetAdapter"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetAdapter", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<storage::AdapterInfo> info =
       state_->repository->GetAdapter(storage::AdapterId{request->adapter_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -97,7 +112,11 @@ grpc::Status AdapterServiceImpl::GetAdapter(grpc::ServerContext* context,
 grpc::Status AdapterServiceImpl::DeleteAdapter(grpc::ServerContext* context,
                                                const v1::DeleteAdapterRequest* request,
                                                v1::DeleteAdapterResponse*) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteAdapter"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "DeleteAdapter", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   return ToGrpcStatus(state_->repository->DeleteAdapter(storage::AdapterId{request->adapter_id()}));
 }
 

@@ -35,8 +35,10 @@ std::atomic<int> backup_counter{0};
 
 grpc::Status AdminServiceImpl::Backup(grpc::ServerContext* context, const v1::BackupRequest*,
                                       grpc::ServerWriter<v1::BackupChunk>* writer) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kAdmin, "Backup"); !auth.ok()) {
-    return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kAdmin, "Backup", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
   }
   // Beside the database, so that the copy stays on its file system.
   const TemporaryFile copy(absl::StrCat(state_->config.database_path, ".backup-",

@@ -158,7 +158,11 @@ absl::Status Evaluate(ServerState* state, grpc::ServerContext* context,
 grpc::Status EvaluationServiceImpl::EvaluateMap(grpc::ServerContext* context,
                                                 const v1::EvaluateMapRequest* request,
                                                 v1::EvaluateMapResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "EvaluateMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "EvaluateMap", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   return ToGrpcStatus(Evaluate(state_, context, *request, response));
 }
 

@@ -79,17 +79,40 @@ absl::StatusOr<std::unique_ptr<FlatVprServer>> FlatVprServer::Start(const Server
   }
   FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ServerCredentials> credentials,
                            ServerCredentialsFor(config));
+  storage::RepositoryOptions repository_options;
+  repository_options.max_sessions = config.limits.max_sessions;
+  repository_options.max_maps = config.limits.max_maps;
   FLATVPR_ASSIGN_OR_RETURN(std::unique_ptr<storage::Repository> repository,
-                           storage::Repository::Open(config.database_path));
-  FLATVPR_ASSIGN_OR_RETURN(int64_t interrupted,
-                           repository->MarkRunningJobsFailed("interrupted by a server restart"));
-  if (interrupted > 0) {
-    spdlog::warn("{} job(s) left running by a previous server marked failed", interrupted);
+                           storage::Repository::Open(config.database_path, repository_options));
+  // A read-only database (FailedPrecondition) or a full disk
+  // (ResourceExhausted) cannot take these writes but can still serve every
+  // read: log it and go on; the next start on a writable volume marks them.
+  const auto can_serve_reads_without = [](const absl::Status& status, const char* what) {
+    if (absl::IsFailedPrecondition(status) || absl::IsResourceExhausted(status)) {
+      spdlog::warn("{} not marked failed ({}): serving reads; writes will fail until the "
+                   "database is writable",
+                   what, status.ToString());
+      return true;
+    }
+    return false;
+  };
+  absl::StatusOr<int64_t> interrupted =
+      repository->MarkRunningJobsFailed("interrupted by a server restart");
+  if (!interrupted.ok() &&
+      !can_serve_reads_without(interrupted.status(), "jobs left running by a previous server")) {
+    return interrupted.status();
   }
-  FLATVPR_ASSIGN_OR_RETURN(
-      int64_t unfinished, repository->MarkBuildingMapsFailed("build interrupted by a server restart"));
-  if (unfinished > 0) {
-    spdlog::warn("{} map(s) left building by a previous server marked failed", unfinished);
+  if (interrupted.ok() && *interrupted > 0) {
+    spdlog::warn("{} job(s) left running by a previous server marked failed", *interrupted);
+  }
+  absl::StatusOr<int64_t> unfinished =
+      repository->MarkBuildingMapsFailed("build interrupted by a server restart");
+  if (!unfinished.ok() &&
+      !can_serve_reads_without(unfinished.status(), "maps left building by a previous server")) {
+    return unfinished.status();
+  }
+  if (unfinished.ok() && *unfinished > 0) {
+    spdlog::warn("{} map(s) left building by a previous server marked failed", *unfinished);
   }
 
   std::unique_ptr<FlatVprServer> server(new FlatVprServer());

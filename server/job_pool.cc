@@ -21,7 +21,7 @@ JobPool::JobPool(int num_threads, int queue_capacity) : queue_capacity_(queue_ca
 
 JobPool::~JobPool() { Shutdown(); }
 
-absl::Status JobPool::Submit(int64_t job_id, Task task) {
+absl::Status JobPool::Submit(int64_t job_id, Task task, int* queue_position) {
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_) return absl::UnavailableError("the server is shutting down");
   if (flags_.count(job_id) > 0) {
@@ -37,6 +37,7 @@ absl::Status JobPool::Submit(int64_t job_id, Task task) {
   auto flag = std::make_shared<std::atomic<bool>>(false);
   flags_[job_id] = flag;
   queue_.push_back(Entry{job_id, std::move(task), std::move(flag)});
+  if (queue_position != nullptr) *queue_position = std::max(waiting_after, 0);
   work_available_.notify_one();
   return absl::OkStatus();
 }
@@ -69,6 +70,14 @@ void JobPool::Shutdown() {
   }
   std::lock_guard<std::mutex> lock(mu_);
   threads_.clear();
+}
+
+int JobPool::QueuePosition(int64_t job_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  for (size_t i = 0; i < queue_.size(); ++i) {
+    if (queue_[i].job_id == job_id) return static_cast<int>(i) + 1;
+  }
+  return 0;
 }
 
 int JobPool::num_queued() const {

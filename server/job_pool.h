@@ -43,8 +43,9 @@ class JobPool {
 
   // Queues `task` as job `job_id`. ResourceExhausted when the queue is
   // full, Unavailable after Shutdown(), AlreadyExists when the id is queued
-  // or running.
-  absl::Status Submit(int64_t job_id, Task task);
+  // or running. `queue_position` (optional) receives its place among the
+  // jobs that wait for a thread (1 = next), or 0 when an idle thread takes it.
+  absl::Status Submit(int64_t job_id, Task task, int* queue_position = nullptr);
 
   enum class CancelOutcome {
     kUnknown,    // neither queued nor running (e.g. already finished)
@@ -56,6 +57,10 @@ class JobPool {
 
   // Stops accepting, cancels everything and waits for the threads. Idempotent.
   void Shutdown();
+
+  // Where job `job_id` waits: 1 when it is the next to run, 2 after that,
+  // …; 0 when it is not waiting (running, finished or unknown).
+  int QueuePosition(int64_t job_id) const;
 
   int num_queued() const;
   int num_running() const;

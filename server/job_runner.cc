@@ -307,7 +307,7 @@ void JobProgressToProto(const JobProgress& p, v1::JobProgress* out) {
 absl::StatusOr<storage::JobId> SubmitJob(
     ServerState* state, const std::string& kind, const google::protobuf::Message& params,
     std::function<void(storage::JobId, const std::atomic<bool>&)> run,
-    std::optional<storage::MapId> reserved_map) {
+    std::optional<storage::MapId> reserved_map, int* queue_position) {
   FLATVPR_ASSIGN_OR_RETURN(storage::JobId job_id,
                            state->repository->CreateJob(kind, ToStoredJson(params)));
   if (reserved_map.has_value()) {
@@ -333,7 +333,8 @@ absl::StatusOr<storage::JobId> SubmitJob(
   absl::Status submitted = state->jobs.Submit(
       job_id.value, [state, job_id, run = std::move(run)](const std::atomic<bool>& cancel) {
         run(job_id, cancel);
-      });
+      },
+      queue_position);
   if (!submitted.ok()) {
     storage::JobUpdate update;
     update.state = storage::JobState::kFailed;

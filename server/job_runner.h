@@ -75,12 +75,14 @@ void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id);
 // map_id = `reserved_map` when given, the map a build job is to complete)
 // in storage and in the tracker and submits `run` to the pool. On a refused
 // submission (queue full, shutting down) the record and the reserved map are
-// marked failed and the pool's error returned.
+// marked failed and the pool's error returned. `queue_position` (optional)
+// receives the job's place in the queue (JobPool::Submit).
 absl::StatusOr<storage::JobId> SubmitJob(ServerState* state, const std::string& kind,
                                          const google::protobuf::Message& params,
                                          std::function<void(storage::JobId,
                                                             const std::atomic<bool>&)> run,
-                                         std::optional<storage::MapId> reserved_map = std::nullopt);
+                                         std::optional<storage::MapId> reserved_map = std::nullopt,
+                                         int* queue_position = nullptr);
 
 }  // namespace flatvpr::server
 

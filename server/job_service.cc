@@ -55,6 +55,9 @@ void JobRecordToProto(const storage::JobRecord& record, v1::JobProgress* out) {
 absl::Status JobServiceImpl::Snapshot(int64_t job_id, v1::JobProgress* out) const {
   if (auto live = state_->tracker.Get(job_id)) {
     JobProgressToProto(*live, out);
+    if (out->state() == v1::JOB_STATE_QUEUED) {
+      out->set_queue_position(state_->jobs.QueuePosition(job_id));
+    }
     return absl::OkStatus();
   }
   absl::StatusOr<storage::JobRecord> record = state_->repository->GetJob(storage::JobId{job_id});
@@ -66,7 +69,11 @@ absl::Status JobServiceImpl::Snapshot(int64_t job_id, v1::JobProgress* out) cons
 grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
                                       const v1::WatchJobRequest* request,
                                       grpc::ServerWriter<v1::JobProgress>* writer) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "WatchJob"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "WatchJob", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   const int64_t job_id = request->job_id();
   v1::JobProgress progress;
   if (absl::Status status = Snapshot(job_id, &progress); !status.ok()) return ToGrpcStatus(status);
@@ -93,10 +100,23 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
       if (!IsTerminal(progress.state())) std::this_thread::sleep_for(std::chrono::milliseconds(200));
       continue;
     }
-    if (live->version == version) continue;
+    if (live->version == version) {
+      // Nothing new but the queue: a waiting job moves up as others start.
+      if (progress.state() != v1::JOB_STATE_QUEUED) continue;
+      const int position = state_->jobs.QueuePosition(job_id);
+      if (position == 0 || position == progress.queue_position()) continue;
+      progress.set_queue_position(position);
+      if (!writer->Write(progress)) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      }
+      continue;
+    }
     version = live->version;
     progress.Clear();
     JobProgressToProto(*live, &progress);
+    if (progress.state() == v1::JOB_STATE_QUEUED) {
+      progress.set_queue_position(state_->jobs.QueuePosition(job_id));
+    }
     if (!writer->Write(progress)) {
       return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
     }
@@ -107,7 +127,11 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
 grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
                                        const v1::CancelJobRequest* request,
                                        v1::JobProgress* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "CancelJob"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "CancelJob", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   // A queued job is cancelled at once; a running one stops at its next epoch
   // boundary; a finished or unknown one is left as it is.
   if (state_->jobs.Cancel(request->job_id()) == JobPool::CancelOutcome::kDequeued) {
@@ -118,7 +142,11 @@ grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
 
 grpc::Status JobServiceImpl::GetJob(grpc::ServerContext* context, const v1::GetJobRequest* request,
                                     v1::JobProgress* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetJob"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetJob", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   return ToGrpcStatus(Snapshot(request->job_id(), response));
 }
 

@@ -19,8 +19,20 @@ void JobTracker::Update(int64_t job_id, const std::function<void(JobProgress*)>&
     std::lock_guard<std::mutex> lock(mu_);
     auto it = jobs_.find(job_id);
     if (it == jobs_.end()) return;
+    const bool was_finished = storage::IsTerminal(it->second.state);
     update(&it->second);
     ++it->second.version;
+    if (!was_finished && storage::IsTerminal(it->second.state)) {
+      finished_.push_back(job_id);
+      while (finished_.size() > kKeptFinishedJobs) {
+        auto oldest = jobs_.find(finished_.front());
+        // An id re-added since (Add replaces) is live again: keep it.
+        if (oldest != jobs_.end() && storage::IsTerminal(oldest->second.state)) {
+          jobs_.erase(oldest);
+        }
+        finished_.pop_front();
+      }
+    }
   }
   changed_.notify_all();
 }

@@ -4,7 +4,10 @@
 // Each job has a snapshot (state, epoch, losses, ETA, message, result) and a
 // version that grows on every update; a watcher waits for a version newer
 // than the one it last sent. The durable record of a job (its final state)
-// lives in storage; this tracker holds what is in flight in this process.
+// lives in storage; this tracker holds what is in flight in this process,
+// and the last kKeptFinishedJobs finished jobs (older ones are forgotten, so
+// that a long-running server does not grow with every job; readers fall
+// back to the stored record).
 //
 // Thread-safety: all methods may be called from any thread.
 #ifndef FLATVPR_SERVER_JOB_TRACKER_H_
@@ -13,6 +16,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <mutex>
 #include <optional>
@@ -51,6 +55,8 @@ struct JobProgress {
 
 class JobTracker {
  public:
+  static constexpr size_t kKeptFinishedJobs = 256;
+
   // Starts tracking a queued job (replacing any previous entry of that id).
   void Add(int64_t job_id, const std::string& kind);
 
@@ -73,6 +79,8 @@ class JobTracker {
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;
   std::unordered_map<int64_t, JobProgress> jobs_ ABSL_GUARDED_BY(mu_);
+  // Ids of finished jobs still in jobs_, oldest first.
+  std::deque<int64_t> finished_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace flatvpr::server

@@ -24,15 +24,18 @@ class LocalizeReactor final
     : public RequestResponseReactor<v1::LocalizeRequest, v1::LocalizeResponse> {
  public:
   LocalizeReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
-    if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "Localize"); !auth.ok()) {
-      Finish(auth);
+    if (grpc::Status admit =
+            state_->Admit(*context, Role::kRead, "Localize", CallKind::kStream, &ticket_);
+        !admit.ok()) {
+      Finish(admit);
       return;
     }
-    if (state_->localize_streams.fetch_add(1) >= kMaxLocalizeStreams) {
+    const int64_t max_streams = state_->config.limits.max_localize_streams;
+    if (state_->localize_streams.fetch_add(1) >= max_streams) {
       state_->localize_streams.fetch_sub(1);
       Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                          absl::StrCat("too many Localize streams open (the server allows ",
-                                       kMaxLocalizeStreams, ")")));
+                          absl::StrCat("too many Localize streams open (max_localize_streams ",
+                                       max_streams, ")")));
       return;
     }
     counted_ = true;
@@ -109,7 +112,9 @@ class LocalizeReactor final
 
   absl::Status Start(const v1::LocalizeStart& start, v1::LocalizeResponse* response) {
     FLATVPR_ASSIGN_OR_RETURN(LocalizeSetup setup,
-                             LocalizeSetupFromProto(start, kMaxLocalizeParticles));
+                             LocalizeSetupFromProto(start, static_cast<int>(std::min<int64_t>(
+                                 state_->config.limits.max_localize_particles,
+                                 std::numeric_limits<int>::max()))));
     FLATVPR_ASSIGN_OR_RETURN(map_, GetLoadedMap(state_, setup.map_id));
     FLATVPR_ASSIGN_OR_RETURN(
         mcl::MonteCarloLocalizer filter,
@@ -154,6 +159,7 @@ class LocalizeReactor final
   }
 
   ServerState* state_;
+  Admission::Ticket ticket_;
   bool counted_ = false;
   std::shared_ptr<const LoadedMap> map_;
   std::optional<mcl::MonteCarloLocalizer> filter_;

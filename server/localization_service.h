@@ -17,11 +17,9 @@
 
 namespace flatvpr::server {
 
-// Most particles one filter may hold (RESOURCE_EXHAUSTED beyond).
-inline constexpr int kMaxLocalizeParticles = 100000;
-// Most Localize streams open at once on one server (RESOURCE_EXHAUSTED beyond).
-inline constexpr int kMaxLocalizeStreams = 256;
-
+// Particles of one filter and Localize streams open at once are bounded by
+// ServerLimits::max_localize_particles and max_localize_streams
+// (RESOURCE_EXHAUSTED beyond).
 class LocalizationServiceImpl final : public v1::LocalizationService::CallbackService {
  public:
   explicit LocalizationServiceImpl(ServerState* state) : state_(state) {}

@@ -19,7 +19,11 @@ namespace flatvpr::server {
 grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
                                       const v1::BuildMapRequest* request,
                                       v1::BuildMapResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "BuildMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "BuildMap", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<storage::SessionInfo> session =
       state_->repository->GetSessionInfo(storage::SessionId{request->session_id()});
   if (!session.ok()) return ToGrpcStatus(session.status());
@@ -90,15 +94,17 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   if (!map_id.ok()) return ToGrpcStatus(map_id.status());
   job.map_id = *map_id;
   ServerState* state = state_;
+  int queue_position = 0;
   absl::StatusOr<storage::JobId> job_id = SubmitJob(
       state_, "build_map", *request,
       [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
         RunBuildMapJob(state, id, job, cancel);
       },
-      *map_id);
+      *map_id, &queue_position);
   if (!job_id.ok()) return ToGrpcStatus(job_id.status());
   response->set_job_id(job_id->value);
   response->set_map_id(map_id->value);
+  response->set_queue_position(queue_position);
   return grpc::Status::OK;
 }
 
@@ -147,7 +153,11 @@ absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* 
 
 grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::ListMapsRequest*,
                                       v1::ListMapsResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListMaps"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ListMaps", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
   if (!maps.ok()) return ToGrpcStatus(maps.status());
   for (const storage::MapInfo& info : *maps) {
@@ -167,7 +177,11 @@ grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::Li
 
 grpc::Status MapServiceImpl::GetMap(grpc::ServerContext* context,
                                     const v1::GetMapRequest* request, v1::MapInfo* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetMap", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<storage::MapInfo> info =
       state_->repository->GetMapInfo(storage::MapId{request->map_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -177,7 +191,11 @@ grpc::Status MapServiceImpl::GetMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::DeleteMap(grpc::ServerContext* context,
                                        const v1::DeleteMapRequest* request,
                                        v1::DeleteMapResponse*) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "DeleteMap", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   const absl::Status deleted = state_->repository->DeleteMap(storage::MapId{request->map_id()});
   if (deleted.ok()) state_->maps.Erase(request->map_id());
   return ToGrpcStatus(deleted);
@@ -186,7 +204,11 @@ grpc::Status MapServiceImpl::DeleteMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::ExportMap(grpc::ServerContext* context,
                                        const v1::ExportMapRequest* request,
                                        grpc::ServerWriter<v1::MapFileChunk>* writer) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ExportMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ExportMap", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<std::string> file =
       state_->repository->ExportMapFile(storage::MapId{request->map_id()});
   if (!file.ok()) return ToGrpcStatus(file.status());
@@ -204,7 +226,12 @@ grpc::Status MapServiceImpl::ExportMap(grpc::ServerContext* context,
 grpc::Status MapServiceImpl::ImportMap(grpc::ServerContext* context,
                                        grpc::ServerReader<v1::MapFileChunk>* reader,
                                        v1::ImportMapResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "ImportMap"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "ImportMap", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
+  const uint64_t max_bytes = static_cast<uint64_t>(state_->config.limits.max_import_map_bytes);
   std::string file;
   std::string name;
   v1::MapFileChunk chunk;
@@ -212,24 +239,28 @@ grpc::Status MapServiceImpl::ImportMap(grpc::ServerContext* context,
   while (reader->Read(&chunk)) {
     if (first) {
       name = chunk.name();
-      if (chunk.total_bytes() < 0 || static_cast<uint64_t>(chunk.total_bytes()) > kMaxImportMapBytes) {
+      if (chunk.total_bytes() < 0 || static_cast<uint64_t>(chunk.total_bytes()) > max_bytes) {
         return ToGrpcStatus(absl::ResourceExhaustedError(
-            absl::StrCat("map file of ", chunk.total_bytes(), " bytes exceeds the limit of ",
-                         kMaxImportMapBytes)));
+            absl::StrCat("map file of ", chunk.total_bytes(), " bytes exceeds max_import_map_bytes ",
+                         max_bytes)));
       }
       file.reserve(static_cast<size_t>(chunk.total_bytes()));
       first = false;
     }
-    if (file.size() + chunk.data().size() > kMaxImportMapBytes) {
+    if (file.size() + chunk.data().size() > max_bytes) {
       return ToGrpcStatus(absl::ResourceExhaustedError(
-          absl::StrCat("map file exceeds the limit of ", kMaxImportMapBytes, " bytes")));
+          absl::StrCat("map file exceeds max_import_map_bytes ", max_bytes)));
     }
     file += chunk.data();
   }
   if (context->IsCancelled()) {
     return grpc::Status(grpc::StatusCode::CANCELLED, "import cancelled; nothing stored");
   }
-  if (file.empty()) return ToGrpcStatus(absl::InvalidArgumentError("empty map file"));
+  if (file.empty()) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        "empty map file (or its first chunk could not be parsed: a malformed message, or a name "
+        "that is not valid UTF-8)"));
+  }
   // Decoded here first so that a damaged file answers DATA_LOSS (storage
   // reports every undecodable file as InvalidArgument).
   absl::StatusOr<map::MapFileContents> decoded = map::DecodeMapFile(file);

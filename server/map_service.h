@@ -15,9 +15,9 @@
 
 namespace flatvpr::server {
 
-// Export chunk size and the largest map file ImportMap accepts.
+// Export chunk size. The largest map file ImportMap accepts is
+// ServerLimits::max_import_map_bytes.
 inline constexpr size_t kMapFileChunkBytes = size_t{1} << 20;
-inline constexpr size_t kMaxImportMapBytes = size_t{1} << 30;
 
 class MapServiceImpl final : public v1::MapService::Service {
  public:

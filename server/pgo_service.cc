@@ -35,21 +35,23 @@ absl::Status CheckStopped(const grpc::ServerContext& context) {
   return absl::OkStatus();
 }
 
-absl::Status CheckSize(int64_t num_nodes, int64_t num_edges) {
-  if (num_nodes > kMaxPoseGraphNodes) {
-    return absl::ResourceExhaustedError(absl::StrCat(
-        "the graph has ", num_nodes, " nodes, more than the limit of ", kMaxPoseGraphNodes));
+absl::Status CheckSize(const ServerLimits& limits, int64_t num_nodes, int64_t num_edges) {
+  if (num_nodes > limits.max_pose_graph_nodes) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the graph has ", num_nodes, " nodes, more than max_pose_graph_nodes ",
+                     limits.max_pose_graph_nodes));
   }
-  if (num_edges > kMaxPoseGraphEdges) {
-    return absl::ResourceExhaustedError(absl::StrCat(
-        "the graph has ", num_edges, " edges, more than the limit of ", kMaxPoseGraphEdges));
+  if (num_edges > limits.max_pose_graph_edges) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the graph has ", num_edges, " edges, more than max_pose_graph_edges ",
+                     limits.max_pose_graph_edges));
   }
   return absl::OkStatus();
 }
 
 absl::StatusOr<PreparedGraph> FromRequestGraph(ServerState* state,
                                                const v1::PoseGraphInput& input) {
-  FLATVPR_RETURN_IF_ERROR(CheckSize(input.nodes_size(), input.edges_size()));
+  FLATVPR_RETURN_IF_ERROR(CheckSize(state->config.limits, input.nodes_size(), input.edges_size()));
   FLATVPR_ASSIGN_OR_RETURN(RequestGraph converted, PoseGraphFromProto(input));
   PreparedGraph out{std::move(converted.graph), std::move(converted.ground_truth), std::nullopt};
   if (input.node_descriptors_f32().empty()) return out;
@@ -84,7 +86,7 @@ absl::StatusOr<PreparedGraph> FromStoredSession(ServerState* state,
   }
   FLATVPR_ASSIGN_OR_RETURN(storage::SessionInfo info, state->repository->GetSessionInfo(
                                                           storage::SessionId{params.session_id()}));
-  FLATVPR_RETURN_IF_ERROR(CheckSize(info.num_frames, info.num_frames - 1));
+  FLATVPR_RETURN_IF_ERROR(CheckSize(state->config.limits, info.num_frames, info.num_frames - 1));
   if (!info.has_odometry) {
     return absl::FailedPreconditionError(
         absl::StrCat("session ", params.session_id(), " has no odometry"));
@@ -132,10 +134,11 @@ absl::StatusOr<PreparedGraph> FromStoredSession(ServerState* state,
 absl::Status Optimize(ServerState* state, const grpc::ServerContext& context,
                       const v1::OptimizePoseGraphRequest& request,
                       v1::OptimizePoseGraphResponse* response) {
-  if (request.has_max_iterations() && request.max_iterations() > kMaxPoseGraphIterations) {
+  const int64_t max_iterations = state->config.limits.max_pose_graph_iterations;
+  if (request.has_max_iterations() && request.max_iterations() > max_iterations) {
     return absl::ResourceExhaustedError(absl::StrCat("max_iterations ", request.max_iterations(),
-                                                     " exceeds the limit of ",
-                                                     kMaxPoseGraphIterations));
+                                                     " exceeds max_pose_graph_iterations ",
+                                                     max_iterations));
   }
   FLATVPR_ASSIGN_OR_RETURN(pgo::PoseGraphSolverOptions options, SolverOptionsFromProto(request));
   const bool want_descriptors = options.feature_weight > 0.0;
@@ -159,7 +162,8 @@ absl::Status Optimize(ServerState* state, const grpc::ServerContext& context,
   if (want_descriptors && !prepared->node_descriptors.has_value()) {
     return absl::InvalidArgumentError("feature_weight > 0 needs node descriptors");
   }
-  FLATVPR_RETURN_IF_ERROR(CheckSize(prepared->graph.num_nodes(), prepared->graph.num_edges()));
+  FLATVPR_RETURN_IF_ERROR(CheckSize(state->config.limits, prepared->graph.num_nodes(),
+                                    prepared->graph.num_edges()));
   FLATVPR_RETURN_IF_ERROR(CheckStopped(context));
 
   const std::vector<Pose2> initial_poses = prepared->graph.poses;
@@ -189,7 +193,11 @@ absl::Status Optimize(ServerState* state, const grpc::ServerContext& context,
 grpc::Status PoseGraphServiceImpl::OptimizePoseGraph(grpc::ServerContext* context,
                                                      const v1::OptimizePoseGraphRequest* request,
                                                      v1::OptimizePoseGraphResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "OptimizePoseGraph"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "OptimizePoseGraph", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   return ToGrpcStatus(Optimize(state_, *context, *request, response));
 }
 

@@ -19,12 +19,10 @@
 
 namespace flatvpr::server {
 
-// Request limits, RESOURCE_EXHAUSTED beyond them (a 5,000-node graph with the
-// feature term takes ~0.5 s for 15 iterations; these bound a call to
-// roughly a minute of one core).
-inline constexpr int kMaxPoseGraphNodes = 50000;
-inline constexpr int kMaxPoseGraphEdges = 250000;
-inline constexpr int kMaxPoseGraphIterations = 1000;
+// A graph's nodes, edges and iterations are bounded by ServerLimits
+// (max_pose_graph_nodes/edges/iterations), RESOURCE_EXHAUSTED beyond them: a
+// 5,000-node graph with the feature term takes ~0.5 s for 15 iterations, so
+// the defaults bound a call to roughly a minute of one core.
 
 class PoseGraphServiceImpl final : public v1::PoseGraphService::Service {
  public:

@@ -266,7 +266,7 @@ absl::StatusOr<SessionAssembler> SessionAssembler::Create(const v1::SessionHeade
   if (max_frames > 0 && header.num_frames() > max_frames) {
     return absl::ResourceExhaustedError(absl::StrCat("header.num_frames ", header.num_frames(),
                                                      " exceeds the server's limit of ",
-                                                     max_frames, " frames per session"));
+                                                     max_frames, " frames per session (max_session_frames)"));
   }
   SessionAssembler assembler(header, max_frames);
   if (header.num_frames() > 0) {
@@ -283,8 +283,8 @@ absl::Status SessionAssembler::AddChunk(const v1::FrameChunk& chunk) {
   const int64_t count = chunk.frames_size();
   if (max_frames_ > 0 && first + count > max_frames_) {
     return absl::ResourceExhaustedError(absl::StrCat(
-        "session exceeds the server's limit of ", max_frames_, " frames (frame ", max_frames_,
-        " arrived)"));
+        "session exceeds the server's limit of ", max_frames_,
+        " frames per session (max_session_frames; frame ", max_frames_, " arrived)"));
   }
   if (header_.num_frames() > 0 && first + count > header_.num_frames()) {
     return absl::InvalidArgumentError(absl::StrCat("frame ", header_.num_frames(),

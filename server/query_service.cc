@@ -1,5 +1,7 @@
 #include "server/query_service.h"
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -48,9 +50,10 @@ absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest&
     return absl::InvalidArgumentError("give exactly one of arc_lengths_m and positions");
   }
   const int count = by_arc ? request.arc_lengths_m_size() : request.positions_size();
-  if (count > kMaxReconstructPoints) {
-    return absl::ResourceExhaustedError(absl::StrCat(count, " points exceed the limit of ",
-                                                     kMaxReconstructPoints));
+  const int64_t max_points = state->config.limits.max_reconstruct_points;
+  if (count > max_points) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat(count, " points exceed max_reconstruct_points ", max_points));
   }
   FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
                            GetLoadedMap(state, request.map_id()));
@@ -89,9 +92,12 @@ absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest&
 class QueryStreamReactor final
     : public RequestResponseReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse> {
  public:
-  QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
-    if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "QueryPlaceStream"); !auth.ok()) {
-      Finish(auth);
+  QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context)
+      : state_(state), context_(context) {
+    if (grpc::Status admit = state_->Admit(*context, Role::kRead, "QueryPlaceStream",
+                                           CallKind::kStream, &ticket_);
+        !admit.ok()) {
+      Finish(admit);
       return;
     }
     Begin();
@@ -100,10 +106,12 @@ class QueryStreamReactor final
  private:
   absl::Status Answer(const v1::QueryPlaceRequest& request,
                       v1::QueryPlaceResponse* response) override {
-    return AnswerPlaceQuery(state_, request, response);
+    return AnswerPlaceQuery(state_, *context_, request, response);
   }
 
   ServerState* state_;
+  const grpc::CallbackServerContext* context_;
+  Admission::Ticket ticket_;
 };
 
 // The arc lengths of the frames of a map's source session (where the
@@ -139,16 +147,30 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state
   });
 }
 
-absl::Status AnswerPlaceQuery(ServerState* state, const v1::QueryPlaceRequest& request,
+absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase& context,
+                              const v1::QueryPlaceRequest& request,
                               v1::QueryPlaceResponse* response) {
   FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
                            GetLoadedMap(state, request.map_id()));
-  FLATVPR_ASSIGN_OR_RETURN(
-      PlaceQuery query,
-      PlaceQueryFromProto(request, loaded->descriptor_dim(), kMaxQueriesPerRequest));
+  const int max_queries = static_cast<int>(std::min<int64_t>(
+      state->config.limits.max_queries_per_request, std::numeric_limits<int>::max()));
+  FLATVPR_ASSIGN_OR_RETURN(PlaceQuery query,
+                           PlaceQueryFromProto(request, loaded->descriptor_dim(), max_queries));
   const DescriptorMatrix rectified = loaded->Rectify(query.descriptors);
-  FLATVPR_ASSIGN_OR_RETURN(auto places,
-                           loaded->searcher(query.mode).SearchBatch(rectified, query.k));
+  const query::PlaceSearcher& searcher = loaded->searcher(query.mode);
+  std::vector<std::vector<query::Place>> places;
+  places.reserve(rectified.rows());
+  for (Eigen::Index first = 0; first < rectified.rows(); first += kQueryBlockRows) {
+    if (context.deadline() <= std::chrono::system_clock::now()) {
+      return absl::DeadlineExceededError(absl::StrCat(
+          "deadline exceeded after ", first, " of ", rectified.rows(), " queries"));
+    }
+    if (context.IsCancelled()) return absl::CancelledError("query cancelled");
+    const Eigen::Index rows = std::min<Eigen::Index>(kQueryBlockRows, rectified.rows() - first);
+    const DescriptorMatrix block = rectified.middleRows(first, rows);
+    FLATVPR_ASSIGN_OR_RETURN(auto found, searcher.SearchBatch(block, query.k));
+    for (auto& one : found) places.push_back(std::move(one));
+  }
   PlacesToProto(places, request.request_tag(), response);
   return absl::OkStatus();
 }
@@ -157,8 +179,10 @@ grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerConte
                                                        const v1::QueryPlaceRequest* request,
                                                        v1::QueryPlaceResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = state_->auth.Check(*context, Role::kRead, "QueryPlace");
-  if (status.ok()) status = ToGrpcStatus(AnswerPlaceQuery(state_, *request, response));
+  Admission::Ticket ticket;
+  grpc::Status status =
+      state_->Admit(*context, Role::kRead, "QueryPlace", CallKind::kUnary, &ticket);
+  if (status.ok()) status = ToGrpcStatus(AnswerPlaceQuery(state_, *context, *request, response));
   reactor->Finish(status);
   return reactor;
 }
@@ -172,7 +196,9 @@ grpc::ServerUnaryReactor* QueryServiceImpl::Reconstruct(grpc::CallbackServerCont
                                                         const v1::ReconstructRequest* request,
                                                         v1::ReconstructResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  grpc::Status status = state_->auth.Check(*context, Role::kRead, "Reconstruct");
+  Admission::Ticket ticket;
+  grpc::Status status =
+      state_->Admit(*context, Role::kRead, "Reconstruct", CallKind::kUnary, &ticket);
   if (status.ok()) status = ToGrpcStatus(AnswerReconstruct(state_, *request, response));
   reactor->Finish(status);
   return reactor;

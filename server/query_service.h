@@ -18,17 +18,20 @@
 
 namespace flatvpr::server {
 
-// Largest batch of one QueryPlace request (RESOURCE_EXHAUSTED beyond).
-inline constexpr int kMaxQueriesPerRequest = 4096;
-// Largest Reconstruct request (RESOURCE_EXHAUSTED beyond).
-inline constexpr int kMaxReconstructPoints = 100000;
+// A QueryPlace batch and a Reconstruct request are bounded by ServerLimits
+// (max_queries_per_request, max_reconstruct_points; RESOURCE_EXHAUSTED beyond).
+// A batch is searched kQueryBlockRows queries at a time, and the call's
+// deadline or cancellation is checked between blocks.
+inline constexpr int kQueryBlockRows = 256;
 
 // The map ready for queries, from the cache or loaded from storage.
 // NotFound for an unknown map; DataLoss for a damaged one.
 absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state, int64_t map_id);
 
 // One QueryPlace request answered (validate → rectify → search → convert).
-absl::Status AnswerPlaceQuery(ServerState* state, const v1::QueryPlaceRequest& request,
+// DeadlineExceeded or Cancelled when `context`'s call ends while it runs.
+absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase& context,
+                              const v1::QueryPlaceRequest& request,
                               v1::QueryPlaceResponse* response);
 
 class QueryServiceImpl final : public v1::QueryService::CallbackService {

@@ -47,7 +47,11 @@ class RequestLogInterceptor : public grpc::experimental::Interceptor {
       }
     }
     if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS)) {
-      const grpc::Status status = methods->GetSendStatus();
+      grpc::Status status = methods->GetSendStatus();
+      if (IsUnparsedRequestStatus(status)) {
+        status = UnparsedRequestStatus();
+        methods->ModifySendStatus(status);
+      }
       const double seconds = ElapsedSeconds();
       const char* code = GrpcCodeName(status.error_code());
       if (status.ok()) {
@@ -99,6 +103,16 @@ class RequestLogInterceptor : public grpc::experimental::Interceptor {
 grpc::experimental::Interceptor* RequestLogInterceptorFactory::CreateServerInterceptor(
     grpc::experimental::ServerRpcInfo* info) {
   return new RequestLogInterceptor(info, metrics_);
+}
+
+bool IsUnparsedRequestStatus(const grpc::Status& status) {
+  return status.error_code() == grpc::StatusCode::INTERNAL && status.error_message().empty();
+}
+
+grpc::Status UnparsedRequestStatus() {
+  return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                      "the request could not be parsed: a malformed protobuf message, or a "
+                      "string field (a name, label or key) that is not valid UTF-8");
 }
 
 bool IsValidRequestId(std::string_view id) {

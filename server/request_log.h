@@ -10,6 +10,12 @@
 // (one line each; wrapped here). A made-up method name of a client is
 // logged as sent and counted under its name, up to ServerMetrics::kMaxMethods.
 //
+// A request gRPC could not parse into its message (malformed protobuf, or a
+// string field that is not valid UTF-8, which protobuf refuses in proto3)
+// never reaches a handler; gRPC answers it INTERNAL with an empty message.
+// The interceptor turns that answer into INVALID_ARGUMENT saying so (no
+// handler of ours returns INTERNAL without a message).
+//
 // Installed as a gRPC server interceptor, so no handler has to remember it.
 // It also counts the RPC and its latency in ServerMetrics, and tags it with
 // a request id: the client's "x-request-id" metadata when valid (see
@@ -47,6 +53,12 @@ class RequestLogInterceptorFactory
  private:
   ServerMetrics* metrics_;
 };
+
+// True for gRPC's answer to a request it could not deserialize: INTERNAL
+// with an empty message.
+bool IsUnparsedRequestStatus(const grpc::Status& status);
+// What such a request gets instead: INVALID_ARGUMENT naming the likely causes.
+grpc::Status UnparsedRequestStatus();
 
 // The name of a gRPC status code, e.g. "INVALID_ARGUMENT".
 const char* GrpcCodeName(grpc::StatusCode code);

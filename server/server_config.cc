@@ -7,6 +7,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 
@@ -29,7 +30,78 @@ absl::Status ReadFile(const std::string& path, std::string* out) {
   return absl::OkStatus();
 }
 
+// Every limit by its name (the JSON key and --limit NAME).
+struct LimitField {
+  const char* name;
+  int64_t ServerLimits::*field;
+};
+constexpr LimitField kLimitFields[] = {
+    {"max_sessions", &ServerLimits::max_sessions},
+    {"max_maps", &ServerLimits::max_maps},
+    {"max_session_frames", &ServerLimits::max_session_frames},
+    {"max_inflight_requests", &ServerLimits::max_inflight_requests},
+    {"max_open_streams", &ServerLimits::max_open_streams},
+    {"max_streams_per_connection", &ServerLimits::max_streams_per_connection},
+    {"max_localize_streams", &ServerLimits::max_localize_streams},
+    {"max_localize_particles", &ServerLimits::max_localize_particles},
+    {"max_pose_graph_nodes", &ServerLimits::max_pose_graph_nodes},
+    {"max_pose_graph_edges", &ServerLimits::max_pose_graph_edges},
+    {"max_pose_graph_iterations", &ServerLimits::max_pose_graph_iterations},
+    {"max_queries_per_request", &ServerLimits::max_queries_per_request},
+    {"max_reconstruct_points", &ServerLimits::max_reconstruct_points},
+    {"max_import_map_bytes", &ServerLimits::max_import_map_bytes},
+};
+
+// Applies "NAME=VALUE" (the --limit flag).
+absl::Status ApplyLimitFlag(const std::string& text, ServerLimits* limits) {
+  const size_t equals = text.find('=');
+  int64_t value = 0;
+  if (equals == std::string::npos ||
+      !absl::SimpleAtoi(absl::string_view(text).substr(equals + 1), &value)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--limit wants NAME=INTEGER, got '", text, "'"));
+  }
+  return SetLimit(std::string_view(text).substr(0, equals), value, limits);
+}
+
 }  // namespace
+
+absl::Status ServerLimits::Validate() const {
+  for (const LimitField& limit : kLimitFields) {
+    if (this->*limit.field < 1) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("limit ", limit.name, " must be >= 1, got ", this->*limit.field));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status SetLimit(std::string_view name, int64_t value, ServerLimits* limits) {
+  for (const LimitField& limit : kLimitFields) {
+    if (name == limit.name) {
+      limits->*limit.field = value;
+      return absl::OkStatus();
+    }
+  }
+  std::string known;
+  for (const LimitField& limit : kLimitFields) absl::StrAppend(&known, known.empty() ? "" : ", ", limit.name);
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown limit '", absl::string_view(name.data(), name.size()), "' (known: ", known, ")"));
+}
+
+absl::StatusOr<int64_t> GetLimit(std::string_view name, const ServerLimits& limits) {
+  for (const LimitField& limit : kLimitFields) {
+    if (name == limit.name) return limits.*limit.field;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown limit '", absl::string_view(name.data(), name.size()), "'"));
+}
+
+std::vector<std::string_view> LimitNames() {
+  std::vector<std::string_view> names;
+  for (const LimitField& limit : kLimitFields) names.push_back(limit.name);
+  return names;
+}
 
 absl::Status ServerConfig::Validate() const {
   if (listen_address.empty() || listen_address.find(':') == std::string::npos) {
@@ -63,7 +135,7 @@ absl::Status ServerConfig::Validate() const {
     return absl::InvalidArgumentError(absl::StrCat(
         "metrics_address must be empty or one IP:port, got '", metrics_address, "'"));
   }
-  return absl::OkStatus();
+  return limits.Validate();
 }
 
 bool IsLoopbackAddress(std::string_view listen_address) {
@@ -129,6 +201,17 @@ absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
       FLATVPR_RETURN_IF_ERROR(want_string(&config->tls_client_ca_path));
     } else if (key == "metrics_address") {
       FLATVPR_RETURN_IF_ERROR(want_string(&config->metrics_address));
+    } else if (key == "limits") {
+      if (!value.is_object()) {
+        return absl::InvalidArgumentError("config key 'limits' must be an object");
+      }
+      for (const auto& [name, limit] : value.items()) {
+        if (!limit.is_number_integer()) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("limits.", name, " must be an integer"));
+        }
+        FLATVPR_RETURN_IF_ERROR(SetLimit(name, limit.get<int64_t>(), &config->limits));
+      }
     } else if (key == "api_keys") {
       if (!value.is_array()) {
         return absl::InvalidArgumentError("config key 'api_keys' must be an array");
@@ -190,6 +273,8 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
                                        "PEM CA of client certificates (mutual TLS)");
   auto* metrics = app.add_option("--metrics-listen", flags.metrics_address,
                                  "IP:port of the Prometheus /metrics endpoint (empty: none)");
+  std::vector<std::string> limit_flags;
+  app.add_option("--limit", limit_flags, "NAME=VALUE: a limit (see ServerLimits), repeatable");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {
@@ -222,6 +307,9 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   if (tls_key->count() > 0) config.tls_key_path = flags.tls_key_path;
   if (tls_client_ca->count() > 0) config.tls_client_ca_path = flags.tls_client_ca_path;
   if (metrics->count() > 0) config.metrics_address = flags.metrics_address;
+  for (const std::string& limit : limit_flags) {
+    FLATVPR_RETURN_IF_ERROR(ApplyLimitFlag(limit, &config.limits));
+  }
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   parsed.config = std::move(config);
   return parsed;

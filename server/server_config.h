@@ -32,6 +32,50 @@ struct ApiKeyConfig {
   std::string sha256_hex;
 };
 
+// What one server accepts (JSON: the object "limits", e.g.
+// {"limits": {"max_sessions": 1000}}; flag: --limit max_sessions=1000, any
+// number of times). Beyond a limit a request gets RESOURCE_EXHAUSTED naming
+// the limit, except the overload limits (max_inflight_requests,
+// max_open_streams), beyond which it gets UNAVAILABLE at once: the server is
+// busy, the client should retry with backoff. Every limit is ≥ 1.
+struct ServerLimits {
+  // Sessions, and maps (any state), stored in the database.
+  int64_t max_sessions = 100000;
+  int64_t max_maps = 100000;
+  // Frames of one uploaded session (also bounded by 2 GiB of descriptors).
+  int64_t max_session_frames = 1000000;
+  // Unary RPCs being served at once; more are shed with UNAVAILABLE.
+  int64_t max_inflight_requests = 256;
+  // Streaming RPCs (uploads, imports, downloads, query and Localize
+  // streams, job watches, backups) open at once: UNAVAILABLE beyond the
+  // server's total, RESOURCE_EXHAUSTED beyond one connection's.
+  int64_t max_open_streams = 1024;
+  int64_t max_streams_per_connection = 100;
+  // Localize streams open at once, and particles of one.
+  int64_t max_localize_streams = 256;
+  int64_t max_localize_particles = 100000;
+  // OptimizePoseGraph's graph, and its iterations.
+  int64_t max_pose_graph_nodes = 50000;
+  int64_t max_pose_graph_edges = 250000;
+  int64_t max_pose_graph_iterations = 1000;
+  // Queries of one QueryPlace request, points of one Reconstruct request.
+  int64_t max_queries_per_request = 4096;
+  int64_t max_reconstruct_points = 100000;
+  // Bytes of one imported map file.
+  int64_t max_import_map_bytes = int64_t{1} << 30;
+
+  // InvalidArgument naming a limit below 1.
+  absl::Status Validate() const;
+};
+
+// Sets the limit called `name` (a field name above) to `value`.
+// InvalidArgument for an unknown name.
+absl::Status SetLimit(std::string_view name, int64_t value, ServerLimits* limits);
+// The value of the limit called `name`; InvalidArgument for an unknown name.
+absl::StatusOr<int64_t> GetLimit(std::string_view name, const ServerLimits& limits);
+// Every limit's name, in the order of ServerLimits.
+std::vector<std::string_view> LimitNames();
+
 struct ServerConfig {
   // host:port to listen on; port 0 picks a free port (see FlatVprServer::port()).
   std::string listen_address = "127.0.0.1:50051";
@@ -42,6 +86,7 @@ struct ServerConfig {
   // Threads of the job pool (adapter training, map builds). ≥ 1.
   int job_threads = 1;
   // Jobs that may wait for a job thread; more are refused (RESOURCE_EXHAUSTED).
+  // A queued job reports its place in the queue (JobProgress.queue_position).
   int job_queue_capacity = 16;
   // Largest request or response message, bytes (gRPC's default is 4 MiB).
   int max_message_bytes = 4 << 20;
@@ -70,6 +115,8 @@ struct ServerConfig {
   // server/metrics.h); port 0 picks a free port (FlatVprServer::metrics_port()).
   // Empty: no metrics endpoint. No loopback rule applies.
   std::string metrics_address;
+  // What the server accepts (see ServerLimits).
+  ServerLimits limits;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;
@@ -100,7 +147,7 @@ bool IsLoopbackAddress(std::string_view listen_address);
 // Parses argv (flags: --listen, --db, --worker-threads, --job-threads,
 // --job-queue, --max-message-bytes, --log-level, --map-cache, --auth-token,
 // --insecure, --tls-cert, --tls-key, --tls-client-ca, --metrics-listen,
-// --restore FILE, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
+// --limit NAME=VALUE (repeatable), --restore FILE, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
 // message; an unreadable or invalid config file or an invalid final config
 // gives InvalidArgument.
 absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* argv);

@@ -32,18 +32,30 @@ void SessionInfoToProto(const storage::SessionInfo& info, v1::SessionInfo* out) 
 grpc::Status SessionServiceImpl::UploadSession(
     grpc::ServerContext* context, grpc::ServerReader<v1::UploadSessionRequest>* reader,
     v1::UploadSessionResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "UploadSession"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "UploadSession", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   // Everything is buffered and validated first; storage sees the session
   // only once the client has half-closed after its last frame, and writes it
   // in one transaction. A stream that breaks before leaves nothing.
   v1::UploadSessionRequest message;
-  if (!reader->Read(&message)) return Invalid("empty upload: no header");
+  if (!reader->Read(&message)) {
+    // gRPC gives no message both for a stream closed at once and for a first
+    // message protobuf could not parse (e.g. a name that is not UTF-8).
+    return Invalid(
+        "empty upload: no header (or the header could not be parsed: a malformed message, or a "
+        "name, season or idempotency key that is not valid UTF-8)");
+  }
   if (!message.has_header()) return Invalid("the first message of an upload must be its header");
   if (absl::Status header = ValidateSessionHeader(message.header()); !header.ok()) {
     return ToGrpcStatus(header);
   }
-  const int64_t max_frames = std::max<int64_t>(
-      1, kMaxSessionDescriptorBytes / (4 * int64_t{message.header().descriptor_dim()}));
+  const int64_t max_frames = std::min(
+      state_->config.limits.max_session_frames,
+      std::max<int64_t>(
+          1, kMaxSessionDescriptorBytes / (4 * int64_t{message.header().descriptor_dim()})));
   absl::StatusOr<SessionAssembler> assembler =
       SessionAssembler::Create(message.header(), max_frames);
   if (!assembler.ok()) return ToGrpcStatus(assembler.status());
@@ -85,7 +97,11 @@ grpc::Status SessionServiceImpl::UploadSession(
 grpc::Status SessionServiceImpl::ListSessions(grpc::ServerContext* context,
                                               const v1::ListSessionsRequest*,
                                               v1::ListSessionsResponse* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "ListSessions"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ListSessions", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<std::vector<storage::SessionInfo>> sessions = state_->repository->ListSessions();
   if (!sessions.ok()) return ToGrpcStatus(sessions.status());
   for (const storage::SessionInfo& info : *sessions) {
@@ -97,7 +113,11 @@ grpc::Status SessionServiceImpl::ListSessions(grpc::ServerContext* context,
 grpc::Status SessionServiceImpl::GetSession(grpc::ServerContext* context,
                                             const v1::GetSessionRequest* request,
                                             v1::SessionInfo* response) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetSession"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetSession", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   absl::StatusOr<storage::SessionInfo> info =
       state_->repository->GetSessionInfo(storage::SessionId{request->session_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
@@ -108,14 +128,22 @@ grpc::Status SessionServiceImpl::GetSession(grpc::ServerContext* context,
 grpc::Status SessionServiceImpl::DeleteSession(grpc::ServerContext* context,
                                                const v1::DeleteSessionRequest* request,
                                                v1::DeleteSessionResponse*) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kWrite, "DeleteSession"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "DeleteSession", CallKind::kUnary, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   return ToGrpcStatus(state_->repository->DeleteSession(storage::SessionId{request->session_id()}));
 }
 
 grpc::Status SessionServiceImpl::GetSessionFrames(grpc::ServerContext* context,
                                                   const v1::GetSessionFramesRequest* request,
                                                   grpc::ServerWriter<v1::FrameChunk>* writer) {
-  if (grpc::Status auth = state_->auth.Check(*context, Role::kRead, "GetSessionFrames"); !auth.ok()) return auth;
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetSessionFrames", CallKind::kStream, &ticket);
+      !admit.ok()) {
+    return admit;
+  }
   if (request->first_frame() < 0) return Invalid("first_frame must be >= 0");
   if (request->max_frames() < 0) return Invalid("max_frames must be >= 0");
   const int chunk_frames = request->chunk_frames() == 0 ? kDefaultChunkFrames : request->chunk_frames();

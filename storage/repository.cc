@@ -201,21 +201,83 @@ bool IsFinite(const Pose2& p) {
   return std::isfinite(p.x_m) && std::isfinite(p.y_m) && std::isfinite(p.theta_rad);
 }
 
-absl::Status ValidateName(absl::string_view what, const std::string& name) {
-  if (name.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " name is empty"));
-  if (name.size() > kMaxNameBytes) {
+// The byte offset of the first character of `text` that is not printable
+// UTF-8, or npos when there is none. Refused: malformed UTF-8 (a stray
+// continuation byte, a truncated sequence, an overlong encoding, a UTF-16
+// surrogate, a code point above U+10FFFF) and control characters (U+0000 to
+// U+001F, U+007F to U+009F), which would corrupt logs and terminals.
+size_t FirstUnprintable(absl::string_view text) {
+  size_t i = 0;
+  while (i < text.size()) {
+    const auto lead = static_cast<unsigned char>(text[i]);
+    if (lead < 0x80) {
+      if (lead < 0x20 || lead == 0x7F) return i;
+      ++i;
+      continue;
+    }
+    int length = 0;
+    uint32_t code = 0;
+    if (lead >= 0xC2 && lead <= 0xDF) {
+      length = 2, code = lead & 0x1F;
+    } else if (lead >= 0xE0 && lead <= 0xEF) {
+      length = 3, code = lead & 0x0F;
+    } else if (lead >= 0xF0 && lead <= 0xF4) {
+      length = 4, code = lead & 0x07;
+    } else {
+      return i;  // a continuation byte, C0/C1 (overlong) or F5..FF
+    }
+    if (i + length > text.size()) return i;
+    for (int k = 1; k < length; ++k) {
+      const auto next = static_cast<unsigned char>(text[i + k]);
+      if ((next & 0xC0) != 0x80) return i;
+      code = (code << 6) | (next & 0x3F);
+    }
+    const uint32_t smallest = length == 2 ? 0x80 : length == 3 ? 0x800 : 0x10000;
+    if (code < smallest || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF) ||
+        (code >= 0x80 && code <= 0x9F)) {
+      return i;
+    }
+    i += length;
+  }
+  return absl::string_view::npos;
+}
+
+// `what` (e.g. "session name") is at most kMaxNameBytes of printable UTF-8;
+// empty only when `may_be_empty`.
+absl::Status ValidateText(absl::string_view what, absl::string_view text, bool may_be_empty) {
+  if (text.empty() && !may_be_empty) return absl::InvalidArgumentError(absl::StrCat(what, " is empty"));
+  if (text.size() > kMaxNameBytes) {
     return absl::InvalidArgumentError(
-        absl::StrCat(what, " name is ", name.size(), " bytes, the limit is ", kMaxNameBytes));
+        absl::StrCat(what, " is ", text.size(), " bytes, the limit is ", kMaxNameBytes));
+  }
+  if (const size_t bad = FirstUnprintable(text); bad != absl::string_view::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        what, " is not printable UTF-8: byte ", bad, " (0x",
+        absl::Hex(static_cast<unsigned char>(text[bad]), absl::kZeroPad2),
+        ") starts a malformed sequence or a control character"));
   }
   return absl::OkStatus();
 }
 
+absl::Status ValidateName(absl::string_view what, const std::string& name) {
+  return ValidateText(absl::StrCat(what, " name"), name, /*may_be_empty=*/false);
+}
+
+// The longest prefix of valid UTF-8 `text` of at most `max_bytes`, not
+// cutting a multi-byte character.
+absl::string_view Utf8Prefix(absl::string_view text, size_t max_bytes) {
+  if (text.size() <= max_bytes) return text;
+  size_t end = max_bytes;
+  while (end > 0 && (static_cast<unsigned char>(text[end]) & 0xC0) == 0x80) --end;
+  return text.substr(0, end);
+}
+
 absl::Status ValidateSession(const SessionMetadata& meta, const Session& frames) {
   FLATVPR_RETURN_IF_ERROR(ValidateName("session", meta.name));
-  if (meta.idempotency_key.has_value() &&
-      (meta.idempotency_key->empty() || meta.idempotency_key->size() > kMaxNameBytes)) {
-    return absl::InvalidArgumentError(absl::StrCat("session idempotency key must be 1 to ",
-                                                   kMaxNameBytes, " bytes"));
+  FLATVPR_RETURN_IF_ERROR(ValidateText("session label", meta.label, /*may_be_empty=*/true));
+  if (meta.idempotency_key.has_value()) {
+    FLATVPR_RETURN_IF_ERROR(
+        ValidateText("session idempotency key", *meta.idempotency_key, /*may_be_empty=*/false));
   }
   if (meta.descriptor_dim <= 0 || meta.descriptor_dim > kMaxDescriptorDim) {
     return absl::InvalidArgumentError(absl::StrCat("session descriptor_dim ", meta.descriptor_dim,
@@ -393,6 +455,9 @@ absl::Status RepositoryOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("busy_timeout_ms must be >= 0, got ", busy_timeout_ms));
   }
+  if (max_sessions < 0 || max_maps < 0) {
+    return absl::InvalidArgumentError("max_sessions and max_maps must be >= 0 (0: no limit)");
+  }
   if (target_schema_version < 1 || target_schema_version > kSchemaVersion) {
     return absl::InvalidArgumentError(absl::StrCat("target_schema_version must be in [1, ",
                                                    kSchemaVersion, "], got ",
@@ -416,15 +481,62 @@ absl::StatusOr<std::unique_ptr<Repository>> Repository::Open(const std::string& 
     sqlite3_close(db);
     return internal::SqliteStatus(code, "opening the database");
   }
+  sqlite3_extended_result_codes(db, 1);
+  // A file that cannot be opened for writing (a read-only volume or file)
+  // is opened read-only by SQLite. Such a database serves reads; every
+  // write fails with SQLITE_READONLY (FailedPrecondition). A WAL database on
+  // a read-only volume cannot be read that way when its -shm index is
+  // absent (it cannot be created): reopen it immutable, i.e. without locks
+  // or the WAL index, which is sound as long as nothing writes the volume.
+  const bool read_only = sqlite3_db_readonly(db, "main") == 1;
+  if (read_only) {
+    const int probe = sqlite3_exec(db, "SELECT count(*) FROM sqlite_schema", nullptr, nullptr,
+                                   nullptr);
+    if ((sqlite3_extended_errcode(db) & 0xFF) == SQLITE_CANTOPEN && probe != SQLITE_OK) {
+      sqlite3_close(db);
+      db = nullptr;
+      // Immutable ignores the WAL: refuse when one was left behind (a crash
+      // without its -shm) rather than serve what it overrides.
+      sqlite3_vfs* vfs = sqlite3_vfs_find(nullptr);
+      int wal_exists = 0;
+      if (vfs == nullptr || vfs->xAccess(vfs, (path + "-wal").c_str(), SQLITE_ACCESS_EXISTS,
+                                         &wal_exists) != SQLITE_OK ||
+          wal_exists != 0) {
+        return absl::FailedPreconditionError(
+            "opening the database: it is read-only and has a write-ahead log without its index; "
+            "make it writable once so that the log is applied");
+      }
+      // A URI path: '%', '?' and '#' are escaped, the rest is literal.
+      std::string uri = "file:";
+      for (const char c : path) {
+        if (c == '%' || c == '?' || c == '#') {
+          absl::StrAppend(&uri, "%", absl::Hex(static_cast<unsigned char>(c), absl::kZeroPad2));
+        } else {
+          uri.push_back(c);
+        }
+      }
+      uri += "?immutable=1";
+      const int reopened = sqlite3_open_v2(
+          uri.c_str(), &db, SQLITE_OPEN_READONLY | SQLITE_OPEN_URI | SQLITE_OPEN_NOMUTEX, nullptr);
+      if (reopened != SQLITE_OK) {
+        const int code = db != nullptr ? sqlite3_extended_errcode(db) : reopened;
+        sqlite3_close(db);
+        return internal::SqliteStatus(code, "opening the read-only database");
+      }
+      sqlite3_extended_result_codes(db, 1);
+    }
+  }
   // The Repository owns `db` from here on: every error path closes it.
   std::unique_ptr<Repository> repository(new Repository(db, std::move(options)));
-  sqlite3_extended_result_codes(db, 1);
   sqlite3_busy_timeout(db, repository->options_.busy_timeout_ms);
   std::lock_guard<std::mutex> lock(repository->mu_);
   FLATVPR_RETURN_IF_ERROR(Execute(db, "PRAGMA foreign_keys = ON", "opening the database"));
   // WAL: readers in other processes are not blocked by the writer. An
-  // in-memory database answers "memory", which is fine.
-  FLATVPR_RETURN_IF_ERROR(Execute(db, "PRAGMA journal_mode = WAL", "opening the database"));
+  // in-memory database answers "memory", which is fine. A read-only
+  // database keeps the journal mode it has (changing it is a write).
+  if (!read_only) {
+    FLATVPR_RETURN_IF_ERROR(Execute(db, "PRAGMA journal_mode = WAL", "opening the database"));
+  }
   FLATVPR_RETURN_IF_ERROR(repository->Migrate(repository->options_.target_schema_version));
   return repository;
 }
@@ -457,6 +569,11 @@ absl::Status Repository::Migrate(int target_version) {
     return absl::FailedPreconditionError(absl::StrCat("database schema version ", current,
                                                       " is newer than the requested version ",
                                                       target_version));
+  }
+  if (current < target_version && sqlite3_db_readonly(db_, "main") == 1) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the database is read-only and its schema version ", current,
+        " needs migrating to version ", target_version, "; make it writable once"));
   }
   for (int version = current + 1; version <= target_version; ++version) {
     const std::string context = absl::StrCat("migrating the schema to version ", version);
@@ -508,6 +625,7 @@ absl::StatusOr<SessionId> Repository::CreateSession(const SessionMetadata& meta,
       return SessionId{existing};
     }
   }
+  FLATVPR_RETURN_IF_ERROR(CheckRoomLocked("sessions", options_.max_sessions, "max_sessions"));
 
   FLATVPR_ASSIGN_OR_RETURN(
       Statement insert_session,
@@ -881,6 +999,7 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   const int dim = contents.sparse_map.descriptor_dim();
   FLATVPR_RETURN_IF_ERROR(
       CheckMapReferencesLocked(meta.name, dim, meta.source_session_id, meta.adapter_id));
+  FLATVPR_RETURN_IF_ERROR(CheckRoomLocked("maps", options_.max_maps, "max_maps"));
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(
       map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
@@ -927,6 +1046,7 @@ absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) 
   FLATVPR_RETURN_IF_ERROR(CheckMapReferencesLocked(reservation.name, reservation.descriptor_dim,
                                                    reservation.source_session_id,
                                                    reservation.adapter_id));
+  FLATVPR_RETURN_IF_ERROR(CheckRoomLocked("maps", options_.max_maps, "max_maps"));
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -949,6 +1069,19 @@ absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) 
   const MapId id{sqlite3_last_insert_rowid(db_)};
   FLATVPR_RETURN_IF_ERROR(txn.Commit(kContext));
   return id;
+}
+
+absl::Status Repository::CheckRoomLocked(const char* table, int64_t max, const char* option) {
+  if (max <= 0) return absl::OkStatus();
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s, Statement::Prepare(db_, absl::StrCat("SELECT count(*) FROM ", table).c_str()));
+  FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("counting stored objects"));
+  const int64_t count = row ? s.ColumnInt64(0) : 0;
+  if (count >= max) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server holds ", count, " ", table,
+                                                     ", its limit (", option, "); delete one first"));
+  }
+  return absl::OkStatus();
 }
 
 absl::StatusOr<MapInfo> Repository::GetBuildingMapLocked(MapId id) {
@@ -1047,7 +1180,7 @@ absl::StatusOr<ImportedMap> Repository::ImportMap(const std::string& name,
         absl::StrCat("map file's adapter is invalid: ", adapter.status().message()));
   }
   AdapterMetadata adapter_meta;
-  adapter_meta.name = absl::StrCat(name.substr(0, kMaxNameBytes - 8), " adapter");
+  adapter_meta.name = absl::StrCat(Utf8Prefix(name, kMaxNameBytes - 8), " adapter");
   adapter_meta.config_json = adapter->info.build_parameters_json;
   adapter_meta.metrics_json = "{}";
 

@@ -72,6 +72,8 @@ namespace flatvpr::storage {
 // The schema version this code writes and the newest it opens.
 inline constexpr int kSchemaVersion = 3;
 // Limits on what a caller may store (larger requests are InvalidArgument).
+// Names, labels and idempotency keys are at most kMaxNameBytes of printable
+// UTF-8: well-formed, no control characters (U+0000–U+001F, U+007F–U+009F).
 inline constexpr int kMaxDescriptorDim = 1 << 16;
 inline constexpr size_t kMaxNameBytes = 256;
 
@@ -82,6 +84,12 @@ struct RepositoryOptions {
   // Migrate only up to this schema version (1 … kSchemaVersion). Tests use
   // it to create old databases; servers leave the default.
   int target_schema_version = kSchemaVersion;
+  // Most sessions, and most maps (any state), the database may hold:
+  // CreateSession, CreateMap, ReserveMap and ImportMap return
+  // ResourceExhausted when storing one more would exceed it (checked inside
+  // their transaction, so concurrent writers cannot overshoot). 0 = no limit.
+  int64_t max_sessions = 0;
+  int64_t max_maps = 0;
   // Tests only: called inside CreateSession's transaction after each frame
   // row is written; a non-OK status aborts the upload (and is returned).
   std::function<absl::Status(int64_t frame_index)> after_frame_written_for_testing;
@@ -228,7 +236,7 @@ class Repository {
 
   // Stores a session and all its frames in one transaction. Validated before
   // anything is written (InvalidArgument naming the frame): a non-empty name
-  // within kMaxNameBytes; at least one frame; descriptor_dim in
+  // (and a label, a key) within kMaxNameBytes of printable UTF-8; at least one frame; descriptor_dim in
   // [1, kMaxDescriptorDim] equal to frames.descriptors.cols(); one timestamp,
   // pose and descriptor row per frame (and one odometry entry per frame when
   // odometry is present); every value finite; timestamps strictly increasing.
@@ -346,6 +354,9 @@ class Repository {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The map's info; FailedPrecondition unless it is kBuilding.
   absl::StatusOr<MapInfo> GetBuildingMapLocked(MapId id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // ResourceExhausted when `table` (sessions or maps) holds `max` rows (max > 0).
+  absl::Status CheckRoomLocked(const char* table, int64_t max, const char* option)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<AdapterId> InsertAdapterLocked(const AdapterMetadata& meta,
                                                 std::string_view adapter_bytes)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

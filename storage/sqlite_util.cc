@@ -2,6 +2,7 @@
 
 #include <sqlite3.h>
 
+#include <cerrno>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -27,6 +28,7 @@ absl::Status SqliteStatus(int rc, absl::string_view context) {
     case SQLITE_FULL:
       return absl::ResourceExhaustedError(message);
     case SQLITE_READONLY:
+      return absl::FailedPreconditionError(message);
     case SQLITE_PERM:
     case SQLITE_AUTH:
       return absl::PermissionDeniedError(message);
@@ -35,6 +37,19 @@ absl::Status SqliteStatus(int rc, absl::string_view context) {
       return absl::UnavailableError(message);
     default:
       return absl::InternalError(message);
+  }
+}
+
+int RefinedErrorCode(sqlite3* db, int rc) {
+  if ((rc & 0xFF) != SQLITE_IOERR || db == nullptr) return rc;
+  switch (sqlite3_system_errno(db)) {
+    case EROFS:
+      return SQLITE_READONLY;
+    case ENOSPC:
+    case EDQUOT:
+      return SQLITE_FULL;
+    default:
+      return rc;
   }
 }
 
@@ -105,8 +120,9 @@ absl::StatusOr<bool> Statement::Step(absl::string_view context) {
   const int rc = sqlite3_step(stmt_);
   if (rc == SQLITE_ROW) return true;
   if (rc == SQLITE_DONE) return false;
-  return SqliteStatus(sqlite3_extended_errcode(db_) != SQLITE_OK ? sqlite3_extended_errcode(db_)
-                                                                  : rc,
+  return SqliteStatus(RefinedErrorCode(db_, sqlite3_extended_errcode(db_) != SQLITE_OK
+                                                ? sqlite3_extended_errcode(db_)
+                                                : rc),
                       context);
 }
 
@@ -147,7 +163,7 @@ std::string_view Statement::ColumnBlob(int column) const {
 absl::Status Execute(sqlite3* db, const char* sql, absl::string_view context) {
   const int rc = sqlite3_exec(db, sql, nullptr, nullptr, nullptr);
   if (rc == SQLITE_OK) return absl::OkStatus();
-  return SqliteStatus(sqlite3_extended_errcode(db), context);
+  return SqliteStatus(RefinedErrorCode(db, sqlite3_extended_errcode(db)), context);
 }
 
 Transaction::~Transaction() {

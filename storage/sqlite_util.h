@@ -30,10 +30,21 @@ namespace flatvpr::storage::internal {
 //   other SQLITE_CONSTRAINT                    → InvalidArgument
 //   SQLITE_CORRUPT, SQLITE_NOTADB              → DataLoss
 //   SQLITE_FULL                                → ResourceExhausted
-//   SQLITE_READONLY, SQLITE_PERM, SQLITE_AUTH  → PermissionDenied
+//   SQLITE_READONLY                            → FailedPrecondition
+//   SQLITE_PERM, SQLITE_AUTH                   → PermissionDenied
 //   SQLITE_CANTOPEN, SQLITE_IOERR              → Unavailable
 //   anything else that is not OK/ROW/DONE      → Internal
+// A read-only database is FailedPrecondition, not Unavailable: retrying the
+// call cannot help until an operator makes the volume writable again (gRPC's
+// status guide), and not PermissionDenied, which a client reads as "your
+// credentials lack the right".
 absl::Status SqliteStatus(int rc, absl::string_view context);
+
+// The result code of `db`'s last failure, with an I/O error refined by the
+// operating system's error number (sqlite3_system_errno): EROFS (the volume
+// was turned read-only under the open database) becomes SQLITE_READONLY,
+// ENOSPC and EDQUOT become SQLITE_FULL. Other codes are returned unchanged.
+int RefinedErrorCode(sqlite3* db, int rc);
 
 // A prepared statement. Move-only; finalised on destruction.
 class Statement {

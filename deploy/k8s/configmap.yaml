@@ -44,6 +44,25 @@ data:
       // CPU: keep job_threads below resources.limits.cpu.
       "job_threads": 1,
       "job_queue_capacity": 16,
+      // What the server accepts; deploy/flatvpr-server.jsonc explains each.
+      // RESOURCE_EXHAUSTED beyond a limit, UNAVAILABLE beyond the two
+      // overload ones (max_inflight_requests, max_open_streams).
+      "limits": {
+        "max_sessions": 100000,
+        "max_maps": 100000,
+        "max_session_frames": 1000000,
+        "max_inflight_requests": 256,
+        "max_open_streams": 1024,
+        "max_streams_per_connection": 100,
+        "max_localize_streams": 256,
+        "max_localize_particles": 100000,
+        "max_pose_graph_nodes": 50000,
+        "max_pose_graph_edges": 250000,
+        "max_pose_graph_iterations": 1000,
+        "max_queries_per_request": 4096,
+        "max_reconstruct_points": 100000,
+        "max_import_map_bytes": 1073741824
+      },
       // Prometheus /metrics on the container port "metrics" (no secrets in
       // it; see deployment.yaml's prometheus.io annotations).
       "metrics_address": "0.0.0.0:9464",

@@ -19,7 +19,7 @@ target_compile_definitions(flatvpr_integration_harness PRIVATE
   FLATVPR_SIM_BIN="$<TARGET_FILE:flatvpr-sim>")
 add_dependencies(flatvpr_integration_harness flatvpr-server flatvpr flatvpr-sim)
 
-foreach(name service validation queries reflection pgo)
+foreach(name service validation queries reflection pgo limits)
   flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
     LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
 endforeach()
@@ -53,4 +53,7 @@ endif()
 # Crash consistency: SIGKILLs the real server during writes (FLATVPR_CRASH_KILLS
 # kills, default 50; the soak script passes more).
 flatvpr_add_test(NAME integration_crash_test SOURCES crash_test.cc
+  LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
+# Disk full and read-only database on a small tmpfs the test mounts (root).
+flatvpr_add_test(NAME integration_disk_test SOURCES disk_test.cc
   LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)

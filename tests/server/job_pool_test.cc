@@ -64,6 +64,33 @@ TEST(JobPoolTest, RefusesJobsBeyondTheQueueBound) {
   gate.Open();
 }
 
+TEST(JobPoolTest, ReportsEachWaitingJobsPlaceInTheQueue) {
+  JobPool pool(1, 4);
+  Gate gate;
+  std::atomic<bool> started{false};
+  int position = -1;
+  ASSERT_TRUE(pool.Submit(1, [&](const std::atomic<bool>&) {
+                    started = true;
+                    gate.Wait();
+                  }, &position).ok());
+  EXPECT_EQ(position, 0);  // an idle thread takes it
+  WaitUntil([&] { return started.load(); });
+  for (int id = 2; id <= 4; ++id) {
+    ASSERT_TRUE(pool.Submit(id, [](const std::atomic<bool>&) {}, &position).ok());
+    EXPECT_EQ(position, id - 1);
+  }
+  EXPECT_EQ(pool.QueuePosition(1), 0);  // running
+  EXPECT_EQ(pool.QueuePosition(3), 2);
+  EXPECT_EQ(pool.QueuePosition(99), 0);  // unknown
+  // Cancelling a waiting job moves the ones behind it up.
+  EXPECT_EQ(pool.Cancel(2), JobPool::CancelOutcome::kDequeued);
+  EXPECT_EQ(pool.QueuePosition(3), 1);
+  EXPECT_EQ(pool.QueuePosition(4), 2);
+  gate.Open();
+  WaitUntil([&] { return pool.num_queued() == 0; });
+  EXPECT_EQ(pool.QueuePosition(4), 0);
+}
+
 TEST(JobPoolTest, RefusesADuplicateId) {
   JobPool pool(1, 4);
   Gate gate;

@@ -59,3 +59,25 @@ TEST(JobTrackerTest, FinalStates) {
 
 }  // namespace
 }  // namespace flatvpr::server
+
+namespace flatvpr::server {
+namespace {
+
+TEST(JobTrackerTest, ForgetsAllButTheLastFinishedJobs) {
+  JobTracker tracker;
+  const int64_t total = JobTracker::kKeptFinishedJobs + 10;
+  tracker.Add(0, "build_map");  // stays running throughout
+  tracker.Update(0, [](JobProgress* p) { p->state = JobState::kRunning; });
+  for (int64_t id = 1; id <= total; ++id) {
+    tracker.Add(id, "build_map");
+    tracker.Update(id, [](JobProgress* p) { p->state = JobState::kSucceeded; });
+    // A second terminal update does not count the job twice.
+    tracker.Update(id, [](JobProgress* p) { p->message = "done"; });
+  }
+  EXPECT_TRUE(tracker.Get(0).has_value());  // running jobs are never forgotten
+  for (int64_t id = 1; id <= 10; ++id) EXPECT_FALSE(tracker.Get(id).has_value()) << id;
+  for (int64_t id = 11; id <= total; ++id) EXPECT_TRUE(tracker.Get(id).has_value()) << id;
+}
+
+}  // namespace
+}  // namespace flatvpr::server

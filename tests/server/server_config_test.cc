@@ -153,7 +153,13 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   config.tls_key_path = "<unset>";
   config.tls_client_ca_path = "<unset>";
   config.metrics_address = "<unset>";
+  for (std::string_view name : LimitNames()) ASSERT_TRUE(SetLimit(name, -7, &config.limits).ok());
   ASSERT_TRUE(ApplyJsonConfig(ReadExampleConfig(), &config).ok());
+  for (std::string_view name : LimitNames()) {
+    absl::StatusOr<int64_t> value = GetLimit(name, config.limits);
+    ASSERT_TRUE(value.ok());
+    EXPECT_NE(*value, -7) << "deploy/flatvpr-server.jsonc does not set limits." << name;
+  }
   EXPECT_NE(config.listen_address, "<unset>");
   EXPECT_NE(config.database_path, "<unset>");
   EXPECT_NE(config.worker_threads, -7);
@@ -170,6 +176,43 @@ TEST(ServerConfigTest, DeployExampleConfigSetsEveryField) {
   EXPECT_NE(config.tls_key_path, "<unset>");
   EXPECT_NE(config.tls_client_ca_path, "<unset>");
   EXPECT_NE(config.metrics_address, "<unset>");
+}
+
+TEST(ServerConfigTest, LimitsComeFromTheFileAndFromRepeatedLimitFlags) {
+  const std::string path = ::testing::TempDir() + "/flatvpr_server_limits_test.json";
+  {
+    std::ofstream out(path);
+    out << R"({"limits": {"max_sessions": 10, "max_maps": 20, "max_inflight_requests": 3}})";
+  }
+  auto parsed = Parse({"--config", path, "--limit", "max_maps=5", "--limit",
+                       "max_streams_per_connection=7"});
+  std::remove(path.c_str());
+  ASSERT_TRUE(parsed.ok()) << parsed.status();
+  const ServerLimits& limits = parsed->config.limits;
+  EXPECT_EQ(limits.max_sessions, 10);
+  EXPECT_EQ(limits.max_maps, 5);  // the flag wins
+  EXPECT_EQ(limits.max_inflight_requests, 3);
+  EXPECT_EQ(limits.max_streams_per_connection, 7);
+  EXPECT_EQ(limits.max_localize_particles, ServerLimits{}.max_localize_particles);
+}
+
+TEST(ServerConfigTest, BadLimitsAreRefusedByName) {
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"--limit", "max_bananas=3"},
+        std::vector<std::string>{"--limit", "max_maps"},
+        std::vector<std::string>{"--limit", "max_maps=many"},
+        std::vector<std::string>{"--limit", "max_maps=0"}}) {
+    auto parsed = Parse(args);
+    ASSERT_FALSE(parsed.ok()) << args[1];
+    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument);
+    const std::string name = args[1].substr(0, args[1].find('='));
+    EXPECT_NE(parsed.status().message().find(name), std::string::npos) << parsed.status();
+  }
+  ServerConfig config;
+  EXPECT_FALSE(ApplyJsonConfig(R"({"limits": {"max_maps": "ten"}})", &config).ok());
+  EXPECT_FALSE(ApplyJsonConfig(R"({"limits": [1]})", &config).ok());
+  const absl::Status unknown = ApplyJsonConfig(R"({"limits": {"max_frogs": 1}})", &config);
+  EXPECT_NE(unknown.message().find("max_frogs"), std::string::npos) << unknown;
 }
 
 }  // namespace

@@ -362,6 +362,102 @@ TEST_F(RepositoryTest, InvalidSessionsAreRejectedAndNothingIsStored) {
   EXPECT_EQ(RawCount(path_, "SELECT count(*) FROM frames"), 0);
 }
 
+TEST_F(RepositoryTest, NamesLabelsAndKeysMustBePrintableUtf8) {
+  auto repo = OpenOrDie();
+  const Session good = MakeSession(10, 4, 1);
+  struct Case {
+    const char* what;
+    SessionMetadata meta;
+    const char* message;
+  };
+  const std::vector<Case> cases = {
+      {"stray continuation byte", Meta("a\x80" "b", 4), "byte 1 (0x80)"},
+      {"invalid lead byte", Meta("ab\xff", 4), "byte 2 (0xff)"},
+      {"truncated sequence", Meta("euro \xe2\x82", 4), "byte 5"},
+      {"overlong slash", Meta("\xc0\xaf", 4), "byte 0"},
+      {"overlong 3-byte", Meta("\xe0\x80\xaf", 4), "byte 0"},
+      {"UTF-16 surrogate", Meta("x\xed\xa0\x80", 4), "byte 1"},
+      {"above U+10FFFF", Meta("\xf4\x90\x80\x80", 4), "byte 0"},
+      {"newline", Meta("two\nlines", 4), "byte 3 (0x0a)"},
+      {"NUL", Meta(std::string("nul\0x", 5), 4), "byte 3 (0x00)"},
+      {"DEL", Meta("del\x7f", 4), "byte 3"},
+      {"C1 control U+0085", Meta("c1\xc2\x85", 4), "byte 2"},
+      {"too long", Meta(std::string(257, 'n'), 4), "257 bytes"},
+      {"label", SessionMetadata{"ok", "bad\tlabel", 4, std::nullopt}, "session label"},
+      {"key", Meta("ok", 4, std::string("k\xff")), "idempotency key"},
+      {"empty key", Meta("ok", 4, std::string()), "idempotency key is empty"},
+  };
+  for (const Case& c : cases) {
+    const absl::Status status = repo->CreateSession(c.meta, good).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << c.what << ": " << status;
+    EXPECT_TRUE(Contains(status, c.message)) << c.what << ": " << status;
+  }
+  EXPECT_TRUE(repo->ListSessions()->empty());
+  // Printable UTF-8 of every length class is accepted and kept byte for byte.
+  const std::string name = "Stra\xc3\x9f" "e \xe2\x80\x93 \xf0\x9f\x9a\x97";  // "Straße – 🚗"
+  absl::StatusOr<SessionId> id = repo->CreateSession(Meta(name, 4), good);
+  ASSERT_TRUE(id.ok()) << id.status();
+  EXPECT_EQ(repo->GetSessionInfo(*id)->name, name);
+  // Map and adapter names are checked the same way.
+  absl::StatusOr<AdapterId> adapter =
+      repo->CreateAdapter({"tab\there", "{}", {*id}, "{}"}, AdapterBytes(4, 1));
+  EXPECT_EQ(adapter.status().code(), absl::StatusCode::kInvalidArgument) << adapter.status();
+}
+
+TEST_F(RepositoryTest, ImportedAdapterNameIsCutOnACharacterBoundary) {
+  auto repo = OpenOrDie();
+  const Stored stored = StoreSessionAdapterMap(repo.get());
+  absl::StatusOr<std::string> file = repo->ExportMapFile(stored.map);
+  ASSERT_TRUE(file.ok()) << file.status();
+  // 127 two-byte characters = 254 bytes, a full-length map name whose
+  // adapter name must be cut to make room for " adapter".
+  std::string name;
+  for (int i = 0; i < 127; ++i) name += "\xc3\xa9";
+  absl::StatusOr<ImportedMap> imported = repo->ImportMap(name, *file);
+  ASSERT_TRUE(imported.ok()) << imported.status();
+  const std::string adapter_name = repo->GetAdapter(imported->adapter_id)->name;
+  EXPECT_LE(adapter_name.size(), kMaxNameBytes);
+  EXPECT_EQ(adapter_name.substr(adapter_name.size() - 8), " adapter");
+  EXPECT_EQ((adapter_name.size() - 8) % 2, 0u);  // no half character
+}
+
+TEST_F(RepositoryTest, SessionAndMapQuotasAreResourceExhausted) {
+  RepositoryOptions options;
+  options.max_sessions = 2;
+  options.max_maps = 1;
+  auto repo = OpenOrDie(options);
+  const Stored stored = StoreSessionAdapterMap(repo.get());  // 1 session, 1 map
+  const Session second = MakeSession(20, 8, 2);
+  ASSERT_TRUE(repo->CreateSession(Meta("second", 8, std::string("key-2")), second).ok());
+  const absl::Status third = repo->CreateSession(Meta("third", 8), MakeSession(20, 8, 3)).status();
+  EXPECT_EQ(third.code(), absl::StatusCode::kResourceExhausted) << third;
+  EXPECT_TRUE(Contains(third, "max_sessions")) << third;
+  // The same upload again (its idempotency key) is not a new session.
+  EXPECT_TRUE(repo->CreateSession(Meta("second", 8, std::string("key-2")), second).ok());
+  EXPECT_EQ(repo->ListSessions()->size(), 2u);
+
+  const absl::Status map = repo->CreateMap({"again", stored.session, stored.adapter, "{}"},
+                                           MakeMapContents(MakeSession(60, 8, 7), 10))
+                               .status();
+  EXPECT_EQ(map.code(), absl::StatusCode::kResourceExhausted) << map;
+  MapReservation reservation;
+  reservation.name = "reserved";
+  reservation.descriptor_dim = 8;
+  reservation.source_session_id = stored.session;
+  EXPECT_EQ(repo->ReserveMap(reservation).status().code(), absl::StatusCode::kResourceExhausted);
+  absl::StatusOr<std::string> file = repo->ExportMapFile(stored.map);
+  ASSERT_TRUE(file.ok());
+  EXPECT_EQ(repo->ImportMap("copy", *file).status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(repo->ListMaps()->size(), 1u);
+  EXPECT_EQ(repo->ListAdapters()->size(), 1u);  // the import's adapter was rolled back too
+
+  ASSERT_TRUE(repo->DeleteMap(stored.map).ok());
+  EXPECT_TRUE(repo->ImportMap("copy", *file).ok());
+  RepositoryOptions negative;
+  negative.max_maps = -1;
+  EXPECT_EQ(Repository::Open(path_, negative).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(RepositoryTest, FailureMidUploadLeavesNothingBehind) {
   RepositoryOptions options;
   std::atomic<bool> fail{true};
