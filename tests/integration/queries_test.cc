@@ -195,25 +195,30 @@ TEST_F(QueriesTest, CliDeletesWhatNothingUsesAndRefusesTheRest) {
 }
 
 TEST_F(QueriesTest, EvaluateMapHonoursTheCallDeadline) {
-  client::ClientOptions hurried;
-  hurried.call_timeout = absl::Milliseconds(1);
-  absl::StatusOr<std::unique_ptr<Client>> client = Client::Connect(server_->target(), hurried);
-  ASSERT_TRUE(client.ok()) << client.status();
   v1::EvaluateMapRequest request;
   request.set_map_id(map_id_);
   request.add_query_session_ids(session_ids_[1]);
   request.add_query_session_ids(session_ids_[2]);
-  absl::StatusOr<v1::EvaluateMapResponse> late = (*client)->Evaluate(request);
-  EXPECT_EQ(late.status().code(), absl::StatusCode::kDeadlineExceeded) << late.status();
-
-  // The server stopped the work itself (its own status, in its request log),
-  // rather than finishing an evaluation nobody waits for.
+  // The server must stop the work itself (its own status, in its request
+  // log) rather than finish an evaluation nobody waits for. The deadline
+  // must be long enough for the request to reach the server (on a slow,
+  // e.g. sanitizer, build 1 ms may expire in transit) and shorter than the
+  // evaluation: doubled from 1 ms until the server reports it (bounded).
   const std::string expected =
       "method=/flatvpr.v1.EvaluationService/EvaluateMap code=DEADLINE_EXCEEDED";
   bool logged = false;
-  for (int attempt = 0; attempt < 100 && !logged; ++attempt) {
-    logged = server_->Log().find(expected) != std::string::npos;
-    if (!logged) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  for (int deadline_ms = 1; deadline_ms <= 256 && !logged; deadline_ms *= 2) {
+    client::ClientOptions hurried;
+    hurried.call_timeout = absl::Milliseconds(deadline_ms);
+    absl::StatusOr<std::unique_ptr<Client>> client = Client::Connect(server_->target(), hurried);
+    ASSERT_TRUE(client.ok()) << client.status();
+    absl::StatusOr<v1::EvaluateMapResponse> late = (*client)->Evaluate(request);
+    ASSERT_EQ(late.status().code(), absl::StatusCode::kDeadlineExceeded)
+        << "deadline " << deadline_ms << " ms: " << late.status();
+    for (int attempt = 0; attempt < 20 && !logged; ++attempt) {
+      logged = server_->Log().find(expected) != std::string::npos;
+      if (!logged) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
   }
   EXPECT_TRUE(logged) << server_->Log();
 
