@@ -28,7 +28,9 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "client/bidi_call.h"
-#include "core/common/types.h"
+// Session, Pose2 and DescriptorMatrix: the records the I/O module reads and
+// writes (a world folder's sessions), which the client uploads and downloads.
+#include "core/io/world_folder.h"
 #include "flatvpr/v1/adapters.grpc.pb.h"
 #include "flatvpr/v1/admin.grpc.pb.h"
 #include "flatvpr/v1/evaluation.grpc.pb.h"
