@@ -255,21 +255,6 @@ class CrashConsistencyTest : public testing::Test {
     client_ = *std::move(client);
   }
 
-  // Polls the job (bounded) until it is terminal or the server is gone.
-  absl::StatusOr<v1::JobProgress> WaitForJob(Client* client, int64_t job_id, double timeout_s) {
-    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
-    while (true) {
-      absl::StatusOr<v1::JobProgress> job = client->GetJob(job_id);
-      if (!job.ok()) return job;
-      if (job->state() == v1::JOB_STATE_SUCCEEDED || job->state() == v1::JOB_STATE_FAILED ||
-          job->state() == v1::JOB_STATE_CANCELLED) {
-        return job;
-      }
-      if (Clock::now() >= deadline) return absl::DeadlineExceededError("job did not end");
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-  }
-
   v1::BuildMapRequest BuildRequest(int64_t session_id, const std::string& name) {
     v1::BuildMapRequest request;
     request.set_session_id(session_id);
@@ -291,7 +276,7 @@ class CrashConsistencyTest : public testing::Test {
     absl::StatusOr<v1::BuildMapResponse> started =
         client_->BuildMap(BuildRequest(base_session_id_, "reference"));
     ASSERT_TRUE(started.ok()) << started.status();
-    absl::StatusOr<v1::JobProgress> done = WaitForJob(client_.get(), started->job_id(), 120.0);
+    absl::StatusOr<v1::JobProgress> done = WaitForJob(*client_, started->job_id(), 120.0);
     ASSERT_TRUE(done.ok()) << done.status();
     ASSERT_EQ(done->state(), v1::JOB_STATE_SUCCEEDED) << done->message();
     absl::StatusOr<std::string> file = client_->ExportMap(done->result_id());
@@ -405,7 +390,7 @@ class CrashConsistencyTest : public testing::Test {
         }
         outcome.job_id = started->job_id();
         outcome.reserved_map_id = started->map_id();
-        absl::StatusOr<v1::JobProgress> done = WaitForJob(client, started->job_id(), 60.0);
+        absl::StatusOr<v1::JobProgress> done = WaitForJob(*client, started->job_id(), 60.0);
         if (!done.ok()) {
           if (!IsTransportError(done.status())) outcome.unexpected = done.status().ToString();
           break;

@@ -227,26 +227,12 @@ class DiskTest : public testing::Test {
     return request;
   }
 
-  absl::StatusOr<v1::JobProgress> WaitForJob(int64_t job_id, double timeout_s = 60.0) {
-    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
-    while (true) {
-      absl::StatusOr<v1::JobProgress> job = client_->GetJob(job_id);
-      if (!job.ok()) return job;
-      if (job->state() == v1::JOB_STATE_SUCCEEDED || job->state() == v1::JOB_STATE_FAILED ||
-          job->state() == v1::JOB_STATE_CANCELLED) {
-        return job;
-      }
-      if (Clock::now() >= deadline) return absl::DeadlineExceededError("job did not end");
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-  }
-
   // Builds a map to READY; its id.
   int64_t BuildReadyMap(int64_t session_id, const std::string& name) {
     absl::StatusOr<v1::BuildMapResponse> started = client_->BuildMap(BuildRequest(session_id, name));
     EXPECT_TRUE(started.ok()) << started.status();
     if (!started.ok()) return 0;
-    absl::StatusOr<v1::JobProgress> done = WaitForJob(started->job_id());
+    absl::StatusOr<v1::JobProgress> done = WaitForJob(*client_, started->job_id(), 60.0);
     EXPECT_TRUE(done.ok()) << done.status();
     if (!done.ok()) return 0;
     EXPECT_EQ(done->state(), v1::JOB_STATE_SUCCEEDED) << done->message();
@@ -318,18 +304,7 @@ class DiskTest : public testing::Test {
     EXPECT_EQ(result.out, "ok\n") << result.err;
   }
 
-  std::string Snapshot() {
-    std::string text;
-    absl::StatusOr<std::vector<v1::SessionInfo>> sessions = client_->ListSessions();
-    absl::StatusOr<std::vector<v1::AdapterInfo>> adapters = client_->ListAdapters();
-    absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
-    EXPECT_TRUE(sessions.ok() && adapters.ok() && maps.ok());
-    if (!sessions.ok() || !adapters.ok() || !maps.ok()) return "";
-    for (const auto& s : *sessions) absl::StrAppend(&text, s.DebugString(), "\n");
-    for (const auto& a : *adapters) absl::StrAppend(&text, a.DebugString(), "\n");
-    for (const auto& m : *maps) absl::StrAppend(&text, m.DebugString(), "\n");
-    return text;
-  }
+  std::string Snapshot() { return StoredSnapshot(*client_); }
 
   // Declared first: destroyed last, after the mount is detached.
   TempDir dir_;
@@ -407,7 +382,7 @@ TEST_F(DiskTest, DiskFullFailsClearlyKeepsEverythingAndRecovers) {
       ExpectDiskFull(build.status(), "BuildMap");
     } else {
       build_accepted = true;
-      absl::StatusOr<v1::JobProgress> job = WaitForJob(build->job_id());
+      absl::StatusOr<v1::JobProgress> job = WaitForJob(*client_, build->job_id(), 60.0);
       ASSERT_TRUE(job.ok()) << job.status();
       std::printf("[disk] build accepted with %lld bytes given back: job %s \"%s\"\n",
                   static_cast<long long>(given_back), v1::JobState_Name(job->state()).c_str(),

@@ -10,11 +10,13 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -96,6 +98,41 @@ inline void ExpectMetricsConsistent(const v1::RetrievalMetrics& metrics) {
   EXPECT_LE(metrics.mrr(), metrics.recall_at_20() + 1e-12);
 }
 
+// Every stored session, adapter and map as text: equal snapshots before and
+// after a request mean it changed nothing stored.
+inline std::string StoredSnapshot(Client& client) {
+  std::string text;
+  absl::StatusOr<std::vector<v1::SessionInfo>> sessions = client.ListSessions();
+  absl::StatusOr<std::vector<v1::AdapterInfo>> adapters = client.ListAdapters();
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = client.ListMaps();
+  EXPECT_TRUE(sessions.ok() && adapters.ok() && maps.ok());
+  if (!sessions.ok() || !adapters.ok() || !maps.ok()) return "";
+  for (const auto& s : *sessions) absl::StrAppend(&text, s.DebugString(), "\n");
+  for (const auto& a : *adapters) absl::StrAppend(&text, a.DebugString(), "\n");
+  for (const auto& m : *maps) absl::StrAppend(&text, m.DebugString(), "\n");
+  return text;
+}
+
+// Polls job `job_id` with GetJob (every 10 ms, at most `timeout_s`) until it
+// is terminal; the first failed GetJob (e.g. the server is gone) is returned.
+inline absl::StatusOr<v1::JobProgress> WaitForJob(Client& client, int64_t job_id,
+                                                  double timeout_s) {
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (true) {
+    absl::StatusOr<v1::JobProgress> job = client.GetJob(job_id);
+    if (!job.ok()) return job;
+    if (job->state() == v1::JOB_STATE_SUCCEEDED || job->state() == v1::JOB_STATE_FAILED ||
+        job->state() == v1::JOB_STATE_CANCELLED) {
+      return job;
+    }
+    if (std::chrono::steady_clock::now() >= deadline) {
+      return absl::DeadlineExceededError("job did not end");
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
 class ServiceTest : public testing::Test {
  protected:
   void SetUp() override {
@@ -145,18 +182,7 @@ class ServiceTest : public testing::Test {
     return done->result_id();
   }
 
-  std::string Snapshot() {
-    std::string text;
-    absl::StatusOr<std::vector<v1::SessionInfo>> sessions = client_->ListSessions();
-    absl::StatusOr<std::vector<v1::AdapterInfo>> adapters = client_->ListAdapters();
-    absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
-    EXPECT_TRUE(sessions.ok() && adapters.ok() && maps.ok());
-    if (!sessions.ok() || !adapters.ok() || !maps.ok()) return "";
-    for (const auto& s : *sessions) absl::StrAppend(&text, s.DebugString(), "\n");
-    for (const auto& a : *adapters) absl::StrAppend(&text, a.DebugString(), "\n");
-    for (const auto& m : *maps) absl::StrAppend(&text, m.DebugString(), "\n");
-    return text;
-  }
+  std::string Snapshot() { return StoredSnapshot(*client_); }
 
   TempDir dir_;
   std::string world_dir_;

@@ -19,6 +19,7 @@
 #include "core/learn/adapter_codec.h"
 #include "core/map/map_codec.h"
 #include "core/map/sparse_map.h"
+#include "tests/storage/test_session.h"
 
 namespace flatvpr::storage {
 namespace {
@@ -26,24 +27,6 @@ namespace {
 bool Contains(const absl::Status& status, std::string_view text) {
   return std::string_view(status.message().data(), status.message().size()).find(text) !=
          std::string_view::npos;
-}
-
-// A session of `n` frames on a gentle curve, seeded random descriptors.
-Session MakeSession(int n, int dim, uint32_t seed, bool with_odometry = true) {
-  Session session;
-  session.name = "ignored";
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> normal;
-  session.descriptors.resize(n, dim);
-  for (Eigen::Index i = 0; i < session.descriptors.size(); ++i) {
-    session.descriptors.data()[i] = normal(rng);
-  }
-  for (int i = 0; i < n; ++i) {
-    session.timestamps_s.push_back(100.0 + 0.5 * i);
-    session.poses.push_back({2.0 * i, 0.01 * i * i, 0.02 * i});
-    if (with_odometry) session.odometry.push_back({i == 0 ? 0.0 : 2.0, 0.001 * i, 0.02});
-  }
-  return session;
 }
 
 SessionMetadata Meta(const std::string& name, int dim,

@@ -31,6 +31,7 @@
 
 #include "absl/strings/match.h"
 #include "storage/repository.h"
+#include "tests/storage/test_session.h"
 
 namespace flatvpr::storage {
 namespace {
@@ -189,23 +190,6 @@ void RegisterFaultVfs() {
   static const int registered = sqlite3_vfs_register(&vfs, /*makeDflt=*/1);
   ASSERT_EQ(registered, SQLITE_OK);
   ASSERT_EQ(sqlite3_vfs_find(nullptr), &vfs);
-}
-
-// A session of `n` frames on a gentle curve, seeded random descriptors.
-Session MakeSession(int n, int dim, uint32_t seed) {
-  Session session;
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> normal;
-  session.descriptors.resize(n, dim);
-  for (Eigen::Index i = 0; i < session.descriptors.size(); ++i) {
-    session.descriptors.data()[i] = normal(rng);
-  }
-  for (int i = 0; i < n; ++i) {
-    session.timestamps_s.push_back(100.0 + 0.5 * i);
-    session.poses.push_back({2.0 * i, 0.01 * i * i, 0.02 * i});
-    session.odometry.push_back({i == 0 ? 0.0 : 2.0, 0.001 * i, 0.02});
-  }
-  return session;
 }
 
 bool SameSession(const Session& a, const Session& b) {
