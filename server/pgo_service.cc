@@ -1,6 +1,5 @@
 #include "server/pgo_service.h"
 
-#include <chrono>
 #include <optional>
 #include <vector>
 
@@ -28,11 +27,8 @@ struct PreparedGraph {
 };
 
 absl::Status CheckStopped(const grpc::ServerContext& context) {
-  if (context.deadline() <= std::chrono::system_clock::now()) {
-    return absl::DeadlineExceededError("deadline exceeded before the pose-graph solve finished");
-  }
-  if (context.IsCancelled()) return absl::CancelledError("pose-graph optimization cancelled");
-  return absl::OkStatus();
+  return CallOver(context, "deadline exceeded before the pose-graph solve finished",
+                  "pose-graph optimization cancelled");
 }
 
 absl::Status CheckSize(const ServerLimits& limits, int64_t num_nodes, int64_t num_edges) {

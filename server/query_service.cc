@@ -1,7 +1,6 @@
 #include "server/query_service.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -161,11 +160,10 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
   std::vector<std::vector<query::Place>> places;
   places.reserve(rectified.rows());
   for (Eigen::Index first = 0; first < rectified.rows(); first += kQueryBlockRows) {
-    if (context.deadline() <= std::chrono::system_clock::now()) {
-      return absl::DeadlineExceededError(absl::StrCat(
-          "deadline exceeded after ", first, " of ", rectified.rows(), " queries"));
-    }
-    if (context.IsCancelled()) return absl::CancelledError("query cancelled");
+    FLATVPR_RETURN_IF_ERROR(CallOver(
+        context,
+        absl::StrCat("deadline exceeded after ", first, " of ", rectified.rows(), " queries"),
+        "query cancelled"));
     const Eigen::Index rows = std::min<Eigen::Index>(kQueryBlockRows, rectified.rows() - first);
     const DescriptorMatrix block = rectified.middleRows(first, rows);
     FLATVPR_ASSIGN_OR_RETURN(auto found, searcher.SearchBatch(block, query.k));

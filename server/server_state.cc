@@ -7,6 +7,15 @@
 
 namespace flatvpr::server {
 
+absl::Status CallOver(const grpc::ServerContextBase& context, absl::string_view deadline_message,
+                      absl::string_view cancelled_message) {
+  if (context.deadline() <= std::chrono::system_clock::now()) {
+    return absl::DeadlineExceededError(deadline_message);
+  }
+  if (context.IsCancelled()) return absl::CancelledError(cancelled_message);
+  return absl::OkStatus();
+}
+
 grpc::Status ServerState::Admit(const grpc::ServerContextBase& context, Role role,
                                 std::string_view method, CallKind kind,
                                 Admission::Ticket* ticket) {

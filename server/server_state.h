@@ -13,6 +13,9 @@
 
 #include <grpcpp/server_context.h>
 
+#include "absl/status/status.h"
+#include "absl/strings/string_view.h"
+
 #include "server/admission.h"
 #include "server/auth.h"
 #include "server/job_pool.h"
@@ -23,6 +26,12 @@
 #include "storage/repository.h"
 
 namespace flatvpr::server {
+
+// Why `context`'s call is over: DeadlineExceeded(`deadline_message`) once
+// its deadline has passed, else Cancelled(`cancelled_message`) once the
+// client cancelled it; OK while it is live. Long work asks between steps.
+absl::Status CallOver(const grpc::ServerContextBase& context, absl::string_view deadline_message,
+                      absl::string_view cancelled_message);
 
 struct ServerState {
   ServerState(ServerConfig server_config, Authenticator authenticator,
