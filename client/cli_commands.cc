@@ -19,6 +19,7 @@
 #include "client/pose_graph_files.h"
 #include "client/progress_bar.h"
 #include "client/session_files.h"
+#include "core/common/text.h"
 #include "core/io/binary_file.h"
 #include "core/io/npy.h"
 #include "core/io/pose_graph_io.h"
@@ -52,7 +53,16 @@ nlohmann::json ToJson(const google::protobuf::Message& message) {
   return nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
 }
 
-void PrintJson(const nlohmann::json& value) { std::printf("%s\n", value.dump(2).c_str()); }
+// ASCII JSON: every control, bidirectional or other non-ASCII character of
+// a server's strings is written \uXXXX, so nothing printed can drive the
+// terminal.
+void PrintJson(const nlohmann::json& value) {
+  std::printf("%s\n", value.dump(2, ' ', /*ensure_ascii=*/true).c_str());
+}
+
+// Text from the server (names, labels, messages: what some client chose)
+// as the terminal may show it (core/common/text.h).
+std::string Shown(const std::string& text) { return EscapeUntrusted(text); }
 
 absl::StatusOr<v1::SearchMode> ParseMode(const std::string& mode) {
   if (mode == "dense") return v1::SEARCH_MODE_DENSE;
@@ -122,7 +132,7 @@ absl::StatusOr<v1::JobProgress> FollowJob(Client& client, const GlobalOptions& g
                                           int64_t job_id, const std::string& title) {
   ProgressBar bar(stderr, title);
   auto describe = [](const v1::JobProgress& progress) {
-    std::string detail = absl::StrCat(progress.stage());
+    std::string detail = Shown(progress.stage());
     if (progress.state() == v1::JOB_STATE_QUEUED && progress.queue_position() > 0) {
       absl::StrAppend(&detail, " (place ", progress.queue_position(), " in the job queue)");
     }
@@ -159,7 +169,7 @@ absl::StatusOr<v1::JobProgress> FollowJob(Client& client, const GlobalOptions& g
       const auto code = last->status_code() != 0
                             ? static_cast<absl::StatusCode>(last->status_code())
                             : absl::StatusCode::kUnknown;
-      return absl::Status(code, absl::StrCat("job ", job_id, " failed: ", last->message()));
+      return absl::Status(code, absl::StrCat("job ", job_id, " failed: ", Shown(last->message())));
     }
   }
 }
@@ -267,8 +277,8 @@ absl::Status RunSessions(const GlobalOptions& global) {
               "length_m", "odometry");
   for (const v1::SessionInfo& info : *sessions) {
     std::printf("%6lld  %-20s  %-24s  %5d  %8lld  %10.1f  %s\n",
-                static_cast<long long>(info.session_id()), info.name().c_str(),
-                info.season().c_str(), info.descriptor_dim(),
+                static_cast<long long>(info.session_id()), Shown(info.name()).c_str(),
+                Shown(info.season()).c_str(), info.descriptor_dim(),
                 static_cast<long long>(info.num_frames()), info.length_m(),
                 info.has_odometry() ? "yes" : "no");
   }
@@ -291,7 +301,7 @@ absl::Status RunAdapters(const GlobalOptions& global) {
   for (const v1::AdapterInfo& info : *adapters) {
     std::printf(
         "%6lld  %-20s  %5d  %6d  %7d  %10.4g  %5d\n", static_cast<long long>(info.adapter_id()),
-        info.name().c_str(), info.config().descriptor_dim(), info.config().hidden_dim(),
+        Shown(info.name()).c_str(), info.config().descriptor_dim(), info.config().hidden_dim(),
         info.metrics().epochs_run(), info.metrics().final_losses().total(), info.num_maps());
   }
   return absl::OkStatus();
@@ -464,6 +474,30 @@ absl::Status RunCancel(const GlobalOptions& global, int64_t job_id) {
   return absl::OkStatus();
 }
 
+absl::Status RunJobs(const GlobalOptions& global, int max_jobs) {
+  absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
+  if (!client.ok()) return client.status();
+  absl::StatusOr<std::vector<v1::JobProgress>> jobs = (*client)->ListJobs(max_jobs);
+  if (!jobs.ok()) return jobs.status();
+  if (global.json) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const v1::JobProgress& job : *jobs) out.push_back(ToJson(job));
+    PrintJson(out);
+    return absl::OkStatus();
+  }
+  std::printf("%6s  %-13s  %-9s  %-10s  %7s  %9s  %s\n", "id", "kind", "state", "stage", "result",
+              "elapsed_s", "message");
+  for (const v1::JobProgress& job : *jobs) {
+    std::printf("%6lld  %-13s  %-9s  %-10s  %7lld  %9.1f  %s\n",
+                static_cast<long long>(job.job_id()),
+                job.kind() == v1::JOB_KIND_TRAIN_ADAPTER ? "train_adapter" : "build_map",
+                JobStateName(job.state()), Shown(job.stage()).c_str(),
+                static_cast<long long>(job.result_id()), job.elapsed_s(),
+                Shown(job.message()).c_str());
+  }
+  return absl::OkStatus();
+}
+
 absl::Status RunMaps(const GlobalOptions& global) {
   absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
   if (!client.ok()) return client.status();
@@ -479,8 +513,8 @@ absl::Status RunMaps(const GlobalOptions& global) {
               "session", "adapter", "anchors", "length_m", "bytes", "compress");
   for (const v1::MapInfo& info : *maps) {
     std::printf("%6lld  %-20s  %-9s  %-20s  %7lld  %8d  %10.1f  %8lld  %8.1fx\n",
-                static_cast<long long>(info.map_id()), info.name().c_str(),
-                MapStateName(info.state()), info.session_name().c_str(),
+                static_cast<long long>(info.map_id()), Shown(info.name()).c_str(),
+                MapStateName(info.state()), Shown(info.session_name()).c_str(),
                 static_cast<long long>(info.adapter_id()), info.num_anchors(), info.length_m(),
                 static_cast<long long>(info.storage_bytes()), info.metrics().compression_ratio());
   }
@@ -583,7 +617,7 @@ absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& opt
     return absl::OkStatus();
   }
   std::printf("map %lld, database %s, tau %.0f m, k_max %d, dense at %s\n",
-              static_cast<long long>(result->map_id()), result->db_session_name().c_str(),
+              static_cast<long long>(result->map_id()), Shown(result->db_session_name()).c_str(),
               result->tau_m(), result->k_max(),
               result->dense_at_source_frames() ? "the source frames" : "every 1 m");
   const std::string columns =
@@ -595,8 +629,8 @@ absl::Status RunEvaluate(const GlobalOptions& global, const EvaluateOptions& opt
   std::printf("%-12s %-12s | %-34s | %-34s\n", "", "", "FlatVPR", "baseline (raw interpolation)");
   std::printf("%-12s %-12s | %s | %s\n", "db", "query", columns.c_str(), columns.c_str());
   for (const v1::EvaluationRow& row : result->rows()) {
-    std::printf("%-12s %-12s | %s | %s\n", result->db_session_name().c_str(),
-                row.query_session_name().c_str(), FormatMetrics(row.flatvpr()).c_str(),
+    std::printf("%-12s %-12s | %s | %s\n", Shown(result->db_session_name()).c_str(),
+                Shown(row.query_session_name()).c_str(), FormatMetrics(row.flatvpr()).c_str(),
                 baseline_cell(row.baseline()).c_str());
   }
   std::printf("%-12s %-12s | %s | %s\n", "mean", "", FormatMetrics(result->mean_flatvpr()).c_str(),
@@ -805,7 +839,7 @@ void PrintPgoSummary(const v1::OptimizePoseGraphResponse& result) {
               summary.final_chi2(), summary.initial_cost(), summary.final_cost());
   std::printf("termination %s after %d iterations (%d accepted), %.3f s: %s\n",
               TerminationName(summary.termination()), summary.num_iterations(),
-              summary.num_accepted_steps(), summary.total_time_s(), summary.message().c_str());
+              summary.num_accepted_steps(), summary.total_time_s(), Shown(summary.message()).c_str());
   if (result.has_final_ate()) {
     std::printf(
         "ATE (rigid alignment) mean %.3f m -> %.3f m, rmse %.3f -> %.3f m, max %.3f m -> %.3f m\n",

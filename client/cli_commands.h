@@ -177,6 +177,8 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options);
 absl::Status RunWatch(const GlobalOptions& global, int64_t job_id);
 absl::Status RunCancel(const GlobalOptions& global, int64_t job_id);
 absl::Status RunMaps(const GlobalOptions& global);
+// The newest `max_jobs` jobs (0: all), newest first.
+absl::Status RunJobs(const GlobalOptions& global, int max_jobs);
 absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options);
 absl::Status RunReconstruct(const GlobalOptions& global, const ReconstructOptions& options);
 absl::Status RunDelete(const GlobalOptions& global, const DeleteOptions& options);

@@ -338,13 +338,38 @@ absl::StatusOr<v1::UploadSessionResponse> Client::UploadSession(const Session& s
   return response;
 }
 
+template <typename Item, typename Request, typename Response, typename Call, typename ItemsOf>
+absl::StatusOr<std::vector<Item>> Client::ListAllPages(Call call, ItemsOf items_of) {
+  std::vector<Item> all;
+  std::string token;
+  // Every page names the next; a server that repeated a token would loop,
+  // so the number of pages is bounded by what the items could fill.
+  for (int page = 0; page < 1000000; ++page) {
+    grpc::ClientContext context;
+    PrepareUnary(&context);
+    Request request;
+    request.set_page_token(token);
+    Response response;
+    const grpc::Status status = call(&context, request, &response);
+    if (!status.ok()) return Convert(status);
+    const auto& items = items_of(response);
+    all.insert(all.end(), items.begin(), items.end());
+    if (response.next_page_token().empty()) return all;
+    if (response.next_page_token() == token) {
+      return absl::InternalError("the server repeated a page token");
+    }
+    token = response.next_page_token();
+  }
+  return absl::InternalError("the listing did not end");
+}
+
 absl::StatusOr<std::vector<v1::SessionInfo>> Client::ListSessions() {
-  grpc::ClientContext context;
-  PrepareUnary(&context);
-  v1::ListSessionsResponse response;
-  const grpc::Status status = sessions_->ListSessions(&context, {}, &response);
-  if (!status.ok()) return Convert(status);
-  return std::vector<v1::SessionInfo>(response.sessions().begin(), response.sessions().end());
+  return ListAllPages<v1::SessionInfo, v1::ListSessionsRequest, v1::ListSessionsResponse>(
+      [this](grpc::ClientContext* context, const v1::ListSessionsRequest& request,
+             v1::ListSessionsResponse* response) {
+        return sessions_->ListSessions(context, request, response);
+      },
+      [](const v1::ListSessionsResponse& response) -> const auto& { return response.sessions(); });
 }
 
 absl::StatusOr<v1::SessionInfo> Client::GetSession(int64_t session_id) {
@@ -423,12 +448,12 @@ absl::StatusOr<int64_t> Client::TrainAdapter(const v1::TrainAdapterRequest& requ
 }
 
 absl::StatusOr<std::vector<v1::AdapterInfo>> Client::ListAdapters() {
-  grpc::ClientContext context;
-  PrepareUnary(&context);
-  v1::ListAdaptersResponse response;
-  const grpc::Status status = adapters_->ListAdapters(&context, {}, &response);
-  if (!status.ok()) return Convert(status);
-  return std::vector<v1::AdapterInfo>(response.adapters().begin(), response.adapters().end());
+  return ListAllPages<v1::AdapterInfo, v1::ListAdaptersRequest, v1::ListAdaptersResponse>(
+      [this](grpc::ClientContext* context, const v1::ListAdaptersRequest& request,
+             v1::ListAdaptersResponse* response) {
+        return adapters_->ListAdapters(context, request, response);
+      },
+      [](const v1::ListAdaptersResponse& response) -> const auto& { return response.adapters(); });
 }
 
 absl::StatusOr<v1::AdapterInfo> Client::GetAdapter(int64_t adapter_id) {
@@ -482,6 +507,27 @@ absl::StatusOr<v1::JobProgress> Client::CancelJob(int64_t job_id) {
   return response;
 }
 
+absl::StatusOr<std::vector<v1::JobProgress>> Client::ListJobs(int max_jobs) {
+  std::vector<v1::JobProgress> all;
+  std::string token;
+  while (max_jobs <= 0 || static_cast<int>(all.size()) < max_jobs) {
+    grpc::ClientContext context;
+    PrepareUnary(&context);
+    v1::ListJobsRequest request;
+    request.set_page_token(token);
+    if (max_jobs > 0) {
+      request.set_page_size(std::min(1000, max_jobs - static_cast<int>(all.size())));
+    }
+    v1::ListJobsResponse response;
+    const grpc::Status status = jobs_->ListJobs(&context, request, &response);
+    if (!status.ok()) return Convert(status);
+    all.insert(all.end(), response.jobs().begin(), response.jobs().end());
+    if (response.next_page_token().empty() || response.next_page_token() == token) break;
+    token = response.next_page_token();
+  }
+  return all;
+}
+
 absl::StatusOr<v1::JobProgress> Client::GetJob(int64_t job_id) {
   grpc::ClientContext context;
   PrepareUnary(&context);
@@ -503,12 +549,19 @@ absl::StatusOr<v1::BuildMapResponse> Client::BuildMap(const v1::BuildMapRequest&
 }
 
 absl::StatusOr<std::vector<v1::MapInfo>> Client::ListMaps() {
+  return ListAllPages<v1::MapInfo, v1::ListMapsRequest, v1::ListMapsResponse>(
+      [this](grpc::ClientContext* context, const v1::ListMapsRequest& request,
+             v1::ListMapsResponse* response) { return maps_->ListMaps(context, request, response); },
+      [](const v1::ListMapsResponse& response) -> const auto& { return response.maps(); });
+}
+
+absl::StatusOr<v1::ListMapsResponse> Client::ListMapsPage(const v1::ListMapsRequest& request) {
   grpc::ClientContext context;
   PrepareUnary(&context);
   v1::ListMapsResponse response;
-  const grpc::Status status = maps_->ListMaps(&context, {}, &response);
+  const grpc::Status status = maps_->ListMaps(&context, request, &response);
   if (!status.ok()) return Convert(status);
-  return std::vector<v1::MapInfo>(response.maps().begin(), response.maps().end());
+  return response;
 }
 
 absl::StatusOr<v1::MapInfo> Client::GetMap(int64_t map_id) {

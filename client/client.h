@@ -182,6 +182,7 @@ class Client {
   absl::StatusOr<v1::UploadSessionResponse> UploadSession(const Session& session,
                                                           const UploadSpec& spec,
                                                           const UploadProgressFn& progress = {});
+  // Every stored session (all pages).
   absl::StatusOr<std::vector<v1::SessionInfo>> ListSessions();
   absl::StatusOr<v1::SessionInfo> GetSession(int64_t session_id);
   absl::Status DeleteSession(int64_t session_id);
@@ -203,10 +204,15 @@ class Client {
   absl::StatusOr<v1::JobProgress> WatchJob(int64_t job_id, const JobProgressFn& progress = {});
   absl::StatusOr<v1::JobProgress> CancelJob(int64_t job_id);
   absl::StatusOr<v1::JobProgress> GetJob(int64_t job_id);
+  // Jobs, newest first: the newest `max_jobs` (0: all), page by page.
+  absl::StatusOr<std::vector<v1::JobProgress>> ListJobs(int max_jobs = 0);
 
   // --- maps ---
   absl::StatusOr<v1::BuildMapResponse> BuildMap(const v1::BuildMapRequest& request);
+  // Every stored map (all pages: ListMaps answers a page at a time).
   absl::StatusOr<std::vector<v1::MapInfo>> ListMaps();
+  // One page, as the server answers it (page_size, page_token).
+  absl::StatusOr<v1::ListMapsResponse> ListMapsPage(const v1::ListMapsRequest& request);
   absl::StatusOr<v1::MapInfo> GetMap(int64_t map_id);
   absl::Status DeleteMap(int64_t map_id);
   // The bytes of the map's self-describing file.
@@ -267,6 +273,10 @@ class Client {
   void PrepareUnary(grpc::ClientContext* context) const;
   absl::Status Convert(const grpc::Status& status) const;
   absl::StatusOr<Reconstruction> ReconstructRaw(const v1::ReconstructRequest& request);
+  // Every item of a paged List RPC: `call` sends one page's request,
+  // `items_of` picks the items out of its answer.
+  template <typename Item, typename Request, typename Response, typename Call, typename ItemsOf>
+  absl::StatusOr<std::vector<Item>> ListAllPages(Call call, ItemsOf items_of);
 
   std::string target_;
   ClientOptions options_;

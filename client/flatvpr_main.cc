@@ -5,6 +5,7 @@
 
 #include "absl/status/status.h"
 #include "client/cli_commands.h"
+#include "core/common/text.h"
 
 namespace {
 
@@ -130,6 +131,10 @@ int main(int argc, char** argv) {
   cancel_command->callback([&] { run(cli::RunCancel(global, job_id)); });
 
   app.add_subcommand("maps", "List stored maps")->callback([&] { run(cli::RunMaps(global)); });
+  int max_jobs = 20;
+  CLI::App* jobs_command = app.add_subcommand("jobs", "List jobs, newest first");
+  jobs_command->add_option("--last", max_jobs, "How many (0: all)")->capture_default_str();
+  jobs_command->callback([&] { run(cli::RunJobs(global, max_jobs)); });
 
   cli::QueryOptions query;
   CLI::App* query_command =
@@ -272,7 +277,8 @@ int main(int argc, char** argv) {
 
   CLI11_PARSE(app, argc, argv);
   if (!status.ok()) {
-    std::fprintf(stderr, "flatvpr: %s\n", status.ToString().c_str());
+    // The message may quote what another client stored (a name): escaped.
+    std::fprintf(stderr, "flatvpr: %s\n", flatvpr::EscapeUntrusted(status.ToString()).c_str());
     return 1;
   }
   return 0;

@@ -4,7 +4,8 @@
 add_library(flatvpr_common INTERFACE)
 add_library(flatvpr::common ALIAS flatvpr_common)
 target_include_directories(flatvpr_common INTERFACE ${PROJECT_SOURCE_DIR})
-target_link_libraries(flatvpr_common INTERFACE Eigen3::Eigen absl::status absl::statusor absl::strings)
+target_link_libraries(flatvpr_common INTERFACE Eigen3::Eigen absl::status absl::statusor absl::strings
+  absl::str_format)
 
 foreach(module learn map query sim io pgo mcl em)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)

@@ -16,6 +16,12 @@ flatvpr_library(NAME server_lib
   SOURCES
     server_config.cc
     admission.cc
+    method_table.cc
+    byte_budget.cc
+    stream_watchdog.cc
+    deferred_writes.cc
+    listener.cc
+    paging.cc
     server_state.cc
     job_pool.cc
     job_tracker.cc

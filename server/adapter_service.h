@@ -27,9 +27,8 @@ class AdapterServiceImpl final : public v1::AdapterService::Service {
                              v1::DeleteAdapterResponse* response) override;
 
  private:
-  // The API view of a stored adapter (maps counted in `maps`).
-  void ToProto(const storage::AdapterInfo& info, const std::vector<storage::MapInfo>& maps,
-               v1::AdapterInfo* out) const;
+  // The API view of a stored adapter.
+  void ToProto(const storage::AdapterInfo& info, v1::AdapterInfo* out) const;
 
   ServerState* state_;
 };

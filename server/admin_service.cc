@@ -1,5 +1,6 @@
 #include "server/admin_service.h"
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -36,13 +37,12 @@ std::atomic<int> backup_counter{0};
 grpc::Status AdminServiceImpl::Backup(grpc::ServerContext* context, const v1::BackupRequest*,
                                       grpc::ServerWriter<v1::BackupChunk>* writer) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kAdmin, "Backup", CallKind::kStream, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "Backup", &ticket); !admit.ok()) {
     return admit;
   }
   // Beside the database, so that the copy stays on its file system.
-  const TemporaryFile copy(absl::StrCat(state_->config.database_path, ".backup-",
-                                        ::getpid(), "-", backup_counter.fetch_add(1)));
+  const TemporaryFile copy(storage::BackupCopyPath(state_->config.database_path, ::getpid(),
+                                                   backup_counter.fetch_add(1)));
   absl::StatusOr<storage::BackupInfo> info =
       storage::BackupDatabase(state_->config.database_path, copy.path());
   if (!info.ok()) {
@@ -53,7 +53,8 @@ grpc::Status AdminServiceImpl::Backup(grpc::ServerContext* context, const v1::Ba
   }
   std::ifstream in(copy.path(), std::ios::binary);
   if (!in) return grpc::Status(grpc::StatusCode::INTERNAL, "cannot read the backup copy");
-  std::vector<char> buffer(kBackupChunkBytes);
+  // Chunks of 1 MiB, or half the message limit when that is smaller.
+  std::vector<char> buffer(std::min(kBackupChunkBytes, state_->config.max_message_bytes / 2));
   v1::BackupChunk chunk;
   int64_t sent = 0;
   while (in) {

@@ -3,6 +3,7 @@
 #include <openssl/crypto.h>
 #include <openssl/evp.h>
 
+#include <iterator>
 #include <set>
 
 #include "absl/strings/ascii.h"
@@ -87,38 +88,72 @@ absl::StatusOr<Authenticator> Authenticator::Create(const std::vector<ApiKeyConf
   return auth;
 }
 
-grpc::Status Authenticator::CheckHeader(std::optional<absl::string_view> authorization,
-                                        Role required, absl::string_view method) const {
-  if (keys_.empty()) return grpc::Status::OK;
+absl::StatusOr<const Authenticator::Key*> Authenticator::Match(
+    std::optional<absl::string_view> authorization) const {
   constexpr absl::string_view kPrefix = "Bearer ";
   if (!authorization.has_value() || authorization->substr(0, kPrefix.size()) != kPrefix) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
-                        "missing 'authorization: Bearer <api key>' metadata");
+    return absl::UnauthenticatedError("missing 'authorization: Bearer <api key>' metadata");
   }
   const std::array<uint8_t, 32> presented = Sha256(authorization->substr(kPrefix.size()));
   const Key* match = nullptr;
   for (const Key& key : keys_) {  // every key, whatever matched: constant time
     if (CRYPTO_memcmp(presented.data(), key.sha256.data(), presented.size()) == 0) match = &key;
   }
-  if (match == nullptr) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "invalid API key");
-  }
-  if (static_cast<int>(match->role) < static_cast<int>(required)) {
+  if (match == nullptr) return absl::UnauthenticatedError("invalid API key");
+  return match;
+}
+
+grpc::Status Authenticator::Authorize(const Caller& caller, Role required,
+                                      absl::string_view method) {
+  if (static_cast<int>(caller.role) < static_cast<int>(required)) {
     return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
-                        absl::StrCat("API key '", match->name, "' has role ",
-                                     RoleName(match->role), "; ", method, " needs ",
+                        absl::StrCat("API key '", caller.key_name, "' has role ",
+                                     RoleName(caller.role), "; ", method, " needs ",
                                      RoleName(required)));
   }
   return grpc::Status::OK;
 }
 
+absl::StatusOr<std::optional<absl::string_view>> Authenticator::AuthorizationOf(
+    const Metadata& metadata) {
+  const auto [first, last] = metadata.equal_range("authorization");
+  if (first == last) return std::optional<absl::string_view>();
+  if (std::next(first) != last) {
+    return absl::UnauthenticatedError(
+        "more than one 'authorization' metadata entry: send exactly one");
+  }
+  return std::optional<absl::string_view>(
+      absl::string_view(first->second.data(), first->second.size()));
+}
+
+absl::StatusOr<Authenticator::Caller> Authenticator::Identify(const Metadata& metadata) const {
+  if (keys_.empty()) return Caller{};
+  absl::StatusOr<std::optional<absl::string_view>> header = AuthorizationOf(metadata);
+  if (!header.ok()) return header.status();
+  absl::StatusOr<const Key*> key = Match(*header);
+  if (!key.ok()) return key.status();
+  return Caller{(*key)->name, (*key)->role};
+}
+
+grpc::Status Authenticator::CheckHeader(std::optional<absl::string_view> authorization,
+                                        Role required, absl::string_view method) const {
+  if (keys_.empty()) return grpc::Status::OK;
+  absl::StatusOr<const Key*> key = Match(authorization);
+  if (!key.ok()) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, std::string(key.status().message()));
+  }
+  return Authorize(Caller{(*key)->name, (*key)->role}, required, method);
+}
+
 grpc::Status Authenticator::Check(const grpc::ServerContextBase& context, Role required,
-                                  absl::string_view method) const {
-  const auto& metadata = context.client_metadata();
-  const auto it = metadata.find("authorization");
-  std::optional<absl::string_view> header;
-  if (it != metadata.end()) header = absl::string_view(it->second.data(), it->second.size());
-  return CheckHeader(header, required, method);
+                                  absl::string_view method, std::string* key_name) const {
+  if (keys_.empty()) return grpc::Status::OK;
+  absl::StatusOr<Caller> caller = Identify(context.client_metadata());
+  if (!caller.ok()) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, std::string(caller.status().message()));
+  }
+  if (key_name != nullptr) *key_name = caller->key_name;
+  return Authorize(*caller, required, method);
 }
 
 }  // namespace flatvpr::server

@@ -15,9 +15,11 @@
 // the server then refuses to listen beyond loopback unless started with
 // --insecure (FlatVprServer::Start). Health checks and reflection never ask.
 //
-// Errors: UNAUTHENTICATED without the metadata or with a key that matches
-// none; PERMISSION_DENIED for a valid key whose role is below the RPC's.
-// Messages name the key (its configured name) and the roles, never the key.
+// Errors: UNAUTHENTICATED without the metadata, with more than one
+// "authorization" entry (which one would count is ambiguous) or with a key
+// that matches none; PERMISSION_DENIED for a valid key whose role is below
+// the RPC's. Messages name the key (its configured name) and the roles,
+// never the key.
 //
 // Thread-safety: immutable after Create; Check is const and safe to call
 // concurrently.
@@ -26,6 +28,7 @@
 
 #include <array>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -59,15 +62,26 @@ class Authenticator {
   // True when at least one key is configured.
   bool enabled() const { return !keys_.empty(); }
 
+  // Who sends a request with this client metadata: the configured name of
+  // its key (empty when no key is configured), or UNAUTHENTICATED (no
+  // header, several, or an unknown key).
+  struct Caller {
+    std::string key_name;
+    Role role = Role::kAdmin;
+  };
+  using Metadata = std::multimap<grpc::string_ref, grpc::string_ref>;
+  absl::StatusOr<Caller> Identify(const Metadata& metadata) const;
+
   // OK, UNAUTHENTICATED or PERMISSION_DENIED for a request whose
   // "authorization" metadata is `authorization` (nullopt when absent) and
   // that needs `required`; `method` names the RPC in the message.
   grpc::Status CheckHeader(std::optional<absl::string_view> authorization, Role required,
                            absl::string_view method) const;
 
-  // CheckHeader with the metadata of `context`.
+  // As CheckHeader with the metadata of `context` (several headers:
+  // UNAUTHENTICATED); `key_name` (optional) receives the caller's key name.
   grpc::Status Check(const grpc::ServerContextBase& context, Role required,
-                     absl::string_view method) const;
+                     absl::string_view method, std::string* key_name = nullptr) const;
 
  private:
   struct Key {
@@ -75,6 +89,14 @@ class Authenticator {
     Role role;
     std::array<uint8_t, 32> sha256;
   };
+  // The key of the header, or UNAUTHENTICATED (keys_ not empty).
+  absl::StatusOr<const Key*> Match(std::optional<absl::string_view> authorization) const;
+  // PERMISSION_DENIED unless `caller`'s role includes `required`.
+  static grpc::Status Authorize(const Caller& caller, Role required, absl::string_view method);
+  // The one "authorization" value of `metadata` (nullopt when absent), or
+  // UNAUTHENTICATED when there are several.
+  static absl::StatusOr<std::optional<absl::string_view>> AuthorizationOf(const Metadata& metadata);
+
   std::vector<Key> keys_;
 };
 

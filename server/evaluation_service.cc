@@ -159,8 +159,7 @@ grpc::Status EvaluationServiceImpl::EvaluateMap(grpc::ServerContext* context,
                                                 const v1::EvaluateMapRequest* request,
                                                 v1::EvaluateMapResponse* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "EvaluateMap", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "EvaluateMap", &ticket); !admit.ok()) {
     return admit;
   }
   return ToGrpcStatus(Evaluate(state_, context, *request, response));

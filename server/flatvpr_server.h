@@ -1,7 +1,9 @@
-// The flatvpr-server process in one object: opens the database (marking jobs
-// a previous process left running as failed), registers the services, the
-// health and reflection services and the request log, serves the metrics
-// (when configured), and listens.
+// The flatvpr-server process in one object: locks the database for this
+// process (storage/database_lock.h), removes backup copies a killed server
+// left, binds its port (server/listener.h), opens the database (marking
+// jobs a previous process left running as failed), registers the services,
+// the health and reflection services and the request log, serves the
+// metrics (when configured), and accepts connections.
 //
 // Shutdown order (graceful): mark the state shutting down, stop accepting
 // and give in-flight RPCs a grace period, stop the metrics endpoint, cancel the job pool and wait for
@@ -19,10 +21,13 @@
 #include <vector>
 
 #include <grpcpp/server.h>
+#include <grpcpp/server_builder.h>
 
 #include "absl/status/statusor.h"
+#include "server/listener.h"
 #include "server/server_config.h"
 #include "server/server_state.h"
+#include "storage/database_lock.h"
 
 namespace flatvpr::server {
 
@@ -30,9 +35,12 @@ class FlatVprServer {
  public:
   // Opens config.database_path and starts serving on config.listen_address
   // (port 0 picks a free port). Errors: InvalidArgument for an invalid
-  // config; the repository's errors (FailedPrecondition for a database of a
-  // newer schema, DataLoss for a damaged file); Unavailable when the address
-  // or config.metrics_address cannot be bound.
+  // config; FailedPrecondition naming the pid when another process holds
+  // the database, or for a non-loopback address without keys (unless
+  // insecure); the repository's errors (FailedPrecondition for a database
+  // of a newer schema, DataLoss for a damaged file); NotFound when the host
+  // does not resolve; Unavailable when the address (e.g. a port another
+  // process holds) or config.metrics_address cannot be bound.
   static absl::StatusOr<std::unique_ptr<FlatVprServer>> Start(const ServerConfig& config);
 
   ~FlatVprServer();  // Shutdown()
@@ -52,8 +60,13 @@ class FlatVprServer {
  private:
   FlatVprServer() = default;
 
+  // Declared first, destroyed last: the database stays this process's
+  // until everything that uses it is gone.
+  storage::DatabaseLock database_lock_;
+  std::unique_ptr<Listener> listener_;
   std::unique_ptr<ServerState> state_;
   std::vector<std::unique_ptr<grpc::Service>> services_;
+  std::unique_ptr<grpc::experimental::ExternalConnectionAcceptor> acceptor_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   std::mutex shutdown_mu_;

@@ -103,7 +103,14 @@ void JobPool::WorkerLoop() {
       queue_.pop_front();
       ++running_;
     }
-    entry.task(*entry.cancel);
+    // A task that throws must not end the thread (std::terminate): the
+    // server wraps every job to record it failed; this is the last guard.
+    try {
+      entry.task(*entry.cancel);
+    } catch (...) {
+      std::fprintf(stderr, "JobPool: job %lld threw; it was not recorded\n",
+                   static_cast<long long>(entry.job_id));
+    }
     std::lock_guard<std::mutex> lock(mu_);
     --running_;
     flags_.erase(entry.job_id);

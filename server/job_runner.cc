@@ -1,7 +1,9 @@
 #include "server/job_runner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <utility>
 
 #include <nlohmann/json.hpp>
@@ -88,18 +90,34 @@ class JobReporter {
     update.map_id = map_id;
     update.message = std::string(error.message());
     update.progress_json = ProgressJson(state_, job_id_);
-    const absl::Status stored = state_->repository->UpdateJob(job_id_, update);
+    // A final state that cannot be written now (a full disk) is retried
+    // until it is (deferred_writes.h); readers see it from the tracker.
+    storage::Repository* repository = state_->repository.get();
+    const storage::JobId job_id = job_id_;
+    const absl::Status stored = repository->UpdateJob(job_id, update);
     if (!stored.ok()) {
-      spdlog::error("job {}: cannot record its final state: {}", job_id_.value,
-                    stored.ToString());
+      spdlog::error("job {}: cannot record its final state: {}", job_id.value, stored.ToString());
+      if (!absl::IsNotFound(stored) && !absl::IsFailedPrecondition(stored)) {
+        state_->deferred.Add(absl::StrCat("job ", job_id.value, "'s final state"),
+                             [repository, job_id, update] {
+                               return repository->UpdateJob(job_id, update);
+                             });
+      }
     }
     if (final_state != JobState::kSucceeded && reserved_map_.has_value()) {
-      const absl::Status failed = state_->repository->FailMap(
-          *reserved_map_, absl::StrCat("build job ", job_id_.value, " ",
-                                       JobStateName(final_state), ": ", error.message()));
+      const storage::MapId map_id = *reserved_map_;
+      const std::string reason = absl::StrCat("build job ", job_id.value, " ",
+                                              JobStateName(final_state), ": ", error.message());
+      const absl::Status failed = repository->FailMap(map_id, reason);
       if (!failed.ok()) {
-        spdlog::error("job {}: cannot mark map {} failed: {}", job_id_.value,
-                      reserved_map_->value, failed.ToString());
+        spdlog::error("job {}: cannot mark map {} failed: {}", job_id.value, map_id.value,
+                      failed.ToString());
+        if (!absl::IsNotFound(failed) && !absl::IsFailedPrecondition(failed)) {
+          state_->deferred.Add(absl::StrCat("map ", map_id.value, "'s failed state"),
+                               [repository, map_id, reason] {
+                                 return repository->FailMap(map_id, reason);
+                               });
+        }
       }
     }
     state_->tracker.Update(job_id_.value, [&](JobProgress* p) {
@@ -268,6 +286,57 @@ double ReconstructionRmse(const map::SparseMap& sparse, const std::vector<double
 
 }  // namespace
 
+namespace {
+
+// The trainer may list at most this many positive pairs: ~16 bytes each
+// (both directions, in a per-frame list and in the flat index).
+int64_t MaxPositivePairs(const ServerState& state) {
+  return std::max<int64_t>(1, state.config.limits.max_job_memory_bytes / 16);
+}
+
+// Building the map itself: the session's adapted descriptors, their
+// reconstruction and the forward pass's N × H activations.
+MemoryEstimate EstimateBuildMemory(int64_t num_frames, int descriptor_dim, int hidden_dim) {
+  MemoryEstimate estimate;
+  const double n = static_cast<double>(std::max<int64_t>(num_frames, 1));
+  estimate.Add(absl::StrCat(num_frames, " frames of descriptor_dim ", descriptor_dim,
+                            " through an adapter of hidden_dim ", hidden_dim, " (the map build)"),
+               n * (4.0 * descriptor_dim + 6.0 * hidden_dim) * sizeof(float));
+  return estimate;
+}
+
+}  // namespace
+
+absl::Status CheckTrainAdapterMemory(const ServerState& state, int64_t num_frames,
+                                     TrainAdapterJob* job) {
+  job->plan.trainer.max_positive_pairs = MaxPositivePairs(state);
+  return learn::EstimateTrainingMemory(job->plan.adapter, job->plan.trainer, num_frames)
+      .CheckWithin(state.config.limits.max_job_memory_bytes, "this training",
+                   "max_job_memory_bytes");
+}
+
+absl::Status CheckBuildMapMemory(const ServerState& state, int64_t num_frames,
+                                 int descriptor_dim, int adapter_hidden_dim, BuildMapJob* job) {
+  MemoryEstimate estimate;
+  int hidden_dim = adapter_hidden_dim;
+  if (job->train.has_value()) {
+    job->train->trainer.max_positive_pairs = MaxPositivePairs(state);
+    learn::AdapterConfig config = job->train->adapter;
+    config.descriptor_dim = descriptor_dim;
+    hidden_dim = config.hidden_dim;
+    if (job->em.has_value()) {
+      em::EmOptions options = *job->em;
+      options.initial_training = job->train->trainer;
+      estimate = em::EstimateEmMemory(config, options, num_frames);
+    } else {
+      estimate = learn::EstimateTrainingMemory(config, job->train->trainer, num_frames);
+    }
+  }
+  estimate.Append(EstimateBuildMemory(num_frames, descriptor_dim, hidden_dim));
+  return estimate.CheckWithin(state.config.limits.max_job_memory_bytes, "this map build",
+                              "max_job_memory_bytes");
+}
+
 void JobProgressToProto(const JobProgress& p, v1::JobProgress* out) {
   out->set_job_id(p.job_id);
   out->set_kind(p.kind == "train_adapter" ? v1::JOB_KIND_TRAIN_ADAPTER : v1::JOB_KIND_BUILD_MAP);
@@ -306,23 +375,18 @@ void JobProgressToProto(const JobProgress& p, v1::JobProgress* out) {
 
 absl::StatusOr<storage::JobId> SubmitJob(
     ServerState* state, const std::string& kind, const google::protobuf::Message& params,
-    std::function<void(storage::JobId, const std::atomic<bool>&)> run,
-    std::optional<storage::MapId> reserved_map, int* queue_position) {
+    std::function<void(storage::JobId, const std::atomic<bool>&)> run, int* queue_position) {
   FLATVPR_ASSIGN_OR_RETURN(storage::JobId job_id,
                            state->repository->CreateJob(kind, ToStoredJson(params)));
-  if (reserved_map.has_value()) {
-    storage::JobUpdate queued;
-    queued.state = storage::JobState::kQueued;
-    queued.map_id = reserved_map;
-    if (absl::Status linked = state->repository->UpdateJob(job_id, queued); !linked.ok()) {
-      storage::JobUpdate failed;
-      failed.state = storage::JobState::kFailed;
-      failed.message = std::string(linked.message());
-      (void)state->repository->UpdateJob(job_id, failed);
-      (void)state->repository->FailMap(*reserved_map, std::string(linked.message()));
-      return linked;
-    }
-  }
+  FLATVPR_RETURN_IF_ERROR(
+      SubmitStoredJob(state, kind, job_id, std::nullopt, std::move(run), queue_position));
+  return job_id;
+}
+
+absl::Status SubmitStoredJob(ServerState* state, const std::string& kind, storage::JobId job_id,
+                             std::optional<storage::MapId> reserved_map,
+                             std::function<void(storage::JobId, const std::atomic<bool>&)> run,
+                             int* queue_position) {
   state->tracker.Add(job_id.value, kind);
   state->tracker.Update(job_id.value, [&](JobProgress* p) {
     p->phase = "queued";
@@ -331,8 +395,26 @@ absl::StatusOr<storage::JobId> SubmitJob(
     if (reserved_map.has_value()) p->map_id = reserved_map->value;
   });
   absl::Status submitted = state->jobs.Submit(
-      job_id.value, [state, job_id, run = std::move(run)](const std::atomic<bool>& cancel) {
-        run(job_id, cancel);
+      job_id.value,
+      [state, job_id, reserved_map, run = std::move(run)](const std::atomic<bool>& cancel) {
+        // An exception (std::bad_alloc on a size no estimate foresaw, a bug)
+        // fails this job only: the server keeps serving.
+        std::string what;
+        try {
+          run(job_id, cancel);
+          return;
+        } catch (const std::exception& error) {
+          what = error.what();
+        } catch (...) {
+          what = "an unknown exception";
+        }
+        spdlog::error("job {} failed with an exception: {}", job_id.value, what);
+        JobReporter reporter(state, job_id);
+        if (reserved_map.has_value()) reporter.SetReservedMap(*reserved_map);
+        reporter.Finish(JobState::kFailed,
+                        absl::InternalError(absl::StrCat("the job failed on the server (", what,
+                                                         "); see the server log")),
+                        std::nullopt, std::nullopt);
       },
       queue_position);
   if (!submitted.ok()) {
@@ -346,7 +428,7 @@ absl::StatusOr<storage::JobId> SubmitJob(
     state->tracker.Remove(job_id.value);
     return submitted;
   }
-  return job_id;
+  return absl::OkStatus();
 }
 
 void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id) {

@@ -57,6 +57,17 @@ struct BuildMapJob {
   std::vector<storage::SessionId> traversal_session_ids;  // EM: other traversals
 };
 
+// Before a job is submitted: RESOURCE_EXHAUSTED naming the parameter when
+// its memory estimate (core/common/memory_estimate.h) on `num_frames`
+// frames in all exceeds the server's max_job_memory_bytes. They also bound
+// the positive pairs the trainer may list (TrainerOptions::
+// max_positive_pairs) by the same budget. `adapter_hidden_dim` is the
+// stored adapter's H for a build that uses one.
+absl::Status CheckTrainAdapterMemory(const ServerState& state, int64_t num_frames,
+                                     TrainAdapterJob* job);
+absl::Status CheckBuildMapMemory(const ServerState& state, int64_t num_frames,
+                                 int descriptor_dim, int adapter_hidden_dim, BuildMapJob* job);
+
 // A job's live progress as the API reports it (also its stored progress_json).
 void JobProgressToProto(const JobProgress& progress, v1::JobProgress* out);
 
@@ -71,18 +82,24 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
 // record's map_id), is marked failed.
 void RecordCancelledBeforeStart(ServerState* state, storage::JobId job_id);
 
-// Creates the job record (queued; params_json = `params` as stored JSON;
-// map_id = `reserved_map` when given, the map a build job is to complete)
-// in storage and in the tracker and submits `run` to the pool. On a refused
-// submission (queue full, shutting down) the record and the reserved map are
-// marked failed and the pool's error returned. `queue_position` (optional)
-// receives the job's place in the queue (JobPool::Submit).
-absl::StatusOr<storage::JobId> SubmitJob(ServerState* state, const std::string& kind,
-                                         const google::protobuf::Message& params,
-                                         std::function<void(storage::JobId,
-                                                            const std::atomic<bool>&)> run,
-                                         std::optional<storage::MapId> reserved_map = std::nullopt,
-                                         int* queue_position = nullptr);
+// Creates the job record (queued; params_json = `params` as stored JSON)
+// in storage and submits it (SubmitStoredJob).
+absl::StatusOr<storage::JobId> SubmitJob(
+    ServerState* state, const std::string& kind, const google::protobuf::Message& params,
+    std::function<void(storage::JobId, const std::atomic<bool>&)> run,
+    int* queue_position = nullptr);
+
+// Adds the stored job `job_id` (a build's reserved with its map by
+// Repository::ReserveMapBuild: `reserved_map`) to the tracker and submits
+// `run` to the pool; an exception escaping `run` fails the job (and its
+// map), logged. On a refused submission (queue full, shutting down) the
+// record and the reserved map are marked failed and the pool's error
+// returned. `queue_position` (optional) receives the job's place in the
+// queue (JobPool::Submit).
+absl::Status SubmitStoredJob(ServerState* state, const std::string& kind, storage::JobId job_id,
+                             std::optional<storage::MapId> reserved_map,
+                             std::function<void(storage::JobId, const std::atomic<bool>&)> run,
+                             int* queue_position = nullptr);
 
 }  // namespace flatvpr::server
 

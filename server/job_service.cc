@@ -5,6 +5,7 @@
 
 #include "server/auth.h"
 #include "server/job_runner.h"
+#include "server/paging.h"
 #include "proto/status_mapping.h"
 #include "server/stored_json.h"
 
@@ -70,8 +71,7 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
                                       const v1::WatchJobRequest* request,
                                       grpc::ServerWriter<v1::JobProgress>* writer) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "WatchJob", CallKind::kStream, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "WatchJob", &ticket); !admit.ok()) {
     return admit;
   }
   const int64_t job_id = request->job_id();
@@ -128,8 +128,7 @@ grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
                                        const v1::CancelJobRequest* request,
                                        v1::JobProgress* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "CancelJob", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "CancelJob", &ticket); !admit.ok()) {
     return admit;
   }
   // A queued job is cancelled at once; a running one stops at its next epoch
@@ -143,11 +142,41 @@ grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext* context,
 grpc::Status JobServiceImpl::GetJob(grpc::ServerContext* context, const v1::GetJobRequest* request,
                                     v1::JobProgress* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetJob", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "GetJob", &ticket); !admit.ok()) {
     return admit;
   }
   return ToGrpcStatus(Snapshot(request->job_id(), response));
+}
+
+grpc::Status JobServiceImpl::ListJobs(grpc::ServerContext* context,
+                                      const v1::ListJobsRequest* request,
+                                      v1::ListJobsResponse* response) {
+  Admission::Ticket ticket;
+  if (grpc::Status admit = state_->Admit(*context, "ListJobs", &ticket); !admit.ok()) {
+    return admit;
+  }
+  absl::StatusOr<storage::ListPage> page = PageFromRequest(
+      "jobs", /*newest_first=*/true, request->page_size(), request->page_token());
+  if (!page.ok()) return ToGrpcStatus(page.status());
+  absl::StatusOr<std::vector<storage::JobRecord>> jobs = state_->repository->ListJobs(*page);
+  if (!jobs.ok()) return ToGrpcStatus(jobs.status());
+  PageWriter writer("jobs", *page, state_->config.max_message_bytes);
+  for (const storage::JobRecord& record : *jobs) {
+    // A job of this process reports its live progress, as GetJob does.
+    v1::JobProgress proto;
+    if (auto live = state_->tracker.Get(record.id.value)) {
+      JobProgressToProto(*live, &proto);
+      if (proto.state() == v1::JOB_STATE_QUEUED) {
+        proto.set_queue_position(state_->jobs.QueuePosition(record.id.value));
+      }
+    } else {
+      JobRecordToProto(record, &proto);
+    }
+    if (!writer.Add(record.id.value, static_cast<int64_t>(proto.ByteSizeLong()))) break;
+    *response->add_jobs() = std::move(proto);
+  }
+  response->set_next_page_token(writer.next_page_token());
+  return grpc::Status::OK;
 }
 
 }  // namespace flatvpr::server

@@ -1,4 +1,4 @@
-// flatvpr.v1.JobService: follow (server stream), cancel and get jobs. Live
+// flatvpr.v1.JobService: follow (server stream), cancel, get and list jobs. Live
 // jobs of this process come from the JobTracker; jobs of an earlier process
 // (finished, or failed by the restart) from storage.
 //
@@ -25,6 +25,8 @@ class JobServiceImpl final : public v1::JobService::Service {
                          v1::JobProgress* response) override;
   grpc::Status GetJob(grpc::ServerContext* context, const v1::GetJobRequest* request,
                       v1::JobProgress* response) override;
+  grpc::Status ListJobs(grpc::ServerContext* context, const v1::ListJobsRequest* request,
+                        v1::ListJobsResponse* response) override;
 
  private:
   // The latest snapshot of a job: live, else stored. NotFound when neither.

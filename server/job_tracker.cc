@@ -44,6 +44,16 @@ std::optional<JobProgress> JobTracker::Get(int64_t job_id) const {
   return it->second;
 }
 
+std::optional<JobProgress> JobTracker::FindByMap(int64_t map_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  const JobProgress* newest = nullptr;
+  for (const auto& [id, job] : jobs_) {
+    if (job.map_id == map_id && (newest == nullptr || id > newest->job_id)) newest = &job;
+  }
+  if (newest == nullptr) return std::nullopt;
+  return *newest;
+}
+
 std::optional<JobProgress> JobTracker::WaitForUpdate(
     int64_t job_id, int64_t after_version, std::chrono::steady_clock::time_point deadline) const {
   std::unique_lock<std::mutex> lock(mu_);

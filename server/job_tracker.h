@@ -66,6 +66,8 @@ class JobTracker {
 
   // The current snapshot, or nullopt for an unknown job.
   std::optional<JobProgress> Get(int64_t job_id) const;
+  // The snapshot of the newest tracked job that builds map `map_id`, or nullopt.
+  std::optional<JobProgress> FindByMap(int64_t map_id) const;
 
   // Waits until the job's version exceeds `after_version` or `deadline`
   // passes, then returns the snapshot (nullopt for an unknown job).

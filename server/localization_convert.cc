@@ -16,7 +16,27 @@ bool Finite(const v1::Pose2& pose) {
   return std::isfinite(pose.x_m()) && std::isfinite(pose.y_m()) && std::isfinite(pose.theta_rad());
 }
 
+// InvalidArgument naming `what` unless |value| ≤ bound (and finite).
+absl::Status WithinBound(double value, double bound, const std::string& what) {
+  if (!std::isfinite(value)) return absl::InvalidArgumentError(absl::StrCat(what, " is not finite"));
+  if (std::abs(value) > bound) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " = ", value, " is beyond the accepted range ±", bound));
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
+
+absl::Status ValidateOdometry(const v1::Pose2& odometry, const std::string& what) {
+  FLATVPR_RETURN_IF_ERROR(WithinBound(odometry.x_m(), kMaxOdometryStepM, what + ".x_m"));
+  FLATVPR_RETURN_IF_ERROR(WithinBound(odometry.y_m(), kMaxOdometryStepM, what + ".y_m"));
+  return WithinBound(odometry.theta_rad(), kMaxAngleRad, what + ".theta_rad");
+}
+
+absl::Status ValidateHeading(double heading_rad, const std::string& what) {
+  return WithinBound(heading_rad, kMaxAngleRad, what);
+}
 
 absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& start,
                                                      int max_particles_allowed) {
@@ -49,6 +69,15 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
   options.alpha_fast = start.alpha_fast();
   if (start.has_converged_std_m()) options.converged_std_m = start.converged_std_m();
   FLATVPR_RETURN_IF_ERROR(options.Validate());
+  // Finite but astronomically large values pass Validate and then drive
+  // every particle to infinity.
+  FLATVPR_RETURN_IF_ERROR(WithinBound(options.sigma_obs, kMaxSpreadM, "start.sigma_obs"));
+  FLATVPR_RETURN_IF_ERROR(
+      WithinBound(options.motion_noise_std_m, kMaxSpreadM, "start.motion_noise_std_m"));
+  FLATVPR_RETURN_IF_ERROR(
+      WithinBound(options.heading_noise_std_rad, kMaxAngleRad, "start.heading_noise_std_rad"));
+  FLATVPR_RETURN_IF_ERROR(
+      WithinBound(options.converged_std_m, kMaxCoordinateM, "start.converged_std_m"));
   const int most = options.kld_adaptive ? std::max(options.num_particles, options.max_particles)
                                         : options.num_particles;
   if (most > max_particles_allowed) {
@@ -61,10 +90,20 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
     case v1::LocalizeStart::kPrior: {
       const v1::PosePrior& prior = start.prior();
       if (!Finite(prior.mean())) return absl::InvalidArgumentError("start.prior.mean is not finite");
+      FLATVPR_RETURN_IF_ERROR(
+          WithinBound(prior.mean().x_m(), kMaxCoordinateM, "start.prior.mean.x_m"));
+      FLATVPR_RETURN_IF_ERROR(
+          WithinBound(prior.mean().y_m(), kMaxCoordinateM, "start.prior.mean.y_m"));
+      FLATVPR_RETURN_IF_ERROR(
+          WithinBound(prior.mean().theta_rad(), kMaxAngleRad, "start.prior.mean.theta_rad"));
       if (prior.covariance_size() != 9) {
         return absl::InvalidArgumentError(absl::StrCat(
             "start.prior.covariance must have 9 values (3x3, row-major), got ",
             prior.covariance_size()));
+      }
+      for (int k = 0; k < prior.covariance_size(); ++k) {
+        FLATVPR_RETURN_IF_ERROR(WithinBound(prior.covariance(k), kMaxSpreadM * kMaxSpreadM,
+                                            absl::StrCat("start.prior.covariance[", k, "]")));
       }
       setup.gaussian_prior = true;
       setup.prior_mean = PoseFromProto(prior.mean());
@@ -73,9 +112,7 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
     }
     case v1::LocalizeStart::kGlobal:
       setup.heading_rad = start.global().heading_rad();
-      if (!std::isfinite(setup.heading_rad)) {
-        return absl::InvalidArgumentError("start.global.heading_rad is not finite");
-      }
+      FLATVPR_RETURN_IF_ERROR(ValidateHeading(setup.heading_rad, "start.global.heading_rad"));
       break;
     case v1::LocalizeStart::INITIALIZATION_NOT_SET:
       break;

@@ -9,6 +9,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <string>
 
 #include "absl/status/statusor.h"
 #include "core/common/types.h"
@@ -17,6 +18,20 @@
 #include "flatvpr/v1/localization.pb.h"
 
 namespace flatvpr::server {
+
+// The magnitudes a Localize stream accepts, beyond which a finite value
+// would still overflow the filter's arithmetic (1e308 odometry gave x = inf):
+// coordinates (a prior's mean, converged_std_m) within ±1e7 m (UTM
+// northings reach 1e7), spreads (σ_obs, motion noise, the prior's σ) within
+// 1e6 m, one message's odometry within ±1e4 m, angles within ±1e6 rad.
+inline constexpr double kMaxCoordinateM = 1e7;
+inline constexpr double kMaxSpreadM = 1e6;
+inline constexpr double kMaxOdometryStepM = 1e4;
+inline constexpr double kMaxAngleRad = 1e6;
+
+// InvalidArgument naming `what` for odometry or a heading beyond those bounds.
+absl::Status ValidateOdometry(const v1::Pose2& odometry, const std::string& what);
+absl::Status ValidateHeading(double heading_rad, const std::string& what);
 
 // What a LocalizeStart asks for.
 struct LocalizeSetup {
@@ -33,7 +48,8 @@ struct LocalizeSetup {
 };
 
 // The setup of `start`. InvalidArgument naming the field (options out of
-// range, a non-finite heading or prior, a covariance without 9 values);
+// range, a heading, prior or spread that is not finite or beyond the
+// bounds above, a covariance without 9 values);
 // ResourceExhausted when num_particles or max_particles exceeds
 // `max_particles_allowed`. Positive-definiteness of the prior is checked by
 // the filter when it initialises.

@@ -24,8 +24,7 @@ class LocalizeReactor final
     : public RequestResponseReactor<v1::LocalizeRequest, v1::LocalizeResponse> {
  public:
   LocalizeReactor(ServerState* state, grpc::CallbackServerContext* context) : state_(state) {
-    if (grpc::Status admit =
-            state_->Admit(*context, Role::kRead, "Localize", CallKind::kStream, &ticket_);
+    if (grpc::Status admit = state_->Admit(*context, "Localize", &ticket_);
         !admit.ok()) {
       Finish(admit);
       return;
@@ -39,7 +38,7 @@ class LocalizeReactor final
       return;
     }
     counted_ = true;
-    Begin();
+    Begin(state_->streams.Register(context));
   }
 
   ~LocalizeReactor() override {
@@ -73,11 +72,7 @@ class LocalizeReactor final
                          "open a new stream)"));
       case Payload::kOdometry: {
         const v1::Pose2& odometry = request.odometry();
-        if (!std::isfinite(odometry.x_m()) || !std::isfinite(odometry.y_m()) ||
-            !std::isfinite(odometry.theta_rad())) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("message ", step_, ": odometry is not finite"));
-        }
+        FLATVPR_RETURN_IF_ERROR(ValidateOdometry(odometry, absl::StrCat("message ", step_, ": odometry")));
         FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
                                  filter_->Predict(PoseFromProto(odometry)));
         response->set_kind(v1::LOCALIZE_UPDATE_KIND_ODOMETRY);
@@ -95,10 +90,8 @@ class LocalizeReactor final
         return Fill(stats, response);
       }
       case Payload::kHeadingRad: {
-        if (!std::isfinite(request.heading_rad())) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("message ", step_, ": heading_rad is not finite"));
-        }
+        FLATVPR_RETURN_IF_ERROR(
+            ValidateHeading(request.heading_rad(), absl::StrCat("message ", step_, ": heading_rad")));
         filter_->SetHeading(request.heading_rad());
         response->set_kind(v1::LOCALIZE_UPDATE_KIND_HEADING);
         return Fill(CurrentStats(), response);
@@ -146,6 +139,15 @@ class LocalizeReactor final
   }
 
   absl::Status Fill(const mcl::MclUpdateStats& stats, v1::LocalizeResponse* response) {
+    // The bounds on every input keep the filter finite; should an estimate
+    // still leave the finite numbers, the stream ends rather than answer it.
+    const mcl::MclEstimate& e = stats.estimate;
+    if (!std::isfinite(e.pose.x_m) || !std::isfinite(e.pose.y_m) ||
+        !std::isfinite(e.pose.theta_rad) || !e.covariance.allFinite()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "message ", step_, ": the filter's estimate is no longer finite after this input; "
+          "the stream ends (start a new one)"));
+    }
     EstimateToProto(stats.estimate, *map_->observation_model(), response);
     response->set_effective_sample_size(stats.effective_sample_size);
     response->set_num_particles(stats.num_particles);
@@ -155,7 +157,8 @@ class LocalizeReactor final
     if (snapshot_every_ > 0 && step_ % snapshot_every_ == 0) {
       SnapshotToProto(*filter_, snapshot_max_particles_, response);
     }
-    return absl::OkStatus();
+    return CheckAnswerSize(*response, state_->config.max_message_bytes,
+                           "lower snapshot_max_particles");
   }
 
   ServerState* state_;

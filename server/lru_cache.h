@@ -6,7 +6,10 @@
 // Loads happen outside the lock, so a slow load does not block hits on other
 // keys; two concurrent misses of one key may both load, and the first to
 // finish is kept (both results are equal by construction: values are loaded
-// from immutable stored objects).
+// from immutable stored objects whose ids are never reused). Erase()
+// (the object was deleted) also stops every load then in progress from
+// caching its result: a load that read the object before it was deleted
+// still answers its own caller, but cannot put the deleted object back.
 //
 // Thread-safety: all methods may be called from any thread.
 #ifndef FLATVPR_SERVER_LRU_CACHE_H_
@@ -60,21 +63,34 @@ class LruCache {
     PutLocked(key, std::move(value));
   }
 
-  // The cached value, or the result of `load` (cached when OK). Errors of
-  // `load` are returned and not cached. One hit or one miss, as Get().
+  // The cached value, or the result of `load` (cached when OK and no
+  // Erase() ran while it loaded). Errors of `load` are returned and not
+  // cached. One hit or one miss, as Get().
   absl::StatusOr<ValuePtr> GetOrLoad(const Key& key, const Loader& load) {
-    if (ValuePtr hit = Get(key)) return hit;
+    uint64_t generation = 0;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (ValuePtr hit = GetLocked(key)) {
+        ++hits_;
+        return hit;
+      }
+      ++misses_;
+      generation = generation_;
+    }
     absl::StatusOr<ValuePtr> loaded = load();
     if (!loaded.ok()) return loaded.status();
     std::lock_guard<std::mutex> lock(mu_);
+    if (generation != generation_) return *loaded;  // an Erase() raced the load
     if (ValuePtr raced = GetLocked(key)) return raced;
     PutLocked(key, *loaded);
     return *loaded;
   }
 
-  // Drops `key` (e.g. when its map is deleted). No-op when absent.
+  // Drops `key` (e.g. when its map is deleted), and keeps every load in
+  // progress now, of any key, from caching its result (see above).
   void Erase(const Key& key) {
     std::lock_guard<std::mutex> lock(mu_);
+    ++generation_;
     auto it = index_.find(key);
     if (it == index_.end()) return;
     order_.erase(it->second);
@@ -127,6 +143,8 @@ class LruCache {
   mutable std::mutex mu_;
   std::list<Entry> order_ ABSL_GUARDED_BY(mu_);  // most recently used first
   std::unordered_map<Key, typename std::list<Entry>::iterator> index_ ABSL_GUARDED_BY(mu_);
+  // Counts Erase() calls: a load that sees it change does not cache.
+  uint64_t generation_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t hits_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t misses_ ABSL_GUARDED_BY(mu_) = 0;
 };

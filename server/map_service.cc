@@ -7,21 +7,107 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/common/text.h"
+#include "core/learn/adapter_codec.h"
 #include "core/map/map_codec.h"
 #include "server/auth.h"
 #include "server/job_runner.h"
+#include "server/paging.h"
 #include "server/proto_convert.h"
 #include "proto/status_mapping.h"
 #include "server/stored_json.h"
 
 namespace flatvpr::server {
+namespace {
+
+// Largest JSON text an imported file may carry in one metadata field.
+constexpr size_t kMaxImportedJsonBytes = 64 << 10;
+
+// Every string of `value` (keys too, recursively) is printable UTF-8 of at
+// most `max_bytes`; InvalidArgument naming `where` otherwise.
+absl::Status ValidateJsonStrings(const nlohmann::json& value, const std::string& where,
+                                 size_t max_bytes) {
+  if (value.is_string()) {
+    return ValidatePrintableText(where, value.get_ref<const std::string&>(), max_bytes,
+                                 /*may_be_empty=*/true);
+  }
+  if (value.is_object()) {
+    for (const auto& [key, item] : value.items()) {
+      FLATVPR_RETURN_IF_ERROR(
+          ValidatePrintableText(absl::StrCat(where, " key"), key, max_bytes, true));
+      FLATVPR_RETURN_IF_ERROR(ValidateJsonStrings(item, absl::StrCat(where, ".", key), max_bytes));
+    }
+  } else if (value.is_array()) {
+    for (size_t i = 0; i < value.size(); ++i) {
+      FLATVPR_RETURN_IF_ERROR(
+          ValidateJsonStrings(value[i], absl::StrCat(where, "[", i, "]"), max_bytes));
+    }
+  }
+  return absl::OkStatus();
+}
+
+// `text` (the field `what` of an imported file) is a JSON object within
+// kMaxImportedJsonBytes whose strings are printable and short.
+absl::Status ValidateImportedJson(const char* what, const std::string& text) {
+  if (text.size() > kMaxImportedJsonBytes) {
+    return absl::InvalidArgumentError(absl::StrCat("the map file's ", what, " is ", text.size(),
+                                                   " bytes, the limit is ", kMaxImportedJsonBytes));
+  }
+  const nlohmann::json json = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (json.is_discarded() || !json.is_object()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("the map file's ", what, " is not a JSON object"));
+  }
+  return ValidateJsonStrings(json, absl::StrCat("the map file's ", what), 4096);
+}
+
+// A BUILDING map whose job has ended in this process while its map's state
+// could not be written (a full disk: deferred_writes.h retries it) is
+// reported as what it is: FAILED, with the job's reason.
+void ReportEndedBuild(const JobTracker& tracker, v1::MapInfo* info) {
+  if (info->state() != v1::MAP_STATE_BUILDING) return;
+  const std::optional<JobProgress> job = tracker.FindByMap(info->map_id());
+  if (!job.has_value() || !storage::IsTerminal(job->state)) return;
+  info->set_state(v1::MAP_STATE_FAILED);
+  info->set_error(absl::StrCat("build job ", job->job_id, " ", JobStateName(job->state), ": ",
+                               job->message, " (not yet recorded in the database)"));
+}
+
+}  // namespace
+
+absl::Status ValidateImportedMetadata(const map::MapFileContents& contents) {
+  FLATVPR_RETURN_IF_ERROR(ValidateImportedJson("provenance", contents.provenance_json));
+  FLATVPR_RETURN_IF_ERROR(ValidateImportedJson("build parameters", contents.build_parameters_json));
+  const nlohmann::json provenance = nlohmann::json::parse(contents.provenance_json);
+  if (provenance.contains("session_name")) {
+    if (!provenance["session_name"].is_string()) {
+      return absl::InvalidArgumentError("the map file's provenance.session_name is not a string");
+    }
+    FLATVPR_RETURN_IF_ERROR(ValidatePrintableText(
+        "the map file's provenance.session_name",
+        provenance["session_name"].get_ref<const std::string&>(), storage::kMaxNameBytes,
+        /*may_be_empty=*/true));
+  }
+  v1::MapParameters parameters;
+  if (!FromStoredJson(contents.build_parameters_json, &parameters)) {
+    return absl::InvalidArgumentError(
+        "the map file's build parameters are not MapParameters JSON");
+  }
+  absl::StatusOr<learn::DecodedAdapter> adapter =
+      learn::DecodeAdapter(contents.adapter_bytes, contents.sparse_map.descriptor_dim());
+  if (adapter.ok() && !adapter->info.build_parameters_json.empty()) {
+    FLATVPR_RETURN_IF_ERROR(
+        ValidateImportedJson("adapter parameters", adapter->info.build_parameters_json));
+  }
+  return absl::OkStatus();
+}
 
 grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
                                       const v1::BuildMapRequest* request,
                                       v1::BuildMapResponse* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "BuildMap", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "BuildMap", &ticket); !admit.ok()) {
     return admit;
   }
   absl::StatusOr<storage::SessionInfo> session =
@@ -31,6 +117,7 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   if (!setup.ok()) return ToGrpcStatus(setup.status());
   BuildMapJob job;
   job.session_id = session->id;
+  int64_t num_frames = session->num_frames;
   job.anchor_spacing_m = setup->anchor_spacing_m;
   job.polyline_tolerance_m = setup->polyline_tolerance_m;
   job.em = setup->em;
@@ -53,8 +140,10 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
                        session->descriptor_dim)));
     }
     job.traversal_session_ids.push_back(other->id);
+    num_frames += other->num_frames;
   }
   job.name = request->name();
+  int adapter_hidden_dim = 0;
   if (request->has_adapter_id()) {
     absl::StatusOr<storage::AdapterInfo> adapter =
         state_->repository->GetAdapter(storage::AdapterId{request->adapter_id()});
@@ -65,6 +154,10 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
           ", session ", session->id.value, " ", session->descriptor_dim)));
     }
     job.adapter_id = adapter->id;
+    v1::TrainingParameters stored;
+    FromStoredJson(adapter->config_json, &stored);
+    adapter_hidden_dim = stored.adapter().has_hidden_dim() ? stored.adapter().hidden_dim()
+                                                           : learn::AdapterConfig{}.hidden_dim;
   } else if (request->has_train()) {
     absl::StatusOr<TrainingSetup> train =
         TrainingSetupFromProto(request->train(), session->descriptor_dim);
@@ -73,6 +166,11 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   } else {
     return ToGrpcStatus(
         absl::InvalidArgumentError("BuildMap needs an adapter_id or training parameters"));
+  }
+  if (absl::Status fits = CheckBuildMapMemory(*state_, num_frames, session->descriptor_dim,
+                                              adapter_hidden_dim, &job);
+      !fits.ok()) {
+    return ToGrpcStatus(fits);
   }
   // The map's id is reserved now (state BUILDING); the job completes or
   // fails it.
@@ -90,25 +188,28 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
       nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();
-  absl::StatusOr<storage::MapId> map_id = state_->repository->ReserveMap(reservation);
-  if (!map_id.ok()) return ToGrpcStatus(map_id.status());
-  job.map_id = *map_id;
+  absl::StatusOr<storage::Repository::ReservedBuild> reserved =
+      state_->repository->ReserveMapBuild(reservation, "build_map", ToStoredJson(*request));
+  if (!reserved.ok()) return ToGrpcStatus(reserved.status());
+  job.map_id = reserved->map_id;
   ServerState* state = state_;
   int queue_position = 0;
-  absl::StatusOr<storage::JobId> job_id = SubmitJob(
-      state_, "build_map", *request,
-      [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
-        RunBuildMapJob(state, id, job, cancel);
-      },
-      *map_id, &queue_position);
-  if (!job_id.ok()) return ToGrpcStatus(job_id.status());
-  response->set_job_id(job_id->value);
-  response->set_map_id(map_id->value);
+  if (absl::Status submitted = SubmitStoredJob(
+          state_, "build_map", reserved->job_id, reserved->map_id,
+          [state, job](storage::JobId id, const std::atomic<bool>& cancel) {
+            RunBuildMapJob(state, id, job, cancel);
+          },
+          &queue_position);
+      !submitted.ok()) {
+    return ToGrpcStatus(submitted);
+  }
+  response->set_job_id(reserved->job_id.value);
+  response->set_map_id(reserved->map_id.value);
   response->set_queue_position(queue_position);
   return grpc::Status::OK;
 }
 
-absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* out) const {
+void MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* out) {
   out->set_map_id(info.id.value);
   out->set_name(info.name);
   switch (info.state) {
@@ -140,60 +241,53 @@ absl::Status MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* 
       out->set_job_id(provenance["job_id"].get<int64_t>());
     }
   }
-  // Polyline figures need the map itself: from the query cache when loaded.
-  if (info.state != storage::MapState::kReady) return absl::OkStatus();
-  absl::StatusOr<map::MapFileContents> contents = state_->repository->LoadMap(info.id);
-  if (!contents.ok()) return contents.status();
-  const map::Route& polyline = contents->sparse_map.polyline();
-  out->set_num_polyline_points(polyline.num_vertices());
-  out->set_length_m(contents->sparse_map.end_arc_length_m() -
-                    contents->sparse_map.start_arc_length_m());
-  return absl::OkStatus();
+  out->set_num_polyline_points(static_cast<int32_t>(info.num_polyline_points));
+  out->set_length_m(info.route_length_m);
 }
 
-grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context, const v1::ListMapsRequest*,
+grpc::Status MapServiceImpl::ListMaps(grpc::ServerContext* context,
+                                      const v1::ListMapsRequest* request,
                                       v1::ListMapsResponse* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ListMaps", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "ListMaps", &ticket); !admit.ok()) {
     return admit;
   }
-  absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps();
+  absl::StatusOr<storage::ListPage> page = PageFromRequest(
+      "maps", /*newest_first=*/false, request->page_size(), request->page_token());
+  if (!page.ok()) return ToGrpcStatus(page.status());
+  absl::StatusOr<std::vector<storage::MapInfo>> maps = state_->repository->ListMaps(*page);
   if (!maps.ok()) return ToGrpcStatus(maps.status());
+  PageWriter writer("maps", *page, state_->config.max_message_bytes);
   for (const storage::MapInfo& info : *maps) {
-    const absl::Status status = ToProto(info, response->add_maps());
-    // A map deleted between the listing and the read of its file is gone:
-    // leave it out rather than fail the whole list (seen under the soak).
-    if (absl::IsNotFound(status)) {
-      response->mutable_maps()->RemoveLast();
-      continue;
-    }
-    // Any other failure to read one map's file (e.g. a state change racing
-    // the listing) leaves that entry without its polyline figures.
-    if (!status.ok()) spdlog::warn("ListMaps: map {}: {}", info.id.value, status.ToString());
+    v1::MapInfo proto;
+    ToProto(info, &proto);
+    ReportEndedBuild(state_->tracker, &proto);
+    if (!writer.Add(info.id.value, static_cast<int64_t>(proto.ByteSizeLong()))) break;
+    *response->add_maps() = std::move(proto);
   }
+  response->set_next_page_token(writer.next_page_token());
   return grpc::Status::OK;
 }
 
 grpc::Status MapServiceImpl::GetMap(grpc::ServerContext* context,
                                     const v1::GetMapRequest* request, v1::MapInfo* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "GetMap", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "GetMap", &ticket); !admit.ok()) {
     return admit;
   }
   absl::StatusOr<storage::MapInfo> info =
       state_->repository->GetMapInfo(storage::MapId{request->map_id()});
   if (!info.ok()) return ToGrpcStatus(info.status());
-  return ToGrpcStatus(ToProto(*info, response));
+  ToProto(*info, response);
+  ReportEndedBuild(state_->tracker, response);
+  return grpc::Status::OK;
 }
 
 grpc::Status MapServiceImpl::DeleteMap(grpc::ServerContext* context,
                                        const v1::DeleteMapRequest* request,
                                        v1::DeleteMapResponse*) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "DeleteMap", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "DeleteMap", &ticket); !admit.ok()) {
     return admit;
   }
   const absl::Status deleted = state_->repository->DeleteMap(storage::MapId{request->map_id()});
@@ -205,18 +299,20 @@ grpc::Status MapServiceImpl::ExportMap(grpc::ServerContext* context,
                                        const v1::ExportMapRequest* request,
                                        grpc::ServerWriter<v1::MapFileChunk>* writer) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "ExportMap", CallKind::kStream, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "ExportMap", &ticket); !admit.ok()) {
     return admit;
   }
   absl::StatusOr<std::string> file =
       state_->repository->ExportMapFile(storage::MapId{request->map_id()});
   if (!file.ok()) return ToGrpcStatus(file.status());
-  for (size_t offset = 0; offset < file->size() || offset == 0; offset += kMapFileChunkBytes) {
+  // Chunks of 1 MiB, or half the message limit when that is smaller.
+  const size_t chunk_bytes =
+      std::min(kMapFileChunkBytes, static_cast<size_t>(state_->config.max_message_bytes / 2));
+  for (size_t offset = 0; offset < file->size() || offset == 0; offset += chunk_bytes) {
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
     v1::MapFileChunk chunk;
     if (offset == 0) chunk.set_total_bytes(static_cast<int64_t>(file->size()));
-    chunk.set_data(file->substr(offset, kMapFileChunkBytes));
+    chunk.set_data(file->substr(offset, chunk_bytes));
     if (!writer->Write(chunk)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
     if (file->empty()) break;
   }
@@ -227,24 +323,32 @@ grpc::Status MapServiceImpl::ImportMap(grpc::ServerContext* context,
                                        grpc::ServerReader<v1::MapFileChunk>* reader,
                                        v1::ImportMapResponse* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kWrite, "ImportMap", CallKind::kStream, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "ImportMap", &ticket); !admit.ok()) {
     return admit;
   }
   const uint64_t max_bytes = static_cast<uint64_t>(state_->config.limits.max_import_map_bytes);
+  // The file grows with the chunks that arrive (never by the declared
+  // total_bytes), charged to the server's upload budget; a client that goes
+  // quiet is cut off by the stream watchdog.
+  StreamWatchdog::Watch watch = state_->streams.Register(context);
+  ByteBudget::Reservation held = state_->upload_bytes.Open();
   std::string file;
   std::string name;
   v1::MapFileChunk chunk;
   bool first = true;
   while (reader->Read(&chunk)) {
+    watch.Touch();
     if (first) {
       name = chunk.name();
-      if (chunk.total_bytes() < 0 || static_cast<uint64_t>(chunk.total_bytes()) > max_bytes) {
+      if (chunk.total_bytes() < 0) {
+        return ToGrpcStatus(absl::InvalidArgumentError(
+            absl::StrCat("total_bytes must be >= 0 (0: unknown), got ", chunk.total_bytes())));
+      }
+      if (static_cast<uint64_t>(chunk.total_bytes()) > max_bytes) {
         return ToGrpcStatus(absl::ResourceExhaustedError(
             absl::StrCat("map file of ", chunk.total_bytes(), " bytes exceeds max_import_map_bytes ",
                          max_bytes)));
       }
-      file.reserve(static_cast<size_t>(chunk.total_bytes()));
       first = false;
     }
     if (file.size() + chunk.data().size() > max_bytes) {
@@ -252,23 +356,35 @@ grpc::Status MapServiceImpl::ImportMap(grpc::ServerContext* context,
           absl::StrCat("map file exceeds max_import_map_bytes ", max_bytes)));
     }
     file += chunk.data();
+    if (absl::Status budget = held.GrowTo(static_cast<int64_t>(file.capacity())); !budget.ok()) {
+      return ToGrpcStatus(budget);
+    }
   }
+  watch.Pause();  // storing: the client waits for the answer, it is not idle
   if (context->IsCancelled()) {
-    return grpc::Status(grpc::StatusCode::CANCELLED, "import cancelled; nothing stored");
+    return grpc::Status(grpc::StatusCode::CANCELLED,
+                        watch.expired() ? absl::StrCat("import idle for ",
+                                                       state_->streams.idle_timeout().count(),
+                                                       " ms (stream_idle_timeout_ms); nothing stored")
+                                        : std::string("import cancelled; nothing stored"));
   }
   if (file.empty()) {
     return ToGrpcStatus(absl::InvalidArgumentError(
         "empty map file (or its first chunk could not be parsed: a malformed message, or a name "
         "that is not valid UTF-8)"));
   }
-  // Decoded here first so that a damaged file answers DATA_LOSS (storage
-  // reports every undecodable file as InvalidArgument).
+  // Decoding and storing hold about two more copies of the file.
+  if (absl::Status budget = held.GrowTo(static_cast<int64_t>(file.capacity() + 2 * file.size()));
+      !budget.ok()) {
+    return ToGrpcStatus(budget);
+  }
+  // Decoded here first so that a damaged file answers DATA_LOSS and one of
+  // a newer format FAILED_PRECONDITION (storage reports every undecodable
+  // file as InvalidArgument).
   absl::StatusOr<map::MapFileContents> decoded = map::DecodeMapFile(file);
-  if (!decoded.ok()) {
-    if (decoded.status().code() == absl::StatusCode::kFailedPrecondition) {
-      return ToGrpcStatus(absl::InvalidArgumentError(decoded.status().message()));
-    }
-    return ToGrpcStatus(decoded.status());
+  if (!decoded.ok()) return ToGrpcStatus(decoded.status());
+  if (absl::Status valid = ValidateImportedMetadata(*decoded); !valid.ok()) {
+    return ToGrpcStatus(valid);
   }
   absl::StatusOr<storage::ImportedMap> imported =
       state_->repository->ImportMap(name.empty() ? "imported map" : name, file);

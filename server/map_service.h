@@ -11,6 +11,7 @@
 #define FLATVPR_SERVER_MAP_SERVICE_H_
 
 #include "flatvpr/v1/maps.grpc.pb.h"
+#include "core/map/map_codec.h"
 #include "server/server_state.h"
 
 namespace flatvpr::server {
@@ -37,11 +38,18 @@ class MapServiceImpl final : public v1::MapService::Service {
                          v1::ImportMapResponse* response) override;
 
  private:
-  // The API view of a stored map (READY: storage holds finished maps only).
-  absl::Status ToProto(const storage::MapInfo& info, v1::MapInfo* out) const;
+  // The API view of a stored map (from its row: no map file is read).
+  static void ToProto(const storage::MapInfo& info, v1::MapInfo* out);
 
   ServerState* state_;
 };
+
+// The metadata an imported map file carries (provenance, build parameters,
+// the adapter's parameters) is what a built map would store: JSON objects
+// of bounded size whose strings are printable UTF-8 (no control or
+// bidirectional characters), with a provenance.session_name of at most
+// storage::kMaxNameBytes. InvalidArgument naming the field otherwise.
+absl::Status ValidateImportedMetadata(const map::MapFileContents& contents);
 
 }  // namespace flatvpr::server
 

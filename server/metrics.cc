@@ -117,6 +117,27 @@ struct ServerMetrics::Impl {
                              .Help("Localize streams open")
                              .Register(*registry)
                              .Add({})),
+        connections(prometheus::BuildGauge()
+                        .Name("flatvpr_connections")
+                        .Help("Client connections open")
+                        .Register(*registry)
+                        .Add({})),
+        connections_refused(prometheus::BuildCounter()
+                                .Name("flatvpr_connections_refused_total")
+                                .Help("Connections closed at once: over max_connections or "
+                                      "max_connections_per_peer")
+                                .Register(*registry)
+                                .Add({})),
+        upload_buffer(prometheus::BuildGauge()
+                          .Name("flatvpr_upload_buffer_bytes")
+                          .Help("Bytes held by uploads and imports in progress")
+                          .Register(*registry)
+                          .Add({})),
+        idle_streams(prometheus::BuildCounter()
+                         .Name("flatvpr_idle_streams_cancelled_total")
+                         .Help("Streams cancelled after stream_idle_timeout_ms without a message")
+                         .Register(*registry)
+                         .Add({})),
         collectable(std::make_shared<SampledRegistry>(this)) {}
 
   void Sample() {
@@ -130,6 +151,10 @@ struct ServerMetrics::Impl {
     cache_entries.Set(snapshot.map_cache_entries);
     database_size.Set(static_cast<double>(snapshot.database_size_bytes));
     localize_streams.Set(snapshot.localize_streams);
+    connections.Set(static_cast<double>(snapshot.open_connections));
+    AdvanceTo(connections_refused, snapshot.refused_connections);
+    upload_buffer.Set(static_cast<double>(snapshot.inflight_upload_bytes));
+    AdvanceTo(idle_streams, snapshot.idle_streams_cancelled);
   }
 
   // The series of one method (created on first use; "other" beyond kMaxMethods).
@@ -162,6 +187,10 @@ struct ServerMetrics::Impl {
   Gauge& cache_entries;
   Gauge& database_size;
   Gauge& localize_streams;
+  Gauge& connections;
+  Counter& connections_refused;
+  Gauge& upload_buffer;
+  Counter& idle_streams;
 
   std::mutex series_mu;
   std::unordered_map<std::string, MethodSeries> methods ABSL_GUARDED_BY(series_mu);

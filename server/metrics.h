@@ -14,15 +14,23 @@
 //   flatvpr_map_cache_entries                    gauge  maps held in the cache
 //   flatvpr_database_size_bytes                  gauge  database file + its -wal
 //   flatvpr_localize_streams                     gauge  Localize streams open
+//   flatvpr_connections                          gauge  client connections open
+//   flatvpr_connections_refused_total            counter  connections closed at once
+//                                                (max_connections, max_connections_per_peer)
+//   flatvpr_upload_buffer_bytes                  gauge  bytes held by uploads and imports
+//                                                in progress
+//   flatvpr_idle_streams_cancelled_total         counter  streams ended by
+//                                                stream_idle_timeout_ms
 //
 // The metrics carry no secret and no map data: method names, status codes,
 // counts, durations and sizes only (no peer, key name, request id or id of a
 // stored object), so the port needs no authentication; still, expose it only
 // to the monitoring network.
 //
-// Recording works whether or not the metrics are served. At most
-// kMaxMethods distinct method labels are kept (a client calling made-up
-// method names cannot grow the registry); further ones count as "other".
+// Recording works whether or not the metrics are served. The request log
+// labels RPCs with the served methods only ("unknown" for any other name);
+// as a second bound, at most kMaxMethods distinct method labels are kept,
+// further ones counting as "other".
 //
 // Thread-safety: every method may be called from any thread. The sampler
 // runs on the HTTP server's threads, one scrape at a time; StopServing()
@@ -51,6 +59,10 @@ class ServerMetrics {
     int map_cache_entries = 0;
     int64_t database_size_bytes = 0;
     int localize_streams = 0;
+    int64_t open_connections = 0;
+    int64_t refused_connections = 0;
+    int64_t inflight_upload_bytes = 0;
+    int64_t idle_streams_cancelled = 0;
   };
   using Sampler = std::function<Snapshot()>;
 

@@ -190,8 +190,7 @@ grpc::Status PoseGraphServiceImpl::OptimizePoseGraph(grpc::ServerContext* contex
                                                      const v1::OptimizePoseGraphRequest* request,
                                                      v1::OptimizePoseGraphResponse* response) {
   Admission::Ticket ticket;
-  if (grpc::Status admit = state_->Admit(*context, Role::kRead, "OptimizePoseGraph", CallKind::kUnary, &ticket);
-      !admit.ok()) {
+  if (grpc::Status admit = state_->Admit(*context, "OptimizePoseGraph", &ticket); !admit.ok()) {
     return admit;
   }
   return ToGrpcStatus(Optimize(state_, *context, *request, response));

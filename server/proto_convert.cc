@@ -268,14 +268,15 @@ absl::StatusOr<SessionAssembler> SessionAssembler::Create(const v1::SessionHeade
                                                      " exceeds the server's limit of ",
                                                      max_frames, " frames per session (max_session_frames)"));
   }
-  SessionAssembler assembler(header, max_frames);
-  if (header.num_frames() > 0) {
-    const auto n = static_cast<size_t>(header.num_frames());
-    assembler.timestamps_s_.reserve(n);
-    assembler.poses_.reserve(n);
-    assembler.descriptors_.reserve(n * static_cast<size_t>(assembler.descriptor_dim_));
-  }
-  return assembler;
+  // Nothing is reserved from header.num_frames: a header is ~100 bytes and
+  // may declare any size, so the buffers grow with the frames that arrive.
+  return SessionAssembler(header, max_frames);
+}
+
+int64_t SessionAssembler::buffered_bytes() const {
+  return static_cast<int64_t>(timestamps_s_.capacity() * sizeof(double) +
+                              (poses_.capacity() + odometry_.capacity()) * sizeof(Pose2) +
+                              descriptors_.capacity() * sizeof(float));
 }
 
 absl::Status SessionAssembler::AddChunk(const v1::FrameChunk& chunk) {

@@ -120,6 +120,9 @@ class SessionAssembler {
 
   const v1::SessionHeader& header() const { return header_; }
   int64_t num_frames() const { return static_cast<int64_t>(timestamps_s_.size()); }
+  // Bytes its buffers hold now (their capacity): what the frames received
+  // so far cost, never what the header declared.
+  int64_t buffered_bytes() const;
   bool has_odometry() const { return has_odometry_; }
 
  private:

@@ -56,6 +56,17 @@ absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest&
   }
   FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
                            GetLoadedMap(state, request.map_id()));
+  // The descriptors alone take 4·D bytes a point: refuse before computing
+  // an answer that could not be sent.
+  const int64_t descriptor_bytes = int64_t{count} * loaded->descriptor_dim() * 4;
+  if (descriptor_bytes > state->config.max_message_bytes) {
+    return absl::ResourceExhaustedError(absl::StrCat(
+        count, " points of ", loaded->descriptor_dim(), " floats would be ", descriptor_bytes,
+        " bytes, more than the server's message limit of ", state->config.max_message_bytes,
+        " bytes (max_message_bytes): ask for at most ",
+        state->config.max_message_bytes / (4 * int64_t{loaded->descriptor_dim()} + 64),
+        " points per call"));
+  }
   const map::SparseMap& sparse = loaded->sparse_map();
   std::vector<double> arc_length_m;
   arc_length_m.reserve(count);
@@ -84,7 +95,7 @@ absl::Status AnswerReconstruct(ServerState* state, const v1::ReconstructRequest&
     response->add_arc_lengths_m(s);
     PoseToProto(sparse.PoseAt(s), response->add_poses());
   }
-  return absl::OkStatus();
+  return CheckAnswerSize(*response, state->config.max_message_bytes, "ask for fewer points");
 }
 
 // One QueryPlaceStream: each request answered as QueryPlace would.
@@ -93,13 +104,11 @@ class QueryStreamReactor final
  public:
   QueryStreamReactor(ServerState* state, grpc::CallbackServerContext* context)
       : state_(state), context_(context) {
-    if (grpc::Status admit = state_->Admit(*context, Role::kRead, "QueryPlaceStream",
-                                           CallKind::kStream, &ticket_);
-        !admit.ok()) {
+    if (grpc::Status admit = state_->Admit(*context, "QueryPlaceStream", &ticket_); !admit.ok()) {
       Finish(admit);
       return;
     }
-    Begin();
+    Begin(state_->streams.Register(context));
   }
 
  private:
@@ -170,7 +179,8 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
     for (auto& one : found) places.push_back(std::move(one));
   }
   PlacesToProto(places, request.request_tag(), response);
-  return absl::OkStatus();
+  return CheckAnswerSize(*response, state->config.max_message_bytes,
+                         "send fewer queries per request or ask for a smaller k");
 }
 
 grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerContext* context,
@@ -178,9 +188,12 @@ grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerConte
                                                        v1::QueryPlaceResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   Admission::Ticket ticket;
-  grpc::Status status =
-      state_->Admit(*context, Role::kRead, "QueryPlace", CallKind::kUnary, &ticket);
-  if (status.ok()) status = ToGrpcStatus(AnswerPlaceQuery(state_, *context, *request, response));
+  grpc::Status status = state_->Admit(*context, "QueryPlace", &ticket);
+  if (status.ok()) {
+    status = ToGrpcStatus(Guarded("QueryPlace", [&] {
+      return AnswerPlaceQuery(state_, *context, *request, response);
+    }));
+  }
   reactor->Finish(status);
   return reactor;
 }
@@ -195,9 +208,11 @@ grpc::ServerUnaryReactor* QueryServiceImpl::Reconstruct(grpc::CallbackServerCont
                                                         v1::ReconstructResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
   Admission::Ticket ticket;
-  grpc::Status status =
-      state_->Admit(*context, Role::kRead, "Reconstruct", CallKind::kUnary, &ticket);
-  if (status.ok()) status = ToGrpcStatus(AnswerReconstruct(state_, *request, response));
+  grpc::Status status = state_->Admit(*context, "Reconstruct", &ticket);
+  if (status.ok()) {
+    status = ToGrpcStatus(
+        Guarded("Reconstruct", [&] { return AnswerReconstruct(state_, *request, response); }));
+  }
   reactor->Finish(status);
   return reactor;
 }

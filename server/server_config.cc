@@ -1,6 +1,8 @@
 #include "server/server_config.h"
 
+#include <cstdlib>
 #include <fstream>
+#include <limits>
 #include <optional>
 #include <sstream>
 
@@ -21,9 +23,9 @@ bool IsLogLevel(const std::string& level) {
   return false;
 }
 
-absl::Status ReadFile(const std::string& path, std::string* out) {
+absl::Status ReadFile(const std::string& path, const char* what, std::string* out) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read config file ", path));
+  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read ", what, " ", path));
   std::ostringstream text;
   text << in.rdbuf();
   *out = text.str();
@@ -50,6 +52,19 @@ constexpr LimitField kLimitFields[] = {
     {"max_queries_per_request", &ServerLimits::max_queries_per_request},
     {"max_reconstruct_points", &ServerLimits::max_reconstruct_points},
     {"max_import_map_bytes", &ServerLimits::max_import_map_bytes},
+    {"max_inflight_upload_bytes", &ServerLimits::max_inflight_upload_bytes},
+    {"max_job_memory_bytes", &ServerLimits::max_job_memory_bytes},
+    {"max_streams_per_client", &ServerLimits::max_streams_per_client},
+    {"stream_idle_timeout_ms", &ServerLimits::stream_idle_timeout_ms},
+    {"max_connections", &ServerLimits::max_connections},
+    {"max_connections_per_peer", &ServerLimits::max_connections_per_peer},
+    {"max_concurrent_streams", &ServerLimits::max_concurrent_streams},
+    {"handshake_timeout_ms", &ServerLimits::handshake_timeout_ms},
+    {"keepalive_time_ms", &ServerLimits::keepalive_time_ms},
+    {"keepalive_timeout_ms", &ServerLimits::keepalive_timeout_ms},
+    {"connection_idle_timeout_ms", &ServerLimits::connection_idle_timeout_ms},
+    {"connection_max_age_ms", &ServerLimits::connection_max_age_ms},
+    {"connection_max_age_grace_ms", &ServerLimits::connection_max_age_grace_ms},
 };
 
 // Applies "NAME=VALUE" (the --limit flag).
@@ -71,6 +86,19 @@ absl::Status ServerLimits::Validate() const {
     if (this->*limit.field < 1) {
       return absl::InvalidArgumentError(
           absl::StrCat("limit ", limit.name, " must be >= 1, got ", this->*limit.field));
+    }
+  }
+  // These become gRPC channel arguments, which are int.
+  for (const int64_t* value :
+       {&max_concurrent_streams, &handshake_timeout_ms, &keepalive_time_ms, &keepalive_timeout_ms,
+        &connection_idle_timeout_ms, &connection_max_age_ms, &connection_max_age_grace_ms}) {
+    if (*value > std::numeric_limits<int>::max()) {
+      for (const LimitField& limit : kLimitFields) {
+        if (&(this->*limit.field) == value) {
+          return absl::InvalidArgumentError(absl::StrCat(
+              "limit ", limit.name, " must be <= ", std::numeric_limits<int>::max()));
+        }
+      }
     }
   }
   return absl::OkStatus();
@@ -136,15 +164,6 @@ absl::Status ServerConfig::Validate() const {
         "metrics_address must be empty or one IP:port, got '", metrics_address, "'"));
   }
   return limits.Validate();
-}
-
-bool IsLoopbackAddress(std::string_view listen_address) {
-  const size_t colon = listen_address.rfind(':');
-  std::string_view host = listen_address.substr(0, colon == std::string_view::npos ? 0 : colon);
-  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
-    host = host.substr(1, host.size() - 2);
-  }
-  return host == "localhost" || host == "::1" || host.substr(0, 4) == "127.";
 }
 
 absl::Status ApplyJsonConfig(std::string_view json_text, ServerConfig* config) {
@@ -263,8 +282,15 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   auto* log_level = app.add_option("--log-level", flags.log_level,
                                    "trace|debug|info|warn|error|critical|off");
   auto* cache = app.add_option("--map-cache", flags.map_cache_capacity, "loaded maps kept");
-  auto* auth = app.add_option("--auth-token", flags.auth_token,
-                              "an admin key: require 'authorization: Bearer <token>'");
+  // A secret on the command line is visible to every local user (ps,
+  // /proc/PID/cmdline): the flag stays only to say so.
+  std::string auth_token_flag;
+  auto* auth = app.add_option("--auth-token", auth_token_flag,
+                              "refused: use --auth-token-file or $FLATVPR_AUTH_TOKEN");
+  std::string auth_token_file;
+  auto* auth_file = app.add_option("--auth-token-file", auth_token_file,
+                                   "file whose first line is an admin key (legacy shared "
+                                   "secret; prefer api_keys in the config file)");
   auto* insecure = app.add_flag("--insecure", flags.insecure,
                                 "allow serving without API keys beyond loopback");
   auto* tls_cert = app.add_option("--tls-cert", flags.tls_cert_path, "PEM certificate chain");
@@ -287,7 +313,7 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   ServerConfig config;
   if (!config_path.empty()) {
     std::string text;
-    FLATVPR_RETURN_IF_ERROR(ReadFile(config_path, &text));
+    FLATVPR_RETURN_IF_ERROR(ReadFile(config_path, "config file", &text));
     absl::Status status = ApplyJsonConfig(text, &config);
     if (!status.ok()) {
       return absl::InvalidArgumentError(absl::StrCat(config_path, ": ", status.message()));
@@ -301,7 +327,29 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(int argc, const char* const* 
   if (max_message->count() > 0) config.max_message_bytes = flags.max_message_bytes;
   if (log_level->count() > 0) config.log_level = flags.log_level;
   if (cache->count() > 0) config.map_cache_capacity = flags.map_cache_capacity;
-  if (auth->count() > 0) config.auth_token = flags.auth_token;
+  if (auth->count() > 0) {
+    parsed.exit_now = true;
+    parsed.exit_code = 2;
+    parsed.message =
+        "flatvpr-server: --auth-token would show the secret in the process list (ps, "
+        "/proc/PID/cmdline); put it in a file (--auth-token-file FILE, mode 0600), in "
+        "$FLATVPR_AUTH_TOKEN, or configure api_keys (hashes) in the config file\n";
+    return parsed;
+  }
+  if (const char* from_env = std::getenv("FLATVPR_AUTH_TOKEN");
+      from_env != nullptr && *from_env != '\0') {
+    config.auth_token = from_env;
+  }
+  if (auth_file->count() > 0) {
+    std::string text;
+    FLATVPR_RETURN_IF_ERROR(ReadFile(auth_token_file, "--auth-token-file", &text));
+    const size_t end = text.find_first_of("\r\n");
+    config.auth_token = text.substr(0, end);
+    if (config.auth_token.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--auth-token-file ", auth_token_file, ": the first line is empty"));
+    }
+  }
   if (insecure->count() > 0) config.insecure = flags.insecure;
   if (tls_cert->count() > 0) config.tls_cert_path = flags.tls_cert_path;
   if (tls_key->count() > 0) config.tls_key_path = flags.tls_key_path;

@@ -63,6 +63,38 @@ struct ServerLimits {
   int64_t max_reconstruct_points = 100000;
   // Bytes of one imported map file.
   int64_t max_import_map_bytes = int64_t{1} << 30;
+  // Bytes held at once by uploads and imports still in progress, server-wide
+  // (RESOURCE_EXHAUSTED beyond; the buffers grow with what arrives, never
+  // with a declared size).
+  int64_t max_inflight_upload_bytes = int64_t{2} << 30;
+  // Memory one job (training, EM, a map build) or one large request (a pose
+  // graph, a Localize filter) may need by its parameters' estimate
+  // (RESOURCE_EXHAUSTED naming the parameter beyond).
+  int64_t max_job_memory_bytes = int64_t{4} << 30;
+  // Streaming calls open at once from one client: one API key, or one IP
+  // address on a server without keys (RESOURCE_EXHAUSTED beyond), so that
+  // one client cannot take every stream of the server.
+  int64_t max_streams_per_client = 256;
+  // A stream whose client sends nothing for this long is cancelled
+  // (uploads and imports store nothing; Localize and query streams end).
+  int64_t stream_idle_timeout_ms = 60000;
+  // Connections: open at once, and from one IP address (beyond either a
+  // new connection is closed at once); HTTP/2 streams (calls) at once on
+  // one connection; how long a connection may take to finish its TLS and
+  // HTTP/2 handshake; keepalive pings to detect dead peers (every
+  // keepalive_time_ms, closed when unanswered for keepalive_timeout_ms);
+  // a connection without calls closed after connection_idle_timeout_ms;
+  // every connection asked to go away after connection_max_age_ms, its
+  // calls given connection_max_age_grace_ms more to finish.
+  int64_t max_connections = 256;
+  int64_t max_connections_per_peer = 64;
+  int64_t max_concurrent_streams = 128;
+  int64_t handshake_timeout_ms = 10000;
+  int64_t keepalive_time_ms = 60000;
+  int64_t keepalive_timeout_ms = 20000;
+  int64_t connection_idle_timeout_ms = 300000;
+  int64_t connection_max_age_ms = 7200000;
+  int64_t connection_max_age_grace_ms = 600000;
 
   // InvalidArgument naming a limit below 1.
   absl::Status Validate() const;
@@ -140,13 +172,11 @@ struct [[nodiscard]] ParsedCommandLine {
   std::string message;
 };
 
-// True when the host of `listen_address` (host:port) is a loopback one:
-// localhost, 127.0.0.0/8 or [::1].
-bool IsLoopbackAddress(std::string_view listen_address);
-
 // Parses argv (flags: --listen, --db, --worker-threads, --job-threads,
-// --job-queue, --max-message-bytes, --log-level, --map-cache, --auth-token,
-// --insecure, --tls-cert, --tls-key, --tls-client-ca, --metrics-listen,
+// --job-queue, --max-message-bytes, --log-level, --map-cache,
+// --auth-token-file (the environment's FLATVPR_AUTH_TOKEN under it;
+// --auth-token is refused, exit 2: a secret on the command line shows in
+// the process list), --insecure, --tls-cert, --tls-key, --tls-client-ca, --metrics-listen,
 // --limit NAME=VALUE (repeatable), --restore FILE, --config FILE). A bad flag gives exit_now with exit_code 2 and the usage
 // message; an unreadable or invalid config file or an invalid final config
 // gives InvalidArgument.

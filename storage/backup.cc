@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -17,6 +18,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
+#include "storage/database_lock.h"
 #include "storage/repository.h"
 #include "storage/sqlite_util.h"
 
@@ -136,6 +138,45 @@ absl::StatusOr<BackupInfo> CopyInto(sqlite3* source, const std::string& dest_pat
 
 }  // namespace
 
+std::string BackupCopyPath(const std::string& db_path, long pid, int n) {
+  return absl::StrCat(db_path, ".backup-", pid, "-", n);
+}
+
+RemovedCopies RemoveStaleBackupCopies(const std::string& db_path) {
+  RemovedCopies removed;
+  if (db_path.empty() || db_path == ":memory:") return removed;
+  const std::filesystem::path database(db_path);
+  const std::string prefix = database.filename().string() + ".backup-";
+  std::error_code error;
+  const std::filesystem::path directory =
+      database.has_parent_path() ? database.parent_path() : std::filesystem::path(".");
+  for (std::filesystem::directory_iterator it(directory, error), end; !error && it != end;
+       it.increment(error)) {
+    std::string name = it->path().filename().string();
+    if (name.compare(0, prefix.size(), prefix) != 0) continue;
+    std::string_view rest = std::string_view(name).substr(prefix.size());
+    if (rest.size() > 8 && rest.substr(rest.size() - 8) == ".partial") {
+      rest.remove_suffix(8);
+    }
+    // <pid>-<n>: digits, one dash, digits; anything else is not ours.
+    const size_t dash = rest.find('-');
+    const auto digits = [](std::string_view text) {
+      return !text.empty() && text.find_first_not_of("0123456789") == std::string_view::npos;
+    };
+    if (dash == std::string_view::npos || !digits(rest.substr(0, dash)) ||
+        !digits(rest.substr(dash + 1))) {
+      continue;
+    }
+    std::error_code ignored;
+    const std::uintmax_t bytes = std::filesystem::file_size(it->path(), ignored);
+    if (std::filesystem::remove(it->path(), ignored)) {
+      ++removed.files;
+      if (bytes != static_cast<std::uintmax_t>(-1)) removed.bytes += static_cast<int64_t>(bytes);
+    }
+  }
+  return removed;
+}
+
 absl::StatusOr<std::string> FileSha256Hex(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::InternalError(absl::StrCat("cannot read ", path));
@@ -170,6 +211,8 @@ absl::StatusOr<BackupInfo> BackupDatabase(const std::string& db_path,
 
 absl::StatusOr<BackupInfo> RestoreDatabase(const std::string& backup_path,
                                            const std::string& db_path) {
+  // Held until the copy is in place: no server starts on a half-restored file.
+  FLATVPR_ASSIGN_OR_RETURN(const DatabaseLock lock, DatabaseLock::Acquire(db_path));
   std::error_code ignored;
   if (std::filesystem::exists(db_path, ignored)) {
     return absl::AlreadyExistsError(absl::StrCat(

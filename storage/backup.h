@@ -11,7 +11,8 @@
 // returned to be checked after transfer.
 //
 // RestoreDatabase does the reverse for a server that is NOT running on
-// `db_path`: it checks the backup (integrity_check, a schema this build
+// `db_path`: it takes the database's lock (database_lock.h: refused while a
+// server holds it), checks the backup (integrity_check, a schema this build
 // knows) and copies it into a new `db_path`, refusing to overwrite an
 // existing database.
 //
@@ -43,11 +44,29 @@ absl::StatusOr<BackupInfo> BackupDatabase(const std::string& db_path,
                                           const std::string& dest_path);
 
 // Restores `backup_path` into the new database file `db_path`.
-// AlreadyExists when `db_path` exists; DataLoss when the backup is not a
+// FailedPrecondition naming the holder's pid while another process holds
+// `db_path`'s lock; AlreadyExists when `db_path` exists; DataLoss when the backup is not a
 // SQLite database or fails its integrity check; FailedPrecondition when its
 // schema is newer than this build's (kSchemaVersion).
 absl::StatusOr<BackupInfo> RestoreDatabase(const std::string& backup_path,
                                            const std::string& db_path);
+
+// Where the server puts the snapshot of one Backup call before streaming it:
+// "<db_path>.backup-<pid>-<n>" (and its "<…>.partial" while being written).
+std::string BackupCopyPath(const std::string& db_path, long pid, int n);
+
+// What RemoveStaleBackupCopies removed.
+struct RemovedCopies {
+  int files = 0;
+  int64_t bytes = 0;
+};
+
+// Removes every BackupCopyPath(db_path, *, *) file (and its .partial) left
+// by a server that died during a Backup (SIGKILL gives no chance to remove
+// it). Call only while holding the database's lock (database_lock.h), so
+// that no live server's copy is removed. Files that cannot be removed are
+// skipped.
+RemovedCopies RemoveStaleBackupCopies(const std::string& db_path);
 
 // SHA-256 of a file's bytes, 64 lowercase hex digits. Internal when it
 // cannot be read.

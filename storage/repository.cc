@@ -4,6 +4,7 @@
 
 #include <bit>
 #include <chrono>
+#include <condition_variable>
 #include <cmath>
 #include <cstring>
 #include <iterator>
@@ -12,6 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 #include "core/common/status_macros.h"
+#include "core/common/text.h"
 #include "core/learn/adapter_codec.h"
 #include "core/map/route.h"
 #include "storage/sqlite_util.h"
@@ -143,6 +145,124 @@ CREATE INDEX maps_by_adapter ON maps(adapter_id);
 CREATE INDEX maps_by_source_session ON maps(source_session_id);
 CREATE INDEX maps_by_state ON maps(state);
 )sql",
+    // v4: ids are never reused. SQLite hands out max(rowid) + 1 without
+    // AUTOINCREMENT, so deleting the newest object gave its id to the next
+    // one (and a client holding the old id reached the new object). The four
+    // tables are rebuilt with AUTOINCREMENT (foreign keys are off while a
+    // migration runs, so dropping the old tables cascades nothing; the
+    // references of frames, maps and adapter_training_sessions name the
+    // tables, which keep their names). The sequences start above every id
+    // still named anywhere, so ids deleted before the migration that a job
+    // record or a map still names are not handed out again either. maps
+    // gains the figures a listing shows, filled from the stored files in
+    // FillMapListingColumns.
+    R"sql(
+CREATE TABLE sessions_v4 (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  name TEXT NOT NULL,
+  label TEXT NOT NULL,
+  descriptor_dim INTEGER NOT NULL CHECK (descriptor_dim > 0),
+  num_frames INTEGER NOT NULL CHECK (num_frames > 0),
+  length_m REAL NOT NULL,
+  duration_s REAL NOT NULL,
+  has_odometry INTEGER NOT NULL,
+  idempotency_key TEXT UNIQUE,
+  content_hash INTEGER NOT NULL,
+  created_at_ms INTEGER NOT NULL
+);
+INSERT INTO sessions_v4 (id, name, label, descriptor_dim, num_frames, length_m, duration_s,
+                         has_odometry, idempotency_key, content_hash, created_at_ms)
+  SELECT id, name, label, descriptor_dim, num_frames, length_m, duration_s, has_odometry,
+         idempotency_key, content_hash, created_at_ms
+  FROM sessions;
+DROP TABLE sessions;
+ALTER TABLE sessions_v4 RENAME TO sessions;
+
+CREATE TABLE adapters_v4 (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  name TEXT NOT NULL,
+  descriptor_dim INTEGER NOT NULL,
+  config_json TEXT NOT NULL,
+  metrics_json TEXT NOT NULL,
+  weights BLOB NOT NULL,
+  created_at_ms INTEGER NOT NULL
+);
+INSERT INTO adapters_v4 (id, name, descriptor_dim, config_json, metrics_json, weights,
+                         created_at_ms)
+  SELECT id, name, descriptor_dim, config_json, metrics_json, weights, created_at_ms
+  FROM adapters;
+DROP TABLE adapters;
+ALTER TABLE adapters_v4 RENAME TO adapters;
+
+CREATE TABLE maps_v4 (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  name TEXT NOT NULL,
+  source_session_id INTEGER REFERENCES sessions(id) ON DELETE RESTRICT,
+  adapter_id INTEGER REFERENCES adapters(id) ON DELETE RESTRICT,
+  params_json TEXT NOT NULL,
+  provenance_json TEXT NOT NULL,
+  metrics_json TEXT NOT NULL,
+  descriptor_dim INTEGER NOT NULL,
+  num_anchors INTEGER NOT NULL,
+  storage_bytes INTEGER NOT NULL,
+  map_file BLOB,
+  created_at_ms INTEGER NOT NULL,
+  state TEXT NOT NULL CHECK (state IN ('building', 'ready', 'failed')),
+  error TEXT NOT NULL,
+  file_bytes INTEGER NOT NULL DEFAULT 0,
+  num_polyline_points INTEGER NOT NULL DEFAULT 0,
+  route_length_m REAL NOT NULL DEFAULT 0,
+  CHECK (state <> 'ready' OR (adapter_id IS NOT NULL AND map_file IS NOT NULL))
+);
+INSERT INTO maps_v4 (id, name, source_session_id, adapter_id, params_json, provenance_json,
+                     metrics_json, descriptor_dim, num_anchors, storage_bytes, map_file,
+                     created_at_ms, state, error, file_bytes)
+  SELECT id, name, source_session_id, adapter_id, params_json, provenance_json, metrics_json,
+         descriptor_dim, num_anchors, storage_bytes, map_file, created_at_ms, state, error,
+         coalesce(length(map_file), 0)
+  FROM maps;
+DROP TABLE maps;
+ALTER TABLE maps_v4 RENAME TO maps;
+CREATE INDEX maps_by_adapter ON maps(adapter_id);
+CREATE INDEX maps_by_source_session ON maps(source_session_id);
+CREATE INDEX maps_by_state ON maps(state);
+
+CREATE TABLE jobs_v4 (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  kind TEXT NOT NULL,
+  state TEXT NOT NULL
+    CHECK (state IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+  params_json TEXT NOT NULL,
+  progress_json TEXT NOT NULL,
+  adapter_id INTEGER,
+  map_id INTEGER,
+  message TEXT NOT NULL,
+  created_at_ms INTEGER NOT NULL,
+  updated_at_ms INTEGER NOT NULL
+);
+INSERT INTO jobs_v4 (id, kind, state, params_json, progress_json, adapter_id, map_id, message,
+                     created_at_ms, updated_at_ms)
+  SELECT id, kind, state, params_json, progress_json, adapter_id, map_id, message,
+         created_at_ms, updated_at_ms
+  FROM jobs;
+DROP TABLE jobs;
+ALTER TABLE jobs_v4 RENAME TO jobs;
+
+DELETE FROM sqlite_sequence WHERE name IN ('sessions', 'adapters', 'maps', 'jobs');
+INSERT INTO sqlite_sequence (name, seq) VALUES ('sessions', max(
+  (SELECT coalesce(max(id), 0) FROM sessions),
+  (SELECT coalesce(max(source_session_id), 0) FROM maps),
+  (SELECT coalesce(max(session_id), 0) FROM adapter_training_sessions)));
+INSERT INTO sqlite_sequence (name, seq) VALUES ('adapters', max(
+  (SELECT coalesce(max(id), 0) FROM adapters),
+  (SELECT coalesce(max(adapter_id), 0) FROM maps),
+  (SELECT coalesce(max(adapter_id), 0) FROM jobs)));
+INSERT INTO sqlite_sequence (name, seq) VALUES ('maps', max(
+  (SELECT coalesce(max(id), 0) FROM maps),
+  (SELECT coalesce(max(map_id), 0) FROM jobs)));
+INSERT INTO sqlite_sequence (name, seq) VALUES ('jobs',
+  (SELECT coalesce(max(id), 0) FROM jobs));
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion);
 
@@ -201,62 +321,11 @@ bool IsFinite(const Pose2& p) {
   return std::isfinite(p.x_m) && std::isfinite(p.y_m) && std::isfinite(p.theta_rad);
 }
 
-// The byte offset of the first character of `text` that is not printable
-// UTF-8, or npos when there is none. Refused: malformed UTF-8 (a stray
-// continuation byte, a truncated sequence, an overlong encoding, a UTF-16
-// surrogate, a code point above U+10FFFF) and control characters (U+0000 to
-// U+001F, U+007F to U+009F), which would corrupt logs and terminals.
-size_t FirstUnprintable(absl::string_view text) {
-  size_t i = 0;
-  while (i < text.size()) {
-    const auto lead = static_cast<unsigned char>(text[i]);
-    if (lead < 0x80) {
-      if (lead < 0x20 || lead == 0x7F) return i;
-      ++i;
-      continue;
-    }
-    int length = 0;
-    uint32_t code = 0;
-    if (lead >= 0xC2 && lead <= 0xDF) {
-      length = 2, code = lead & 0x1F;
-    } else if (lead >= 0xE0 && lead <= 0xEF) {
-      length = 3, code = lead & 0x0F;
-    } else if (lead >= 0xF0 && lead <= 0xF4) {
-      length = 4, code = lead & 0x07;
-    } else {
-      return i;  // a continuation byte, C0/C1 (overlong) or F5..FF
-    }
-    if (i + length > text.size()) return i;
-    for (int k = 1; k < length; ++k) {
-      const auto next = static_cast<unsigned char>(text[i + k]);
-      if ((next & 0xC0) != 0x80) return i;
-      code = (code << 6) | (next & 0x3F);
-    }
-    const uint32_t smallest = length == 2 ? 0x80 : length == 3 ? 0x800 : 0x10000;
-    if (code < smallest || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF) ||
-        (code >= 0x80 && code <= 0x9F)) {
-      return i;
-    }
-    i += length;
-  }
-  return absl::string_view::npos;
-}
-
-// `what` (e.g. "session name") is at most kMaxNameBytes of printable UTF-8;
-// empty only when `may_be_empty`.
+// `what` (e.g. "session label") is at most kMaxNameBytes of printable UTF-8
+// (core/common/text.h); empty only when `may_be_empty`.
 absl::Status ValidateText(absl::string_view what, absl::string_view text, bool may_be_empty) {
-  if (text.empty() && !may_be_empty) return absl::InvalidArgumentError(absl::StrCat(what, " is empty"));
-  if (text.size() > kMaxNameBytes) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(what, " is ", text.size(), " bytes, the limit is ", kMaxNameBytes));
-  }
-  if (const size_t bad = FirstUnprintable(text); bad != absl::string_view::npos) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, " is not printable UTF-8: byte ", bad, " (0x",
-        absl::Hex(static_cast<unsigned char>(text[bad]), absl::kZeroPad2),
-        ") starts a malformed sequence or a control character"));
-  }
-  return absl::OkStatus();
+  return ValidatePrintableText(what, std::string_view(text.data(), text.size()), kMaxNameBytes,
+                               may_be_empty);
 }
 
 absl::Status ValidateName(absl::string_view what, const std::string& name) {
@@ -363,12 +432,51 @@ MapInfo ReadMapInfo(const Statement& s) {
   info.created_at_unix_ms = s.ColumnInt64(11);
   info.state = ParseMapState(s.ColumnText(12));
   info.error = s.ColumnText(13);
+  info.num_polyline_points = s.ColumnInt64(14);
+  info.route_length_m = s.ColumnDouble(15);
   return info;
 }
 constexpr char kMapColumns[] =
     "id, name, source_session_id, adapter_id, params_json, provenance_json, metrics_json, "
-    "descriptor_dim, num_anchors, storage_bytes, coalesce(length(map_file), 0), created_at_ms, "
-    "state, error";
+    "descriptor_dim, num_anchors, storage_bytes, file_bytes, created_at_ms, state, error, "
+    "num_polyline_points, route_length_m";
+
+// What a map listing shows of a map's file, stored in its row.
+struct MapFileFigures {
+  int64_t file_bytes = 0;
+  int64_t num_polyline_points = 0;
+  double route_length_m = 0.0;
+};
+
+MapFileFigures FiguresOf(const map::SparseMap& sparse, size_t file_bytes) {
+  return {static_cast<int64_t>(file_bytes), static_cast<int64_t>(sparse.polyline().num_vertices()),
+          sparse.end_arc_length_m() - sparse.start_arc_length_m()};
+}
+
+// Migration 4's second step: the listed figures of every ready map, from its
+// stored file. A file that does not decode keeps zeros (LoadMap reports it).
+absl::Status FillMapListingColumns(sqlite3* db, absl::string_view context) {
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement select,
+      Statement::Prepare(db, "SELECT id, map_file FROM maps WHERE state = 'ready'"));
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement update,
+      Statement::Prepare(db,
+                         "UPDATE maps SET num_polyline_points = ?, route_length_m = ? WHERE id = ?"));
+  while (true) {
+    FLATVPR_ASSIGN_OR_RETURN(const bool row, select.Step(context));
+    if (!row) break;
+    absl::StatusOr<map::MapFileContents> contents = map::DecodeMapFile(select.ColumnBlob(1));
+    if (!contents.ok()) continue;
+    const MapFileFigures figures = FiguresOf(contents->sparse_map, select.ColumnBlob(1).size());
+    update.Reset();
+    update.BindInt64(1, figures.num_polyline_points);
+    update.BindDouble(2, figures.route_length_m);
+    update.BindInt64(3, select.ColumnInt64(0));
+    FLATVPR_RETURN_IF_ERROR(update.Run(context));
+  }
+  return absl::OkStatus();
+}
 
 absl::StatusOr<JobState> ParseJobState(const std::string& text, int64_t job_id) {
   for (const JobState state : {JobState::kQueued, JobState::kRunning, JobState::kSucceeded,
@@ -415,6 +523,36 @@ absl::StatusOr<std::optional<int64_t>> FirstReferencingMap(sqlite3* db, const ch
   return s.ColumnInt64(0);
 }
 
+// " WHERE id > ? ORDER BY id [LIMIT n]" (ascending listings) or
+// " WHERE id < ? ORDER BY id DESC [LIMIT n]" (newest first) for `page`,
+// with the id bound as parameter 1.
+std::string PageClause(const ListPage& page, bool newest_first) {
+  std::string clause = newest_first ? " WHERE (? = 0 OR id < ?) ORDER BY id DESC"
+                                    : " WHERE id > ? ORDER BY id";
+  if (page.limit > 0) absl::StrAppend(&clause, " LIMIT ", page.limit);
+  return clause;
+}
+
+void BindPage(const ListPage& page, bool newest_first, Statement* s) {
+  if (newest_first) {
+    s->BindInt64(1, page.before_id);
+    s->BindInt64(2, page.before_id);
+  } else {
+    s->BindInt64(1, page.after_id);
+  }
+}
+
+absl::StatusOr<SessionInfo> GetSessionInfoOn(sqlite3* db, SessionId id) {
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s,
+      Statement::Prepare(
+          db, absl::StrCat("SELECT ", kSessionColumns, " FROM sessions WHERE id = ?").c_str()));
+  s.BindInt64(1, id.value);
+  FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading a session"));
+  if (!row) return NotFound("session", id.value);
+  return ReadSessionInfo(s);
+}
+
 }  // namespace
 
 const char* MapStateName(MapState state) {
@@ -455,6 +593,10 @@ absl::Status RepositoryOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("busy_timeout_ms must be >= 0, got ", busy_timeout_ms));
   }
+  if (reader_connections < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("reader_connections must be >= 0, got ", reader_connections));
+  }
   if (max_sessions < 0 || max_maps < 0) {
     return absl::InvalidArgumentError("max_sessions and max_maps must be >= 0 (0: no limit)");
   }
@@ -489,6 +631,7 @@ absl::StatusOr<std::unique_ptr<Repository>> Repository::Open(const std::string& 
   // absent (it cannot be created): reopen it immutable, i.e. without locks
   // or the WAL index, which is sound as long as nothing writes the volume.
   const bool read_only = sqlite3_db_readonly(db, "main") == 1;
+  bool immutable = false;
   if (read_only) {
     const int probe = sqlite3_exec(db, "SELECT count(*) FROM sqlite_schema", nullptr, nullptr,
                                    nullptr);
@@ -524,6 +667,7 @@ absl::StatusOr<std::unique_ptr<Repository>> Repository::Open(const std::string& 
         return internal::SqliteStatus(code, "opening the read-only database");
       }
       sqlite3_extended_result_codes(db, 1);
+      immutable = true;
     }
   }
   // The Repository owns `db` from here on: every error path closes it.
@@ -538,15 +682,63 @@ absl::StatusOr<std::unique_ptr<Repository>> Repository::Open(const std::string& 
     FLATVPR_RETURN_IF_ERROR(Execute(db, "PRAGMA journal_mode = WAL", "opening the database"));
   }
   FLATVPR_RETURN_IF_ERROR(repository->Migrate(repository->options_.target_schema_version));
+  // An in-memory database exists in this connection only, and an immutable
+  // one is read without locks: their reads share the writer's connection.
+  if (path != ":memory:" && !path.empty() && !immutable) {
+    FLATVPR_RETURN_IF_ERROR(repository->OpenReaders(path));
+  }
   return repository;
+}
+
+absl::Status Repository::OpenReaders(const std::string& path) {
+  for (int i = 0; i < options_.reader_connections; ++i) {
+    sqlite3* reader = nullptr;
+    const int rc = sqlite3_open_v2(path.c_str(), &reader,
+                                   SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX, nullptr);
+    if (rc != SQLITE_OK) {
+      const int code = reader != nullptr ? sqlite3_extended_errcode(reader) : rc;
+      sqlite3_close(reader);
+      return internal::SqliteStatus(code, "opening a read connection");
+    }
+    sqlite3_extended_result_codes(reader, 1);
+    sqlite3_busy_timeout(reader, options_.busy_timeout_ms);
+    readers_.push_back(reader);
+    FLATVPR_RETURN_IF_ERROR(Execute(reader, "PRAGMA query_only = ON", "opening a read connection"));
+  }
+  std::lock_guard<std::mutex> lock(readers_mu_);
+  idle_readers_ = readers_;
+  return absl::OkStatus();
 }
 
 Repository::Repository(sqlite3* db, RepositoryOptions options)
     : db_(db), options_(std::move(options)) {}
 
 Repository::~Repository() {
+  // Every ReadConnection has ended: they live inside calls on this object.
+  for (sqlite3* reader : readers_) sqlite3_close(reader);
   std::lock_guard<std::mutex> lock(mu_);
   sqlite3_close(db_);
+}
+
+Repository::ReadConnection::ReadConnection(Repository* repository) : repository_(repository) {
+  if (repository->readers_.empty()) {
+    writer_lock_ = std::unique_lock<std::mutex>(repository->mu_);
+    db_ = repository->db_;
+    return;
+  }
+  std::unique_lock<std::mutex> lock(repository->readers_mu_);
+  repository->reader_returned_.wait(lock, [&] { return !repository->idle_readers_.empty(); });
+  db_ = repository->idle_readers_.back();
+  repository->idle_readers_.pop_back();
+}
+
+Repository::ReadConnection::~ReadConnection() {
+  if (writer_lock_.owns_lock()) return;  // unlocked by its destructor
+  {
+    std::lock_guard<std::mutex> lock(repository_->readers_mu_);
+    repository_->idle_readers_.push_back(db_);
+  }
+  repository_->reader_returned_.notify_one();
 }
 
 namespace {
@@ -575,31 +767,52 @@ absl::Status Repository::Migrate(int target_version) {
         "the database is read-only and its schema version ", current,
         " needs migrating to version ", target_version, "; make it writable once"));
   }
-  for (int version = current + 1; version <= target_version; ++version) {
-    const std::string context = absl::StrCat("migrating the schema to version ", version);
-    Transaction txn(db_);
-    FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, context));
-    // Another process may have migrated while we waited for the lock.
-    FLATVPR_ASSIGN_OR_RETURN(const int now, ReadUserVersion(db_));
-    if (now >= version) continue;
-    FLATVPR_RETURN_IF_ERROR(Execute(db_, kMigrations[version - 1], context));
-    FLATVPR_RETURN_IF_ERROR(
-        Execute(db_, absl::StrCat("PRAGMA user_version = ", version).c_str(), context));
-    FLATVPR_RETURN_IF_ERROR(txn.Commit(context));
-  }
-  return absl::OkStatus();
+  if (current == target_version) return absl::OkStatus();
+  // Table rebuilds drop a table other tables reference: with foreign keys
+  // on, that would delete (cascade) or refuse. They are off while the steps
+  // run (the pragma is a no-op inside a transaction, hence here) and every
+  // step checks the references before it commits.
+  FLATVPR_RETURN_IF_ERROR(Execute(db_, "PRAGMA foreign_keys = OFF", "migrating the schema"));
+  const absl::Status migrated = [&]() -> absl::Status {
+    for (int version = current + 1; version <= target_version; ++version) {
+      const std::string context = absl::StrCat("migrating the schema to version ", version);
+      Transaction txn(db_);
+      FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, context));
+      // Another process may have migrated while we waited for the lock.
+      FLATVPR_ASSIGN_OR_RETURN(const int now, ReadUserVersion(db_));
+      if (now >= version) continue;
+      FLATVPR_RETURN_IF_ERROR(Execute(db_, kMigrations[version - 1], context));
+      if (version == 4) FLATVPR_RETURN_IF_ERROR(FillMapListingColumns(db_, context));
+      {
+        FLATVPR_ASSIGN_OR_RETURN(Statement check, Statement::Prepare(db_, "PRAGMA foreign_key_check"));
+        FLATVPR_ASSIGN_OR_RETURN(const bool violation, check.Step(context));
+        if (violation) {
+          return absl::DataLossError(absl::StrCat(context, ": table ", check.ColumnText(0),
+                                                  " has a row whose reference is broken"));
+        }
+      }
+      FLATVPR_RETURN_IF_ERROR(
+          Execute(db_, absl::StrCat("PRAGMA user_version = ", version).c_str(), context));
+      FLATVPR_RETURN_IF_ERROR(txn.Commit(context));
+    }
+    return absl::OkStatus();
+  }();
+  const absl::Status restored =
+      Execute(db_, "PRAGMA foreign_keys = ON", "migrating the schema");
+  return migrated.ok() ? restored : migrated;
 }
 
 absl::StatusOr<int> Repository::SchemaVersion() {
-  std::lock_guard<std::mutex> lock(mu_);
-  return ReadUserVersion(db_);
+  const ReadConnection read(this);
+  return ReadUserVersion(read.db());
 }
 
 // ---------------------------------------------------------------------------
 // Sessions
 
 absl::StatusOr<SessionId> Repository::CreateSession(const SessionMetadata& meta,
-                                                    const Session& frames) {
+                                                    const Session& frames, bool* deduplicated) {
+  if (deduplicated != nullptr) *deduplicated = false;
   FLATVPR_RETURN_IF_ERROR(ValidateSession(meta, frames));
   const int64_t fingerprint = SessionFingerprint(meta, frames);
   const std::vector<double> arc_length_m = map::ArcLengths(frames.poses);
@@ -622,6 +835,7 @@ absl::StatusOr<SessionId> Repository::CreateSession(const SessionMetadata& meta,
                                                      "\" was used for session ", existing,
                                                      " with different content"));
       }
+      if (deduplicated != nullptr) *deduplicated = true;
       return SessionId{existing};
     }
   }
@@ -684,13 +898,15 @@ absl::StatusOr<SessionId> Repository::CreateSession(const SessionMetadata& meta,
   return SessionId{session_id};
 }
 
-absl::StatusOr<std::vector<SessionInfo>> Repository::ListSessions() {
-  std::lock_guard<std::mutex> lock(mu_);
+absl::StatusOr<std::vector<SessionInfo>> Repository::ListSessions(const ListPage& page) {
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(db_,
-                         absl::StrCat("SELECT ", kSessionColumns, " FROM sessions ORDER BY id")
+      Statement::Prepare(read.db(),
+                         absl::StrCat("SELECT ", kSessionColumns, " FROM sessions",
+                                      PageClause(page, /*newest_first=*/false))
                              .c_str()));
+  BindPage(page, /*newest_first=*/false, &s);
   std::vector<SessionInfo> out;
   while (true) {
     FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("listing sessions"));
@@ -701,19 +917,12 @@ absl::StatusOr<std::vector<SessionInfo>> Repository::ListSessions() {
 }
 
 absl::StatusOr<SessionInfo> Repository::GetSessionInfoLocked(SessionId id) {
-  FLATVPR_ASSIGN_OR_RETURN(
-      Statement s,
-      Statement::Prepare(
-          db_, absl::StrCat("SELECT ", kSessionColumns, " FROM sessions WHERE id = ?").c_str()));
-  s.BindInt64(1, id.value);
-  FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading a session"));
-  if (!row) return NotFound("session", id.value);
-  return ReadSessionInfo(s);
+  return GetSessionInfoOn(db_, id);
 }
 
 absl::StatusOr<SessionInfo> Repository::GetSessionInfo(SessionId id) {
-  std::lock_guard<std::mutex> lock(mu_);
-  return GetSessionInfoLocked(id);
+  const ReadConnection read(this);
+  return GetSessionInfoOn(read.db(), id);
 }
 
 absl::StatusOr<Session> Repository::LoadSession(SessionId id) {
@@ -726,13 +935,13 @@ absl::StatusOr<Session> Repository::LoadSessionPoses(SessionId id) {
 
 absl::StatusOr<Session> Repository::LoadSessionFrames(SessionId id, bool with_descriptors) {
   const std::string context = absl::StrCat("loading session ", id.value);
-  std::lock_guard<std::mutex> lock(mu_);
-  Transaction txn(db_);
+  const ReadConnection read(this);
+  Transaction txn(read.db());
   FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kRead, context));
-  FLATVPR_ASSIGN_OR_RETURN(const SessionInfo info, GetSessionInfoLocked(id));
+  FLATVPR_ASSIGN_OR_RETURN(const SessionInfo info, GetSessionInfoOn(read.db(), id));
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(db_,
+      Statement::Prepare(read.db(),
                          with_descriptors
                              ? "SELECT frame_index, timestamp_s, x_m, y_m, theta_rad, odom_x_m, "
                                "odom_y_m, odom_theta_rad, descriptor FROM frames "
@@ -864,7 +1073,8 @@ absl::StatusOr<AdapterId> Repository::CreateAdapter(const AdapterMetadata& meta,
 
 namespace {
 constexpr char kAdapterColumns[] =
-    "id, name, descriptor_dim, config_json, metrics_json, length(weights), created_at_ms";
+    "id, name, descriptor_dim, config_json, metrics_json, length(weights), created_at_ms, "
+    "(SELECT count(*) FROM maps WHERE maps.adapter_id = adapters.id)";
 
 AdapterInfo ReadAdapterInfo(const Statement& s) {
   AdapterInfo info;
@@ -875,6 +1085,7 @@ AdapterInfo ReadAdapterInfo(const Statement& s) {
   info.metrics_json = s.ColumnText(4);
   info.weights_bytes = s.ColumnInt64(5);
   info.created_at_unix_ms = s.ColumnInt64(6);
+  info.num_maps = s.ColumnInt64(7);
   return info;
 }
 
@@ -891,48 +1102,55 @@ absl::Status ReadTrainingSessions(sqlite3* db, AdapterInfo* info) {
   }
   return absl::OkStatus();
 }
-}  // namespace
 
-absl::StatusOr<AdapterInfo> Repository::GetAdapterLocked(AdapterId id) {
+
+absl::StatusOr<AdapterInfo> GetAdapterOn(sqlite3* db, AdapterId id) {
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(
-          db_, absl::StrCat("SELECT ", kAdapterColumns, " FROM adapters WHERE id = ?").c_str()));
+          db, absl::StrCat("SELECT ", kAdapterColumns, " FROM adapters WHERE id = ?").c_str()));
   s.BindInt64(1, id.value);
   FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading an adapter"));
   if (!row) return NotFound("adapter", id.value);
   AdapterInfo info = ReadAdapterInfo(s);
-  FLATVPR_RETURN_IF_ERROR(ReadTrainingSessions(db_, &info));
+  FLATVPR_RETURN_IF_ERROR(ReadTrainingSessions(db, &info));
   return info;
+}
+}  // namespace
+
+absl::StatusOr<AdapterInfo> Repository::GetAdapterLocked(AdapterId id) {
+  return GetAdapterOn(db_, id);
 }
 
 absl::StatusOr<AdapterInfo> Repository::GetAdapter(AdapterId id) {
-  std::lock_guard<std::mutex> lock(mu_);
-  return GetAdapterLocked(id);
+  const ReadConnection read(this);
+  return GetAdapterOn(read.db(), id);
 }
 
-absl::StatusOr<std::vector<AdapterInfo>> Repository::ListAdapters() {
-  std::lock_guard<std::mutex> lock(mu_);
-  Transaction txn(db_);
+absl::StatusOr<std::vector<AdapterInfo>> Repository::ListAdapters(const ListPage& page) {
+  const ReadConnection read(this);
+  Transaction txn(read.db());
   FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kRead, "listing adapters"));
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(
-          db_, absl::StrCat("SELECT ", kAdapterColumns, " FROM adapters ORDER BY id").c_str()));
+      Statement::Prepare(read.db(), absl::StrCat("SELECT ", kAdapterColumns, " FROM adapters",
+                                                 PageClause(page, /*newest_first=*/false))
+                                        .c_str()));
+  BindPage(page, /*newest_first=*/false, &s);
   std::vector<AdapterInfo> out;
   while (true) {
     FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("listing adapters"));
     if (!row) break;
     out.push_back(ReadAdapterInfo(s));
   }
-  for (AdapterInfo& info : out) FLATVPR_RETURN_IF_ERROR(ReadTrainingSessions(db_, &info));
+  for (AdapterInfo& info : out) FLATVPR_RETURN_IF_ERROR(ReadTrainingSessions(read.db(), &info));
   return out;
 }
 
 absl::StatusOr<std::string> Repository::LoadAdapterBytes(AdapterId id) {
-  std::lock_guard<std::mutex> lock(mu_);
-  FLATVPR_ASSIGN_OR_RETURN(Statement s,
-                           Statement::Prepare(db_, "SELECT weights FROM adapters WHERE id = ?"));
+  const ReadConnection read(this);
+  FLATVPR_ASSIGN_OR_RETURN(
+      Statement s, Statement::Prepare(read.db(), "SELECT weights FROM adapters WHERE id = ?"));
   s.BindInt64(1, id.value);
   FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("loading an adapter"));
   if (!row) return NotFound("adapter", id.value);
@@ -1009,8 +1227,10 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
       Statement::Prepare(db_,
                          "INSERT INTO maps (name, source_session_id, adapter_id, params_json, "
                          "provenance_json, metrics_json, descriptor_dim, num_anchors, "
-                         "storage_bytes, map_file, created_at_ms, state, error) "
-                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'ready', '')"));
+                         "storage_bytes, map_file, created_at_ms, state, error, file_bytes, "
+                         "num_polyline_points, route_length_m) "
+                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'ready', '', ?, ?, ?)"));
+  const MapFileFigures figures = FiguresOf(contents.sparse_map, file.size());
   s.BindText(1, meta.name);
   s.BindOptionalInt64(2, meta.source_session_id.has_value()
                              ? std::optional<int64_t>(meta.source_session_id->value)
@@ -1024,6 +1244,9 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   s.BindInt64(9, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
   s.BindBlob(10, file.data(), file.size());
   s.BindInt64(11, NowUnixMs());
+  s.BindInt64(12, figures.file_bytes);
+  s.BindInt64(13, figures.num_polyline_points);
+  s.BindDouble(14, figures.route_length_m);
   FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
   return MapId{sqlite3_last_insert_rowid(db_)};
 }
@@ -1038,11 +1261,8 @@ absl::StatusOr<MapId> Repository::CreateMap(const MapMetadata& meta,
   return id;
 }
 
-absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) {
+absl::StatusOr<MapId> Repository::InsertReservationLocked(const MapReservation& reservation) {
   constexpr char kContext[] = "reserving the map";
-  std::lock_guard<std::mutex> lock(mu_);
-  Transaction txn(db_);
-  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, kContext));
   FLATVPR_RETURN_IF_ERROR(CheckMapReferencesLocked(reservation.name, reservation.descriptor_dim,
                                                    reservation.source_session_id,
                                                    reservation.adapter_id));
@@ -1066,9 +1286,31 @@ absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) 
   s.BindInt64(6, reservation.descriptor_dim);
   s.BindInt64(7, NowUnixMs());
   FLATVPR_RETURN_IF_ERROR(s.Run(kContext));
-  const MapId id{sqlite3_last_insert_rowid(db_)};
+  return MapId{sqlite3_last_insert_rowid(db_)};
+}
+
+absl::StatusOr<MapId> Repository::ReserveMap(const MapReservation& reservation) {
+  constexpr char kContext[] = "reserving the map";
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, kContext));
+  FLATVPR_ASSIGN_OR_RETURN(const MapId id, InsertReservationLocked(reservation));
   FLATVPR_RETURN_IF_ERROR(txn.Commit(kContext));
   return id;
+}
+
+absl::StatusOr<Repository::ReservedBuild> Repository::ReserveMapBuild(
+    const MapReservation& reservation, std::string_view job_kind, std::string_view params_json) {
+  constexpr char kContext[] = "reserving the map build";
+  if (job_kind.empty()) return absl::InvalidArgumentError("job kind is empty");
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction txn(db_);
+  FLATVPR_RETURN_IF_ERROR(txn.Begin(Transaction::Mode::kWrite, kContext));
+  ReservedBuild reserved;
+  FLATVPR_ASSIGN_OR_RETURN(reserved.map_id, InsertReservationLocked(reservation));
+  FLATVPR_ASSIGN_OR_RETURN(reserved.job_id, InsertJobLocked(job_kind, params_json, reserved.map_id));
+  FLATVPR_RETURN_IF_ERROR(txn.Commit(kContext));
+  return reserved;
 }
 
 absl::Status Repository::CheckRoomLocked(const char* table, int64_t max, const char* option) {
@@ -1123,7 +1365,9 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
       Statement::Prepare(db_,
                          "UPDATE maps SET adapter_id = ?, params_json = ?, provenance_json = ?, "
                          "metrics_json = ?, num_anchors = ?, storage_bytes = ?, map_file = ?, "
-                         "state = 'ready', error = '' WHERE id = ?"));
+                         "state = 'ready', error = '', file_bytes = ?, num_polyline_points = ?, "
+                         "route_length_m = ? WHERE id = ?"));
+  const MapFileFigures figures = FiguresOf(contents.sparse_map, file.size());
   s.BindInt64(1, adapter_id.value);
   s.BindText(2, contents.build_parameters_json);
   s.BindText(3, contents.provenance_json);
@@ -1131,12 +1375,31 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   s.BindInt64(5, contents.sparse_map.num_anchors());
   s.BindInt64(6, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
   s.BindBlob(7, file.data(), file.size());
-  s.BindInt64(8, id.value);
+  s.BindInt64(8, figures.file_bytes);
+  s.BindInt64(9, figures.num_polyline_points);
+  s.BindDouble(10, figures.route_length_m);
+  s.BindInt64(11, id.value);
   FLATVPR_RETURN_IF_ERROR(s.Run(context));
   return txn.Commit(context);
 }
 
+bool Repository::CheckpointToFreeSpace() {
+  std::lock_guard<std::mutex> lock(mu_);
+  // TRUNCATE: copy the log's pages into the database and cut the log to
+  // zero bytes. Its superseded frames are space the disk gets back.
+  return sqlite3_exec(db_, "PRAGMA wal_checkpoint(TRUNCATE)", nullptr, nullptr, nullptr) ==
+         SQLITE_OK;
+}
+
 absl::Status Repository::FailMap(MapId id, std::string_view message) {
+  absl::Status status = FailMapOnce(id, message);
+  if (absl::IsResourceExhausted(status) && CheckpointToFreeSpace()) {
+    status = FailMapOnce(id, message);
+  }
+  return status;
+}
+
+absl::Status Repository::FailMapOnce(MapId id, std::string_view message) {
   const std::string context = absl::StrCat("failing map ", id.value);
   std::lock_guard<std::mutex> lock(mu_);
   Transaction txn(db_);
@@ -1199,12 +1462,13 @@ absl::StatusOr<ImportedMap> Repository::ImportMap(const std::string& name,
   return imported;
 }
 
-absl::StatusOr<std::vector<MapInfo>> Repository::ListMaps() {
-  std::lock_guard<std::mutex> lock(mu_);
+absl::StatusOr<std::vector<MapInfo>> Repository::ListMaps(const ListPage& page) {
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
-      Statement s,
-      Statement::Prepare(db_,
-                         absl::StrCat("SELECT ", kMapColumns, " FROM maps ORDER BY id").c_str()));
+      Statement s, Statement::Prepare(read.db(), absl::StrCat("SELECT ", kMapColumns, " FROM maps",
+                                                              PageClause(page, false))
+                                                     .c_str()));
+  BindPage(page, /*newest_first=*/false, &s);
   std::vector<MapInfo> out;
   while (true) {
     FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("listing maps"));
@@ -1215,10 +1479,10 @@ absl::StatusOr<std::vector<MapInfo>> Repository::ListMaps() {
 }
 
 absl::StatusOr<MapInfo> Repository::GetMapInfo(MapId id) {
-  std::lock_guard<std::mutex> lock(mu_);
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(db_,
+      Statement::Prepare(read.db(),
                          absl::StrCat("SELECT ", kMapColumns, " FROM maps WHERE id = ?").c_str()));
   s.BindInt64(1, id.value);
   FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading a map"));
@@ -1228,9 +1492,9 @@ absl::StatusOr<MapInfo> Repository::GetMapInfo(MapId id) {
 
 absl::StatusOr<map::MapFileContents> Repository::LoadMap(MapId id) {
   const std::string context = absl::StrCat("loading map ", id.value);
-  std::lock_guard<std::mutex> lock(mu_);
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
-      Statement s, Statement::Prepare(db_,
+      Statement s, Statement::Prepare(read.db(),
                                       "SELECT maps.map_file, adapters.weights, maps.state, "
                                       "maps.error FROM maps LEFT JOIN adapters ON adapters.id = "
                                       "maps.adapter_id WHERE maps.id = ?"));
@@ -1299,24 +1563,40 @@ absl::Status Repository::DeleteMap(MapId id) {
 // ---------------------------------------------------------------------------
 // Jobs
 
-absl::StatusOr<JobId> Repository::CreateJob(std::string_view kind, std::string_view params_json) {
-  if (kind.empty()) return absl::InvalidArgumentError("job kind is empty");
-  std::lock_guard<std::mutex> lock(mu_);
+absl::StatusOr<JobId> Repository::InsertJobLocked(std::string_view kind,
+                                                  std::string_view params_json,
+                                                  std::optional<MapId> map_id) {
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
-                         "INSERT INTO jobs (kind, state, params_json, progress_json, message, "
-                         "created_at_ms, updated_at_ms) VALUES (?, 'queued', ?, '', '', ?, ?)"));
+                         "INSERT INTO jobs (kind, state, params_json, progress_json, map_id, "
+                         "message, created_at_ms, updated_at_ms) "
+                         "VALUES (?, 'queued', ?, '', ?, '', ?, ?)"));
   const int64_t now = NowUnixMs();
   s.BindText(1, kind);
   s.BindText(2, params_json);
-  s.BindInt64(3, now);
+  s.BindOptionalInt64(3, map_id.has_value() ? std::optional<int64_t>(map_id->value) : std::nullopt);
   s.BindInt64(4, now);
+  s.BindInt64(5, now);
   FLATVPR_RETURN_IF_ERROR(s.Run("storing the job"));
   return JobId{sqlite3_last_insert_rowid(db_)};
 }
 
+absl::StatusOr<JobId> Repository::CreateJob(std::string_view kind, std::string_view params_json) {
+  if (kind.empty()) return absl::InvalidArgumentError("job kind is empty");
+  std::lock_guard<std::mutex> lock(mu_);
+  return InsertJobLocked(kind, params_json, std::nullopt);
+}
+
 absl::Status Repository::UpdateJob(JobId id, const JobUpdate& update) {
+  absl::Status status = UpdateJobOnce(id, update);
+  if (absl::IsResourceExhausted(status) && CheckpointToFreeSpace()) {
+    status = UpdateJobOnce(id, update);
+  }
+  return status;
+}
+
+absl::Status Repository::UpdateJobOnce(JobId id, const JobUpdate& update) {
   const std::string context = absl::StrCat("updating job ", id.value);
   std::lock_guard<std::mutex> lock(mu_);
   Transaction txn(db_);
@@ -1366,10 +1646,10 @@ absl::Status Repository::UpdateJob(JobId id, const JobUpdate& update) {
 }
 
 absl::StatusOr<JobRecord> Repository::GetJob(JobId id) {
-  std::lock_guard<std::mutex> lock(mu_);
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(db_,
+      Statement::Prepare(read.db(),
                          absl::StrCat("SELECT ", kJobColumns, " FROM jobs WHERE id = ?").c_str()));
   s.BindInt64(1, id.value);
   FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("reading a job"));
@@ -1377,12 +1657,14 @@ absl::StatusOr<JobRecord> Repository::GetJob(JobId id) {
   return ReadJob(s);
 }
 
-absl::StatusOr<std::vector<JobRecord>> Repository::ListJobs() {
-  std::lock_guard<std::mutex> lock(mu_);
+absl::StatusOr<std::vector<JobRecord>> Repository::ListJobs(const ListPage& page) {
+  const ReadConnection read(this);
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
-      Statement::Prepare(
-          db_, absl::StrCat("SELECT ", kJobColumns, " FROM jobs ORDER BY id DESC").c_str()));
+      Statement::Prepare(read.db(), absl::StrCat("SELECT ", kJobColumns, " FROM jobs",
+                                                 PageClause(page, /*newest_first=*/true))
+                                        .c_str()));
+  BindPage(page, /*newest_first=*/true, &s);
   std::vector<JobRecord> out;
   while (true) {
     FLATVPR_ASSIGN_OR_RETURN(const bool row, s.Step("listing jobs"));

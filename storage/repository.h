@@ -31,6 +31,12 @@
 //   v3  maps gains state ('building' | 'ready' | 'failed') and error; a
 //       building or failed map may have no adapter_id and no map_file yet
 //       (the table is rebuilt; maps stored before are 'ready')
+//   v4  ids are never reused: sessions, adapters, maps and jobs are rebuilt
+//       with AUTOINCREMENT, their sequences seeded above every id any row
+//       still names (a job's map_id, an adapter's training session, ...);
+//       maps gains the listed figures num_polyline_points, route_length_m
+//       and file_bytes as columns, so that listing reads no map file
+//       (filled from the stored files by the migration)
 //
 // Map lifecycle: ReserveMap stores a 'building' row when a build is
 // submitted, so its id is known at once; the build job then calls
@@ -42,13 +48,18 @@
 // FailedPrecondition, backed by foreign keys). Adapters trained on a deleted
 // session keep their weights and the (now dangling) training session ids.
 //
-// Thread-safety: all methods may be called concurrently from any thread. One
-// SQLite connection serves them, serialised by a mutex; several processes may
-// share a database file (WAL mode; a lock held by another process is waited
-// for up to busy_timeout_ms, then reported as Unavailable).
+// Thread-safety: all methods may be called concurrently from any thread.
+// Writes go through one SQLite connection, serialised by a mutex; reads use
+// a small pool of read-only connections of their own (WAL mode: a reader
+// sees the last committed state and never waits for a write transaction),
+// except for an in-memory or immutable database, whose reads share the
+// writer's connection and mutex. A lock held by another process is waited
+// for up to busy_timeout_ms, then reported as Unavailable (flatvpr-server
+// holds an exclusive lock on its database file, see server/process_lock.h).
 #ifndef FLATVPR_STORAGE_REPOSITORY_H_
 #define FLATVPR_STORAGE_REPOSITORY_H_
 
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -70,10 +81,11 @@ struct sqlite3;
 namespace flatvpr::storage {
 
 // The schema version this code writes and the newest it opens.
-inline constexpr int kSchemaVersion = 3;
+inline constexpr int kSchemaVersion = 4;
 // Limits on what a caller may store (larger requests are InvalidArgument).
 // Names, labels and idempotency keys are at most kMaxNameBytes of printable
-// UTF-8: well-formed, no control characters (U+0000–U+001F, U+007F–U+009F).
+// UTF-8 (core/common/text.h: well-formed, no control characters, no
+// bidirectional overrides).
 inline constexpr int kMaxDescriptorDim = 1 << 16;
 inline constexpr size_t kMaxNameBytes = 256;
 
@@ -90,6 +102,9 @@ struct RepositoryOptions {
   // their transaction, so concurrent writers cannot overshoot). 0 = no limit.
   int64_t max_sessions = 0;
   int64_t max_maps = 0;
+  // Read-only connections that serve reads beside the writer (≥ 0; 0: every
+  // read shares the writer's connection and waits for its writes).
+  int reader_connections = 4;
   // Tests only: called inside CreateSession's transaction after each frame
   // row is written; a non-OK status aborts the upload (and is returned).
   std::function<absl::Status(int64_t frame_index)> after_frame_written_for_testing;
@@ -135,6 +150,7 @@ struct AdapterInfo {
   std::vector<SessionId> training_session_ids;
   std::string metrics_json;
   int64_t weights_bytes = 0;  // size of the EncodeAdapter blob
+  int64_t num_maps = 0;       // maps (any state) that use it
   int64_t created_at_unix_ms = 0;
 };
 
@@ -176,7 +192,18 @@ struct MapInfo {
   int64_t num_anchors = 0;
   int64_t storage_bytes = 0;  // SparseMap::StorageBytes (adapter excluded)
   int64_t file_bytes = 0;     // size of the stored map file blob (0 unless ready)
+  int64_t num_polyline_points = 0;  // vertices of the stored polyline (0 unless ready)
+  double route_length_m = 0.0;      // arc length the anchors span (0 unless ready)
   int64_t created_at_unix_ms = 0;
+};
+
+// One page of a listing: at most `limit` objects (0: all) whose id is
+// greater than `after_id` (ascending listings) or, for ListJobs (newest
+// first), smaller than `before_id` (0: from the newest).
+struct ListPage {
+  int64_t after_id = 0;
+  int64_t before_id = 0;
+  int64_t limit = 0;
 };
 
 // What ImportMap created.
@@ -244,9 +271,11 @@ class Repository {
   // Idempotency: when meta.idempotency_key names a stored session, that
   // session's id is returned and nothing is written if the content (metadata
   // and every frame value) is the same; AlreadyExists if it differs.
-  absl::StatusOr<SessionId> CreateSession(const SessionMetadata& meta, const Session& frames);
-  // All sessions, by id.
-  absl::StatusOr<std::vector<SessionInfo>> ListSessions();
+  // `deduplicated` (optional) receives whether that happened.
+  absl::StatusOr<SessionId> CreateSession(const SessionMetadata& meta, const Session& frames,
+                                          bool* deduplicated = nullptr);
+  // Sessions by id (ListPage: a page of them).
+  absl::StatusOr<std::vector<SessionInfo>> ListSessions(const ListPage& page = {});
   // NotFound "session <id> not found".
   absl::StatusOr<SessionInfo> GetSessionInfo(SessionId id);
   // The frames as a core Session (name = the stored name). NotFound; DataLoss
@@ -267,7 +296,7 @@ class Repository {
   // exist.
   absl::StatusOr<AdapterId> CreateAdapter(const AdapterMetadata& meta,
                                           std::string_view adapter_bytes);
-  absl::StatusOr<std::vector<AdapterInfo>> ListAdapters();
+  absl::StatusOr<std::vector<AdapterInfo>> ListAdapters(const ListPage& page = {});
   absl::StatusOr<AdapterInfo> GetAdapter(AdapterId id);  // NotFound
   // The stored EncodeAdapter bytes (decode with learn::DecodeAdapter). NotFound.
   absl::StatusOr<std::string> LoadAdapterBytes(AdapterId id);
@@ -287,6 +316,16 @@ class Repository {
   // id. Same validation as CreateMap on the name, the source session and the
   // adapter when given; InvalidArgument for a descriptor_dim out of range.
   absl::StatusOr<MapId> ReserveMap(const MapReservation& reservation);
+  // ReserveMap and CreateJob(job_kind, params_json) in one transaction, the
+  // job naming the map (JobRecord::map_id): a build is reserved whole or
+  // not at all (a full disk between the two left a map BUILDING with no job).
+  struct ReservedBuild {
+    MapId map_id;
+    JobId job_id;
+  };
+  absl::StatusOr<ReservedBuild> ReserveMapBuild(const MapReservation& reservation,
+                                                std::string_view job_kind,
+                                                std::string_view params_json);
   // Stores the built map into a reserved one, which becomes kReady, in one
   // transaction. NotFound for an unknown map or adapter; FailedPrecondition
   // when the map is not kBuilding (a failed build stays failed);
@@ -306,7 +345,8 @@ class Repository {
   // bytes are not a valid map file with a valid adapter of the same
   // dimension (DecodeMapFile's reason included), or `name` is invalid.
   absl::StatusOr<ImportedMap> ImportMap(const std::string& name, std::string_view map_file_bytes);
-  absl::StatusOr<std::vector<MapInfo>> ListMaps();
+  // Maps by id; reads no map file.
+  absl::StatusOr<std::vector<MapInfo>> ListMaps(const ListPage& page = {});
   absl::StatusOr<MapInfo> GetMapInfo(MapId id);  // NotFound
   // The map with its adapter's bytes filled in. NotFound; FailedPrecondition
   // "map <id> is not ready: it is building|failed (…)"; DataLoss "map <id>
@@ -330,8 +370,8 @@ class Repository {
   // NotFound when a result id names no stored adapter or map.
   absl::Status UpdateJob(JobId id, const JobUpdate& update);
   absl::StatusOr<JobRecord> GetJob(JobId id);  // NotFound
-  // All jobs, newest first.
-  absl::StatusOr<std::vector<JobRecord>> ListJobs();
+  // Jobs, newest first (ListPage::before_id pages backwards).
+  absl::StatusOr<std::vector<JobRecord>> ListJobs(const ListPage& page = {});
   // Marks every queued or running job failed with `message` (called at
   // server start: a job interrupted by a restart never stays running),
   // except a build job whose map is already ready, which is marked
@@ -341,9 +381,36 @@ class Repository {
   absl::StatusOr<int64_t> MarkRunningJobsFailed(std::string_view message);
 
  private:
+  // The connection of one read (see the thread-safety note above): a pooled
+  // read-only connection, or the writer's with mu_ held while the database
+  // has no readers. Returned (or unlocked) on destruction.
+  class ReadConnection {
+   public:
+    explicit ReadConnection(Repository* repository);
+    ~ReadConnection();
+    ReadConnection(const ReadConnection&) = delete;
+    ReadConnection& operator=(const ReadConnection&) = delete;
+    sqlite3* db() const { return db_; }
+
+   private:
+    Repository* repository_;
+    sqlite3* db_ = nullptr;
+    std::unique_lock<std::mutex> writer_lock_;  // held when db_ is the writer's
+  };
+
   Repository(sqlite3* db, RepositoryOptions options);
 
+  // Opens options_.reader_connections read-only connections to `path`.
+  absl::Status OpenReaders(const std::string& path);
+
   absl::Status Migrate(int target_version) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // On a full disk, a job's or a build's final state must still be
+  // recorded: FailMap and UpdateJob try once more after a truncating WAL
+  // checkpoint, which gives the space of superseded log frames back. True
+  // when the checkpoint ran.
+  bool CheckpointToFreeSpace();
+  absl::Status FailMapOnce(MapId id, std::string_view message);
+  absl::Status UpdateJobOnce(JobId id, const JobUpdate& update);
   absl::StatusOr<Session> LoadSessionFrames(SessionId id, bool with_descriptors);
   absl::StatusOr<MapId> InsertMapLocked(const MapMetadata& meta,
                                         const map::MapFileContents& contents)
@@ -354,6 +421,11 @@ class Repository {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The map's info; FailedPrecondition unless it is kBuilding.
   absl::StatusOr<MapInfo> GetBuildingMapLocked(MapId id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<MapId> InsertReservationLocked(const MapReservation& reservation)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<JobId> InsertJobLocked(std::string_view kind, std::string_view params_json,
+                                        std::optional<MapId> map_id)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // ResourceExhausted when `table` (sessions or maps) holds `max` rows (max > 0).
   absl::Status CheckRoomLocked(const char* table, int64_t max, const char* option)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -367,6 +439,12 @@ class Repository {
   std::mutex mu_;
   sqlite3* db_ ABSL_GUARDED_BY(mu_);
   const RepositoryOptions options_;
+  // Read-only connections: all of them (set by Open, closed by the
+  // destructor) and those not lent out now.
+  std::vector<sqlite3*> readers_;
+  std::mutex readers_mu_;
+  std::condition_variable reader_returned_;
+  std::vector<sqlite3*> idle_readers_ ABSL_GUARDED_BY(readers_mu_);
 };
 
 }  // namespace flatvpr::storage

@@ -1,5 +1,6 @@
 #include "core/em/em_builder.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -296,6 +297,20 @@ absl::StatusOr<std::vector<int>> SelectAnchorsForMap(const DescriptorMatrix& rec
                            map::SelectUniformAnchors(arc_length_m, options.anchor_spacing_m));
   return map::SelectAnchorsEStep(rectified, arc_length_m, uniform, {},
                                  EStepFor(options, static_cast<int>(uniform.size())));
+}
+
+MemoryEstimate EstimateEmMemory(const learn::AdapterConfig& config, const EmOptions& options,
+                                int64_t num_frames) {
+  MemoryEstimate estimate =
+      learn::EstimateTrainingMemory(config, options.initial_training, num_frames);
+  const double n = static_cast<double>(std::max<int64_t>(num_frames, 1));
+  const double d = std::max(config.descriptor_dim, 1);
+  // Adapted descriptors, their reconstruction, the E-step's per-frame
+  // criteria and the validation's dense searchers: ~4 N × D floats.
+  estimate.Add(absl::StrCat(num_frames, " frames of descriptor_dim ", config.descriptor_dim,
+                            " (EM's adapted descriptors and validation)"),
+               4.0 * n * d * sizeof(float) + 64.0 * n);
+  return estimate;
 }
 
 }  // namespace flatvpr::em

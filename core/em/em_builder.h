@@ -125,6 +125,14 @@ absl::StatusOr<std::vector<int>> SelectAnchorsForMap(const DescriptorMatrix& rec
                                                      const std::vector<double>& arc_length_m,
                                                      const EmOptions& options);
 
+// Memory RunEm needs on traversals of `num_frames` frames in all for an
+// adapter of `config`: its M-steps' (learn::EstimateTrainingMemory with
+// options.initial_training, which bounds the warm-started ones too), plus
+// the adapted descriptors, interpolation residuals and validation searchers
+// of every frame, and the best iteration's copy.
+MemoryEstimate EstimateEmMemory(const learn::AdapterConfig& config, const EmOptions& options,
+                                int64_t num_frames);
+
 }  // namespace flatvpr::em
 
 #endif  // FLATVPR_CORE_EM_EM_BUILDER_H_

@@ -91,7 +91,8 @@ struct TrainingData {
   int num_frames() const { return static_cast<int>(descriptor.size()); }
 };
 
-void FindPositives(double radius_m, TrainingData* data) {
+// ResourceExhausted once more than `max_pairs` (> 0) pairs are found.
+absl::Status FindPositives(double radius_m, int64_t max_pairs, TrainingData* data) {
   const int n = data->num_frames();
   std::vector<int> by_x(n);
   std::iota(by_x.begin(), by_x.end(), 0);
@@ -100,12 +101,20 @@ void FindPositives(double radius_m, TrainingData* data) {
   });
   std::vector<std::vector<int>> neighbours(n);
   const double radius_sq = radius_m * radius_m;
+  int64_t pairs = 0;
   for (int i = 0; i < n; ++i) {
     const int a = by_x[i];
     for (int k = i + 1; k < n; ++k) {
       const int b = by_x[k];
       if (data->position_m[b].x() - data->position_m[a].x() > radius_m) break;
       if ((data->position_m[b] - data->position_m[a]).squaredNorm() <= radius_sq) {
+        pairs += 2;
+        if (max_pairs > 0 && pairs > max_pairs) {
+          return absl::ResourceExhaustedError(absl::StrCat(
+              "losses.positive_radius_m ", radius_m, " m makes more than ", max_pairs,
+              " (frame, positive) pairs on these sessions, beyond the job's memory bound; "
+              "lower it (the default is 10 m)"));
+        }
         neighbours[a].push_back(b);
         neighbours[b].push_back(a);
       }
@@ -118,10 +127,12 @@ void FindPositives(double radius_m, TrainingData* data) {
     data->positives.insert(data->positives.end(), neighbours[g].begin(), neighbours[g].end());
     data->positive_begin[g + 1] = static_cast<int>(data->positives.size());
   }
+  return absl::OkStatus();
 }
 
-TrainingData BuildTrainingData(const std::vector<TrainingSession>& sessions,
-                               const LossOptions& loss_options) {
+absl::StatusOr<TrainingData> BuildTrainingData(const std::vector<TrainingSession>& sessions,
+                                               const TrainerOptions& options) {
+  const LossOptions& loss_options = options.losses;
   TrainingData data;
   data.descriptor_dim = static_cast<int>(sessions.front().descriptors.cols());
   for (const TrainingSession& session : sessions) {
@@ -136,7 +147,8 @@ TrainingData BuildTrainingData(const std::vector<TrainingSession>& sessions,
           {offset + session.anchor_indices[k], offset + session.anchor_indices[k + 1]});
     }
   }
-  FindPositives(loss_options.positive_radius_m, &data);
+  FLATVPR_RETURN_IF_ERROR(
+      FindPositives(loss_options.positive_radius_m, options.max_positive_pairs, &data));
   return data;
 }
 
@@ -461,6 +473,10 @@ absl::Status TrainerOptions::Validate() const {
     return absl::InvalidArgumentError(
         absl::StrCat("TrainerOptions.batch_frames must be >= 1, got ", batch_frames));
   }
+  if (max_positive_pairs < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "TrainerOptions.max_positive_pairs must be >= 0, got ", max_positive_pairs));
+  }
   if (num_threads < 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("TrainerOptions.num_threads must be >= 0, got ", num_threads));
@@ -489,7 +505,8 @@ absl::StatusOr<LossTerms> EvaluateLosses(const std::vector<TrainingSession>& ses
                                          const TrainerOptions& options, const Adapter& adapter) {
   FLATVPR_RETURN_IF_ERROR(ValidateInputs(sessions, options, adapter));
   const ThreadCountScope threads(options.num_threads);
-  return EvaluateOnData(BuildTrainingData(sessions, options.losses), options, adapter);
+  FLATVPR_ASSIGN_OR_RETURN(const TrainingData data, BuildTrainingData(sessions, options));
+  return EvaluateOnData(data, options, adapter);
 }
 
 absl::StatusOr<TrainingSummary> TrainAdapter(const std::vector<TrainingSession>& sessions,
@@ -500,7 +517,7 @@ absl::StatusOr<TrainingSummary> TrainAdapter(const std::vector<TrainingSession>&
   FLATVPR_RETURN_IF_ERROR(ValidateInputs(sessions, options, *adapter));
   const Clock::time_point start = Clock::now();
   const ThreadCountScope threads(options.num_threads);
-  const TrainingData data = BuildTrainingData(sessions, options.losses);
+  FLATVPR_ASSIGN_OR_RETURN(const TrainingData data, BuildTrainingData(sessions, options));
 
   TrainingSummary summary;
   summary.num_frames = data.num_frames();
@@ -573,6 +590,36 @@ absl::StatusOr<TrainingSummary> TrainAdapter(const std::vector<TrainingSession>&
   summary.gflops_per_s =
       train_s > 0.0 ? rows_processed * FlopsPerRow(adapter->config()) / train_s * 1e-9 : 0.0;
   return summary;
+}
+
+MemoryEstimate EstimateTrainingMemory(const AdapterConfig& config, const TrainerOptions& options,
+                                      int64_t num_frames) {
+  const double d = std::max(config.descriptor_dim, 1);
+  const double h = std::max(config.hidden_dim, 1);
+  const double n = static_cast<double>(std::max<int64_t>(num_frames, 1));
+  // A minibatch holds whole segments: up to batch_frames plus one segment,
+  // at most every frame.
+  const double rows = std::min(n, 2.0 * std::max(options.batch_frames, 1));
+  const double scalars = 2.0 * h * d + h * h + 6.0 * h + d;  // float parameters
+  MemoryEstimate estimate;
+  // Weights, gradients, Adam's m and v, the last finite weights, the best
+  // iteration's weights (EM).
+  estimate.Add(absl::StrCat("hidden_dim ", config.hidden_dim, " (weights and optimizer state)"),
+               6.0 * scalars * sizeof(float));
+  // The forward pass keeps 6 N × H and 2 N × D activations, the backward
+  // pass 2 N × H more, and the batch, z and dL/dz are N × D each.
+  estimate.Add(absl::StrCat("batch_frames ", options.batch_frames, " x hidden_dim ",
+                            config.hidden_dim, " (minibatch activations)"),
+               rows * (8.0 * h + 5.0 * d) * sizeof(float));
+  estimate.Add(absl::StrCat("losses.keep_pairs_per_batch ", options.losses.keep_pairs_per_batch),
+               32.0 * std::max(options.losses.keep_pairs_per_batch, 0));
+  estimate.Add(absl::StrCat("losses.triplets_per_batch ", options.losses.triplets_per_batch),
+               48.0 * std::max(options.losses.triplets_per_batch, 0));
+  // The loaded sessions and their training copy, and per-frame bookkeeping.
+  estimate.Add(absl::StrCat(num_frames, " frames of descriptor_dim ", config.descriptor_dim,
+                            " (the sessions)"),
+               n * (2.0 * d * sizeof(float) + 64.0));
+  return estimate;
 }
 
 }  // namespace flatvpr::learn

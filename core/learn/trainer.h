@@ -34,6 +34,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/common/memory_estimate.h"
 #include "core/common/types.h"
 #include "core/learn/adapter.h"
 #include "core/learn/losses.h"
@@ -80,6 +81,11 @@ struct TrainerOptions {
   int batch_frames = 1024;
   uint64_t seed = 1;    // shuffling and pair / triplet sampling
   int num_threads = 0;  // Eigen / OpenMP threads; 0 = all cores
+  // At most this many (frame, positive) pairs — frames within
+  // losses.positive_radius_m of each other, which triplets draw from — are
+  // listed; more is ResourceExhausted naming positive_radius_m (their
+  // number depends on the route, so it is counted, not estimated). 0: no bound.
+  int64_t max_positive_pairs = 0;
   LossOptions losses;
 
   // OK, or InvalidArgument naming the bad field.
@@ -138,6 +144,17 @@ absl::StatusOr<TrainingSummary> TrainAdapter(const std::vector<TrainingSession>&
 // (initial / final losses). Same errors as TrainAdapter.
 absl::StatusOr<LossTerms> EvaluateLosses(const std::vector<TrainingSession>& sessions,
                                          const TrainerOptions& options, const Adapter& adapter);
+
+// Memory TrainAdapter (and the job that loads its sessions) needs for an
+// adapter of `config` trained with `options` on `num_frames` frames in all,
+// by parameter: the weights with their gradients, Adam moments and saved
+// copies (hidden_dim), one minibatch's activations (batch_frames ×
+// hidden_dim), the sampled keep pairs and triplets, and the frames
+// themselves (the loaded sessions and their training copy). The positive
+// pairs, which depend on the route, are bounded separately
+// (TrainerOptions::max_positive_pairs).
+MemoryEstimate EstimateTrainingMemory(const AdapterConfig& config, const TrainerOptions& options,
+                                      int64_t num_frames);
 
 }  // namespace flatvpr::learn
 

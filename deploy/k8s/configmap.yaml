@@ -61,7 +61,22 @@ data:
         "max_pose_graph_iterations": 1000,
         "max_queries_per_request": 4096,
         "max_reconstruct_points": 100000,
-        "max_import_map_bytes": 1073741824
+        "max_import_map_bytes": 1073741824,
+        // Within the pod's 4Gi memory limit (deployment.yaml): uploads in
+        // flight 1 GiB, one job 1.5 GiB, the rest for the map cache.
+        "max_inflight_upload_bytes": 1073741824,
+        "max_job_memory_bytes": 1610612736,
+        "max_streams_per_client": 256,
+        "stream_idle_timeout_ms": 60000,
+        "max_connections": 256,
+        "max_connections_per_peer": 64,
+        "max_concurrent_streams": 128,
+        "handshake_timeout_ms": 10000,
+        "keepalive_time_ms": 60000,
+        "keepalive_timeout_ms": 20000,
+        "connection_idle_timeout_ms": 300000,
+        "connection_max_age_ms": 7200000,
+        "connection_max_age_grace_ms": 600000
       },
       // Prometheus /metrics on the container port "metrics" (no secrets in
       // it; see deployment.yaml's prometheus.io annotations).

@@ -34,6 +34,13 @@ foreach(name security backup)
   target_compile_definitions(integration_${name}_test PRIVATE
     FLATVPR_SERVER_BIN_FOR_TEST="$<TARGET_FILE:flatvpr-server>")
 endforeach()
+# Issue 13: integrity (ids, one process per database and port, memory
+# bounds, secrets, loopback, stale backups) and resource bounds (uploads,
+# streams and connections, pages, imported metadata, logs and answers).
+foreach(name integrity)
+  flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
+    LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
+endforeach()
 # The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
 target_compile_definitions(integration_pgo_test PRIVATE
   FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

@@ -44,7 +44,7 @@ TEST_F(BackupTest, OnlineBackupRestoresEverySessionAndMap) {
   const nlohmann::json info = ParseJson(backed_up);
   EXPECT_EQ(info["bytes"].get<int64_t>(), static_cast<int64_t>(std::filesystem::file_size(backup)));
   EXPECT_EQ(info["sha256"].get<std::string>().size(), 64u);
-  EXPECT_EQ(info["schema_version"].get<int>(), 3);
+  EXPECT_EQ(info["schema_version"].get<int>(), 4);
   EXPECT_FALSE(std::filesystem::exists(backup + ".partial"));
   EXPECT_GT(queries.load(), 0);  // the server kept answering
 

@@ -211,7 +211,17 @@ TEST_F(LocalizeTest, MalformedMessagesEndOnlyTheirOwnStream) {
                      "not finite");
   v1::LocalizeRequest nan_odometry;
   nan_odometry.mutable_odometry()->set_x_m(std::nan(""));
-  expect_stream_ends(nan_odometry, absl::StatusCode::kInvalidArgument, "odometry is not finite");
+  expect_stream_ends(nan_odometry, absl::StatusCode::kInvalidArgument,
+                     "odometry.x_m is not finite");
+  // Finite but astronomic (issue 13: 1e308 gave x = inf and a NaN
+  // covariance, answered OK).
+  v1::LocalizeRequest huge_odometry;
+  huge_odometry.mutable_odometry()->set_y_m(1e308);
+  expect_stream_ends(huge_odometry, absl::StatusCode::kInvalidArgument,
+                     "odometry.y_m = 1e+308 is beyond the accepted range");
+  v1::LocalizeRequest huge_heading;
+  huge_heading.set_heading_rad(-1e300);
+  expect_stream_ends(huge_heading, absl::StatusCode::kInvalidArgument, "heading_rad");
   v1::LocalizeRequest bad_heading;
   bad_heading.set_heading_rad(std::numeric_limits<double>::infinity());
   expect_stream_ends(bad_heading, absl::StatusCode::kInvalidArgument, "heading_rad");
@@ -230,6 +240,18 @@ TEST_F(LocalizeTest, MalformedMessagesEndOnlyTheirOwnStream) {
     EXPECT_EQ(stream.status().code(), code) << stream.status();
     EXPECT_NE(stream.status().message().find(words), std::string::npos) << stream.status();
   };
+  v1::LocalizeStart huge_prior = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
+  huge_prior.mutable_prior()->mutable_mean()->set_x_m(1e308);
+  for (int k = 0; k < 9; ++k) huge_prior.mutable_prior()->add_covariance(k % 4 == 0 ? 1.0 : 0.0);
+  expect_start_fails(huge_prior, absl::StatusCode::kInvalidArgument, "start.prior.mean.x_m");
+  v1::LocalizeStart huge_covariance = huge_prior;
+  huge_covariance.mutable_prior()->mutable_mean()->set_x_m(0.0);
+  huge_covariance.mutable_prior()->set_covariance(0, 1e308);
+  expect_start_fails(huge_covariance, absl::StatusCode::kInvalidArgument,
+                     "start.prior.covariance[0]");
+  v1::LocalizeStart huge_noise = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
+  huge_noise.set_motion_noise_std_m(1e300);
+  expect_start_fails(huge_noise, absl::StatusCode::kInvalidArgument, "start.motion_noise_std_m");
   v1::LocalizeStart unknown_map = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
   unknown_map.set_map_id(map_id_ + 100);
   expect_start_fails(unknown_map, absl::StatusCode::kNotFound, "map");

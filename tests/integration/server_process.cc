@@ -68,6 +68,11 @@ bool WaitFor(pid_t pid, double timeout_s, int* wait_status) {
 
 }  // namespace
 
+const char* ServerBinary() {
+  const char* other = std::getenv("FLATVPR_TEST_SERVER_BIN");
+  return other != nullptr && *other != '\0' ? other : FLATVPR_SERVER_BIN;
+}
+
 absl::StatusOr<int> PickFreeLoopbackPort() {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) return absl::InternalError("socket() failed");
@@ -106,7 +111,7 @@ absl::StatusOr<std::unique_ptr<ServerProcess>> ServerProcess::Start(
   std::vector<std::string> args = {"--listen", target, "--db", db_path};
   args.insert(args.end(), extra_flags.begin(), extra_flags.end());
   const std::string log_path = db_path + ".log";
-  const pid_t pid = Spawn(FLATVPR_SERVER_BIN, args, log_path, log_path);
+  const pid_t pid = Spawn(ServerBinary(), args, log_path, log_path);
   if (pid < 0) return absl::InternalError("fork failed");
   std::unique_ptr<ServerProcess> server(new ServerProcess(pid, target, log_path));
 

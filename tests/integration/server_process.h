@@ -21,6 +21,11 @@
 
 namespace flatvpr::integration {
 
+// The flatvpr-server binary the tests run: $FLATVPR_TEST_SERVER_BIN when set
+// (e.g. an older build, to show what a regression test catches), else the
+// one built with the tests.
+const char* ServerBinary();
+
 // A free TCP port on 127.0.0.1 (bound once and released; the small race with
 // other processes is acceptable in tests).
 absl::StatusOr<int> PickFreeLoopbackPort();

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -283,6 +284,51 @@ TEST(TrainAdapter, RejectsInvalidOptionsAndAdapters) {
                                   "identity");
   ExpectInvalidArgumentMentioning(TrainAdapter(sessions, FastOptions(1), nullptr).status(),
                                   "adapter");
+}
+
+// Memory (issue 13): the estimate grows with each size a client chooses,
+// and refusing names the parameter that drives it.
+TEST(EstimateTrainingMemory, NamesTheParameterThatDrivesIt) {
+  AdapterConfig config;
+  config.descriptor_dim = 384;
+  TrainerOptions options;
+  const MemoryEstimate normal = EstimateTrainingMemory(config, options, 5000);
+  // The paper's size: well under 100 MB (2.6 MB of weights, a 1024-row batch).
+  EXPECT_LT(normal.total_bytes(), int64_t{100} << 20);
+  EXPECT_TRUE(normal.CheckWithin(int64_t{4} << 30, "this training", "max_job_memory_bytes").ok());
+
+  config.hidden_dim = 65536;  // 4.3 G parameters
+  const MemoryEstimate wide = EstimateTrainingMemory(config, options, 5000);
+  EXPECT_GT(wide.total_bytes(), int64_t{16} << 30);
+  const absl::Status refused =
+      wide.CheckWithin(int64_t{4} << 30, "this training", "max_job_memory_bytes");
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(refused.message().find("hidden_dim 65536"), std::string::npos) << refused;
+  EXPECT_NE(refused.message().find("max_job_memory_bytes = 4.0 GiB"), std::string::npos) << refused;
+
+  config.hidden_dim = 512;
+  options.losses.keep_pairs_per_batch = std::numeric_limits<int>::max();
+  const absl::Status pairs = EstimateTrainingMemory(config, options, 5000)
+                                 .CheckWithin(int64_t{4} << 30, "this training", "limit");
+  EXPECT_EQ(pairs.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(pairs.message().find("keep_pairs_per_batch"), std::string::npos) << pairs;
+}
+
+// The positive pairs depend on the route: counted, and bounded.
+TEST(TrainAdapter, TooManyPositivePairsIsResourceExhaustedNamingTheRadius) {
+  const std::vector<TrainingSession> sessions = {CurvedSession(300, 30, 1)};
+  TrainerOptions options = FastOptions(1);
+  options.losses.positive_radius_m = 1e6;  // every frame is every frame's positive
+  options.losses.negative_radius_m = 2e6;
+  options.max_positive_pairs = 1000;
+  Adapter adapter = Adapter::Initialize(SmallConfig(), 1);
+  absl::StatusOr<TrainingSummary> summary = TrainAdapter(sessions, options, &adapter);
+  ASSERT_FALSE(summary.ok());
+  EXPECT_EQ(summary.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(summary.status().message().find("positive_radius_m"), std::string::npos)
+      << summary.status();
+  options.max_positive_pairs = 0;  // unbounded: 300 frames fit
+  EXPECT_TRUE(TrainAdapter(sessions, options, &adapter).ok());
 }
 
 }  // namespace

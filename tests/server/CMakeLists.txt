@@ -10,7 +10,7 @@ flatvpr_add_test(NAME server_convert_test
 if(TARGET flatvpr::server_lib)
 flatvpr_optional_test(NAME server_unit_test
   SOURCES job_pool_test.cc job_tracker_test.cc lru_cache_test.cc server_config_test.cc auth_test.cc
-          admission_test.cc
+          admission_test.cc listener_test.cc resource_bounds_test.cc
   LIBS flatvpr::server_lib
   LABEL small)
 flatvpr_optional_test(NAME server_pgo_convert_test

@@ -124,14 +124,29 @@ TEST(Authenticator, CreateNamesTheBadKey) {
   }
 }
 
-TEST(IsLoopbackAddress, KnowsLoopbackFromEverythingElse) {
-  for (const char* address : {"127.0.0.1:1", "127.8.9.10:50051", "localhost:50051", "[::1]:5"}) {
-    EXPECT_TRUE(IsLoopbackAddress(address)) << address;
-  }
-  for (const char* address : {"0.0.0.0:50051", "[::]:50051", ":50051", "10.0.0.1:1",
-                              "128.0.0.1:1", "localhost.example.com:1", "127.0.0.1"}) {
-    EXPECT_FALSE(IsLoopbackAddress(address)) << address;
-  }
+// Two "authorization" entries: which one counts would be the server's
+// guess, so neither does (issue 13).
+TEST(Authenticator, TwoAuthorizationHeadersAreUnauthenticated) {
+  absl::StatusOr<Authenticator> auth =
+      Authenticator::Create({{"reader", "read", Sha256Hex("good")}});
+  ASSERT_TRUE(auth.ok()) << auth.status();
+  Authenticator::Metadata one = {{"authorization", "Bearer good"}};
+  absl::StatusOr<Authenticator::Caller> caller = auth->Identify(one);
+  ASSERT_TRUE(caller.ok()) << caller.status();
+  EXPECT_EQ(caller->key_name, "reader");
+  EXPECT_EQ(caller->role, Role::kRead);
+  Authenticator::Metadata two = {{"authorization", "Bearer good"},
+                                 {"authorization", "Bearer other"}};
+  absl::StatusOr<Authenticator::Caller> twice = auth->Identify(two);
+  ASSERT_FALSE(twice.ok());
+  EXPECT_EQ(twice.status().code(), absl::StatusCode::kUnauthenticated);
+  EXPECT_NE(twice.status().message().find("more than one"), std::string::npos) << twice.status();
+  EXPECT_EQ(auth->Identify({}).status().code(), absl::StatusCode::kUnauthenticated);
+  // Without keys every caller is anonymous and allowed.
+  absl::StatusOr<Authenticator> open = Authenticator::Create({});
+  ASSERT_TRUE(open.ok());
+  ASSERT_TRUE(open->Identify(two).ok());
+  EXPECT_EQ(open->Identify(two)->key_name, "");
 }
 
 TEST(ServerConfig, ReadsApiKeysTlsAndInsecureFromJson) {

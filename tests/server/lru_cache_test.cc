@@ -1,7 +1,9 @@
 #include "server/lru_cache.h"
 
+#include <future>
 #include <memory>
 #include <string>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -72,6 +74,37 @@ TEST(LruCacheTest, EraseDropsOneKey) {
   EXPECT_EQ(cache.Get(1), nullptr);
   EXPECT_EQ(*cache.Get(2), "two");
   EXPECT_EQ(cache.size(), 1);
+}
+
+// The race of issue 13: a map deleted while a query was loading it must not
+// be put back into the cache by that load. The load is held open until the
+// erase has happened, then finishes; its own caller still gets what it
+// loaded, but the next lookup misses.
+TEST(LruCacheTest, AnEraseDuringASlowLoadKeepsTheLoadedValueOutOfTheCache) {
+  Cache cache(4);
+  std::promise<void> load_started;
+  std::promise<void> erased;
+  std::shared_future<void> erased_future = erased.get_future().share();
+  auto slow = [&]() -> absl::StatusOr<std::shared_ptr<const std::string>> {
+    load_started.set_value();
+    erased_future.wait();
+    return Value("deleted map");
+  };
+  std::future<absl::StatusOr<std::shared_ptr<const std::string>>> loading =
+      std::async(std::launch::async, [&] { return cache.GetOrLoad(7, slow); });
+  load_started.get_future().wait();
+  cache.Erase(7);
+  erased.set_value();
+  absl::StatusOr<std::shared_ptr<const std::string>> loaded = loading.get();
+  ASSERT_TRUE(loaded.ok());
+  EXPECT_EQ(**loaded, "deleted map");
+  EXPECT_EQ(cache.Get(7), nullptr);
+  EXPECT_EQ(cache.size(), 0);
+  // A load that starts after the erase caches as usual.
+  ASSERT_TRUE(cache.GetOrLoad(7, [] { return absl::StatusOr<std::shared_ptr<const std::string>>(
+                                        Value("new")); })
+                  .ok());
+  EXPECT_EQ(*cache.Get(7), "new");
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 #include "server/server_config.h"
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -44,6 +45,50 @@ TEST(ServerConfigTest, FlagsOverrideTheConfigFile) {
   EXPECT_EQ(parsed->config.job_threads, 3);                     // file
   EXPECT_EQ(parsed->config.log_level, "debug");                 // file
   EXPECT_EQ(parsed->config.map_cache_capacity, 2);              // flag
+}
+
+// A secret on the command line is readable by every local user (ps,
+// /proc/PID/cmdline): --auth-token is refused, saying where to put it.
+TEST(ServerConfigTest, AuthTokenFlagIsRefusedAndTheFileOrEnvironmentTakeIt) {
+  auto refused = Parse({"--auth-token", "s3cret"});
+  ASSERT_TRUE(refused.ok()) << refused.status();
+  EXPECT_TRUE(refused->exit_now);
+  EXPECT_EQ(refused->exit_code, 2);
+  EXPECT_NE(refused->message.find("--auth-token-file"), std::string::npos) << refused->message;
+  EXPECT_EQ(refused->message.find("s3cret"), std::string::npos) << refused->message;
+
+  const std::string path = ::testing::TempDir() + "/flatvpr_token";
+  {
+    std::ofstream out(path);
+    out << "from-file\nsecond line ignored\n";
+  }
+  auto from_file = Parse({"--auth-token-file", path});
+  ASSERT_TRUE(from_file.ok()) << from_file.status();
+  EXPECT_EQ(from_file->config.auth_token, "from-file");
+
+  ::setenv("FLATVPR_AUTH_TOKEN", "from-env", 1);
+  auto from_env = Parse({});
+  auto file_wins = Parse({"--auth-token-file", path});
+  ::unsetenv("FLATVPR_AUTH_TOKEN");
+  ASSERT_TRUE(from_env.ok() && file_wins.ok());
+  EXPECT_EQ(from_env->config.auth_token, "from-env");
+  EXPECT_EQ(file_wins->config.auth_token, "from-file");
+
+  {
+    std::ofstream out(path);
+    out << "\n";
+  }
+  EXPECT_EQ(Parse({"--auth-token-file", path}).status().code(), absl::StatusCode::kInvalidArgument);
+  std::remove(path.c_str());
+  EXPECT_EQ(Parse({"--auth-token-file", path}).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ServerConfigTest, ChannelArgumentLimitsMustFitAnInt) {
+  ServerConfig config;
+  config.limits.keepalive_time_ms = int64_t{1} << 40;
+  const absl::Status status = config.Validate();
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("keepalive_time_ms"), std::string::npos) << status;
 }
 
 TEST(ServerConfigTest, UnknownJsonKeyIsRefused) {

@@ -11,3 +11,5 @@ flatvpr_optional_test(NAME storage_backup_test SOURCES backup_test.cc
 # fault-injecting SQLite VFS (FlatVPR issue 7).
 flatvpr_optional_test(NAME storage_write_fault_test SOURCES write_fault_test.cc
   LIBS flatvpr::storage SQLite::SQLite3 LABEL small)
+flatvpr_optional_test(NAME storage_database_lock_test SOURCES database_lock_test.cc
+  LIBS flatvpr::storage LABEL small)

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -977,6 +978,209 @@ TEST_F(RepositoryTest, TwoConnectionsToOneFileWaitForEachOther) {
   EXPECT_EQ(errors.load(), 0);
   EXPECT_EQ(first->ListSessions()->size(), 10u);
   EXPECT_EQ(second->ListSessions()->size(), 10u);
+}
+
+// ---- Ids (issue 13) ----
+
+// Without AUTOINCREMENT SQLite hands out max(id) + 1: deleting the newest
+// object gave its id to the next one, and a client holding the old id
+// reached the new object.
+TEST_F(RepositoryTest, IdsOfDeletedObjectsAreNeverHandedOutAgain) {
+  auto repo = OpenOrDie();
+  const Stored first = StoreSessionAdapterMap(repo.get());
+  const absl::StatusOr<JobId> job = repo->CreateJob("build_map", "{}");
+  ASSERT_TRUE(job.ok());
+  ASSERT_TRUE(repo->DeleteMap(first.map).ok());
+  ASSERT_TRUE(repo->DeleteAdapter(first.adapter).ok());
+  ASSERT_TRUE(repo->DeleteSession(first.session).ok());
+  const Stored second = StoreSessionAdapterMap(repo.get());
+  EXPECT_GT(second.session, first.session);
+  EXPECT_GT(second.adapter, first.adapter);
+  EXPECT_GT(second.map, first.map);
+  EXPECT_GT(*repo->CreateJob("build_map", "{}"), *job);
+  // Also across a restart.
+  ASSERT_TRUE(repo->DeleteMap(second.map).ok());
+  repo.reset();
+  repo = OpenOrDie();
+  const Stored third = StoreSessionAdapterMap(repo.get());
+  EXPECT_GT(third.map, second.map);
+  EXPECT_EQ(repo->GetMapInfo(second.map).status().code(), absl::StatusCode::kNotFound);
+}
+
+// A version-3 database (ids reused) migrates to AUTOINCREMENT tables with
+// every row and reference kept, and its sequences start above every id a
+// row still names: a job's map_id of a map deleted before the migration is
+// not handed out again.
+TEST_F(RepositoryTest, Version3MigrationKeepsRowsAndSeedsTheSequencesAboveEveryReference) {
+  const Session session = MakeSession(60, 8, 7);
+  MapId deleted;
+  Stored kept;
+  {
+    RepositoryOptions v3;
+    v3.target_schema_version = 3;
+    auto repo = OpenOrDie(v3);
+    const SessionId session_id = *repo->CreateSession(Meta("spring", 8), session);
+    const AdapterId adapter =
+        *repo->CreateAdapter({"shared", "{}", {session_id}, "{}"}, AdapterBytes(8, 3));
+    kept = {session_id, adapter, MapId{}};
+  }
+  // Rows as a version-3 server wrote them: map 1 kept, map 2 deleted after
+  // a job recorded it.
+  const std::string file = map::EncodeMapFile(MakeMapContents(session, 10));
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
+    sqlite3_stmt* stmt = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(db,
+                                 "INSERT INTO maps (id, name, source_session_id, adapter_id, "
+                                 "params_json, provenance_json, metrics_json, descriptor_dim, "
+                                 "num_anchors, storage_bytes, map_file, created_at_ms, state, "
+                                 "error) VALUES (?, 'm', ?, ?, '{}', '{}', '{}', 8, 6, 100, ?, 1, "
+                                 "'ready', '')",
+                                 -1, &stmt, nullptr),
+              SQLITE_OK);
+    for (int64_t id : {1, 2}) {
+      sqlite3_reset(stmt);
+      sqlite3_bind_int64(stmt, 1, id);
+      sqlite3_bind_int64(stmt, 2, kept.session.value);
+      sqlite3_bind_int64(stmt, 3, kept.adapter.value);
+      sqlite3_bind_blob(stmt, 4, file.data(), static_cast<int>(file.size()), SQLITE_TRANSIENT);
+      ASSERT_EQ(sqlite3_step(stmt), SQLITE_DONE);
+    }
+    sqlite3_finalize(stmt);
+    ASSERT_EQ(sqlite3_exec(db,
+                           "INSERT INTO jobs (id, kind, state, params_json, progress_json, map_id, "
+                           "message, created_at_ms, updated_at_ms) "
+                           "VALUES (5, 'build_map', 'succeeded', '{}', '', 2, '', 1, 1);"
+                           "DELETE FROM maps WHERE id = 2;",
+                           nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+    kept.map = MapId{1};
+    deleted = MapId{2};
+  }
+  auto repo = OpenOrDie();
+  EXPECT_EQ(*repo->SchemaVersion(), kSchemaVersion);
+  // Every row, with its references and its listing figures.
+  EXPECT_EQ(repo->LoadSession(kept.session)->num_frames(), 60);
+  const MapInfo info = *repo->GetMapInfo(kept.map);
+  EXPECT_EQ(info.state, MapState::kReady);
+  EXPECT_EQ(info.adapter_id, kept.adapter);
+  EXPECT_EQ(info.file_bytes, static_cast<int64_t>(file.size()));
+  EXPECT_EQ(info.num_polyline_points, MakeMapContents(session, 10).sparse_map.polyline().num_vertices());
+  EXPECT_GT(info.route_length_m, 0.0);
+  EXPECT_EQ(repo->ListMaps()->front().num_polyline_points, info.num_polyline_points);
+  EXPECT_EQ(repo->GetJob(JobId{5})->map_id, deleted);
+  EXPECT_EQ(repo->LoadSessionPoses(kept.session)->num_frames(), 60);  // frames kept (no cascade)
+  EXPECT_EQ(repo->DeleteAdapter(kept.adapter).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(RawCount(path_, "SELECT count(*) FROM pragma_foreign_key_check"), 0);
+  // The next map is not 2 (job 5 names it), nor is the next job 5.
+  MapMetadata meta{"next", kept.session, kept.adapter, "{}"};
+  EXPECT_EQ(*repo->CreateMap(meta, MakeMapContents(session, 10)), MapId{3});
+  EXPECT_EQ(*repo->CreateJob("build_map", "{}"), JobId{6});
+}
+
+// A build is reserved whole (map and job in one transaction) or not at all.
+TEST_F(RepositoryTest, AMapBuildIsReservedWithItsJobInOneTransaction) {
+  auto repo = OpenOrDie();
+  const Stored stored = StoreSessionAdapterMap(repo.get());
+  MapReservation reservation;
+  reservation.name = "building";
+  reservation.source_session_id = stored.session;
+  reservation.adapter_id = stored.adapter;
+  reservation.descriptor_dim = 8;
+  absl::StatusOr<Repository::ReservedBuild> reserved =
+      repo->ReserveMapBuild(reservation, "build_map", R"({"x":1})");
+  ASSERT_TRUE(reserved.ok()) << reserved.status();
+  EXPECT_EQ(repo->GetMapInfo(reserved->map_id)->state, MapState::kBuilding);
+  EXPECT_EQ(repo->GetJob(reserved->job_id)->map_id, reserved->map_id);
+  EXPECT_EQ(repo->GetJob(reserved->job_id)->state, JobState::kQueued);
+  // Refused: neither a map nor a job is left.
+  const size_t maps = repo->ListMaps()->size();
+  const size_t jobs = repo->ListJobs()->size();
+  reservation.adapter_id = AdapterId{999};
+  EXPECT_EQ(repo->ReserveMapBuild(reservation, "build_map", "{}").status().code(),
+            absl::StatusCode::kNotFound);
+  EXPECT_EQ(repo->ListMaps()->size(), maps);
+  EXPECT_EQ(repo->ListJobs()->size(), jobs);
+}
+
+// ---- Listing (issue 13) ----
+
+TEST_F(RepositoryTest, ListingsComeInPagesById) {
+  auto repo = OpenOrDie();
+  std::vector<SessionId> ids;
+  for (int i = 0; i < 5; ++i) {
+    ids.push_back(*repo->CreateSession(Meta(absl::StrCat("s", i), 8), MakeSession(10, 8, i)));
+  }
+  ASSERT_TRUE(repo->DeleteSession(ids[2]).ok());
+  std::vector<SessionInfo> page = *repo->ListSessions({.after_id = 0, .before_id = 0, .limit = 2});
+  ASSERT_EQ(page.size(), 2u);
+  EXPECT_EQ(page[1].id, ids[1]);
+  page = *repo->ListSessions({.after_id = ids[1].value, .before_id = 0, .limit = 2});
+  ASSERT_EQ(page.size(), 2u);
+  EXPECT_EQ(page[0].id, ids[3]);  // the deleted one is skipped, nothing repeated
+  EXPECT_EQ(repo->ListSessions({.after_id = ids[4].value, .before_id = 0, .limit = 2})->size(), 0u);
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(repo->CreateJob("train_adapter", "{}").ok());
+  std::vector<JobRecord> newest = *repo->ListJobs({.after_id = 0, .before_id = 0, .limit = 3});
+  ASSERT_EQ(newest.size(), 3u);
+  EXPECT_GT(newest[0].id, newest[1].id);
+  std::vector<JobRecord> older =
+      *repo->ListJobs({.after_id = 0, .before_id = newest.back().id.value, .limit = 3});
+  ASSERT_EQ(older.size(), 1u);
+  EXPECT_LT(older[0].id, newest.back().id);
+}
+
+// ---- Readers (issue 13) ----
+
+// Reads have connections of their own: a write transaction in progress (a
+// 30 MB upload's commit took 249 ms) does not hold them up. The upload is
+// held open inside its transaction until the reads are done.
+TEST_F(RepositoryTest, ReadsDoNotWaitForAWriteTransaction) {
+  std::atomic<bool> armed{false};
+  std::atomic<bool> in_transaction{false};
+  std::atomic<bool> release{false};
+  RepositoryOptions options;
+  options.after_frame_written_for_testing = [&](int64_t frame) {
+    if (armed.load() && frame == 0) {
+      in_transaction = true;
+      for (int i = 0; i < 10000 && !release.load(); ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      }
+    }
+    return absl::OkStatus();
+  };
+  auto repo = OpenOrDie(options);
+  const SessionId before = *repo->CreateSession(Meta("before", 8), MakeSession(3, 8, 1));
+  armed = true;
+  std::thread writer([&] {
+    EXPECT_TRUE(repo->CreateSession(Meta("during", 8), MakeSession(3, 8, 2)).ok());
+  });
+  for (int i = 0; i < 5000 && !in_transaction.load(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ASSERT_TRUE(in_transaction.load());
+  // The writer sits inside its transaction (and the repository's write
+  // lock) until `release`: every read below must still answer.
+  const auto start = std::chrono::steady_clock::now();
+  EXPECT_EQ(repo->GetSessionInfo(before)->name, "before");
+  EXPECT_EQ(repo->ListSessions()->size(), 1u);  // the uncommitted session is not seen
+  EXPECT_EQ(repo->LoadSession(before)->num_frames(), 3);
+  EXPECT_EQ(*repo->SchemaVersion(), kSchemaVersion);
+  const double read_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_FALSE(release.load());
+  release = true;
+  writer.join();
+  EXPECT_EQ(repo->ListSessions()->size(), 2u);
+  std::printf("reads during an open write transaction: %.2f ms\n", read_ms);
+}
+
+TEST(RepositoryInMemory, ReadsShareTheWritersConnection) {
+  absl::StatusOr<std::unique_ptr<Repository>> repo = Repository::Open(":memory:");
+  ASSERT_TRUE(repo.ok()) << repo.status();
+  const SessionId id = *(*repo)->CreateSession(Meta("mem", 4), MakeSession(5, 4, 1));
+  EXPECT_EQ((*repo)->GetSessionInfo(id)->num_frames, 5);
 }
 
 }  // namespace
