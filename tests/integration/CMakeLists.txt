@@ -37,10 +37,11 @@ endforeach()
 # Issue 13: integrity (ids, one process per database and port, memory
 # bounds, secrets, loopback, stale backups) and resource bounds (uploads,
 # streams and connections, pages, imported metadata, logs and answers).
-foreach(name integrity)
-  flatvpr_add_test(NAME integration_${name}_test SOURCES ${name}_test.cc
-    LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
-endforeach()
+flatvpr_add_test(NAME integration_integrity_test SOURCES integrity_test.cc
+  LIBS flatvpr_integration_harness nlohmann_json::nlohmann_json LABEL large)
+flatvpr_add_test(NAME integration_resources_test SOURCES resources_test.cc
+  LIBS flatvpr_integration_harness flatvpr::server_lib flatvpr::map nlohmann_json::nlohmann_json
+  LABEL large)
 # The public 2-D benchmark graphs of ../shared/data/pgo_2d (skipped when absent).
 target_compile_definitions(integration_pgo_test PRIVATE
   FLATVPR_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

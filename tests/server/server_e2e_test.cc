@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <new>
+#include <thread>
 #include <string>
 #include <vector>
 
@@ -20,6 +22,7 @@
 #include "flatvpr/v1/queries.grpc.pb.h"
 #include "flatvpr/v1/sessions.grpc.pb.h"
 #include "server/flatvpr_server.h"
+#include "server/job_runner.h"
 #include "storage/repository.h"
 
 namespace flatvpr::server {
@@ -524,6 +527,43 @@ TEST_F(ServerE2eTest, RestartKeepsCommittedSessions) {
   EXPECT_EQ(info.name(), "kept");
   EXPECT_EQ(info.num_frames(), 50);
   EXPECT_DOUBLE_EQ(info.length_m(), 49.0);
+}
+
+// Issue 13: an exception in a job (std::bad_alloc on a size no estimate
+// foresaw, a bug) called std::terminate on the job thread and ended the
+// server. Now it fails that job, and its map, only.
+TEST_F(ServerE2eTest, AnExceptionInAJobFailsThatJobOnly) {
+  v1::UploadSessionResponse uploaded;
+  ASSERT_TRUE(Upload(SessionMessages("spring", 0.0), &uploaded).ok());
+  ServerState& state = server_->state();
+  storage::MapReservation reservation;
+  reservation.name = "doomed";
+  reservation.source_session_id = storage::SessionId{uploaded.session_id()};
+  reservation.descriptor_dim = kDim;
+  absl::StatusOr<storage::Repository::ReservedBuild> reserved =
+      state.repository->ReserveMapBuild(reservation, "build_map", "{}");
+  ASSERT_TRUE(reserved.ok()) << reserved.status();
+  ASSERT_TRUE(SubmitStoredJob(&state, "build_map", reserved->job_id, reserved->map_id,
+                              [](storage::JobId, const std::atomic<bool>&) {
+                                throw std::bad_alloc();
+                              })
+                  .ok());
+  v1::JobProgress failed;
+  for (int i = 0; i < 500; ++i) {
+    grpc::ClientContext context;
+    v1::GetJobRequest request;
+    request.set_job_id(reserved->job_id.value);
+    ASSERT_TRUE(jobs_->GetJob(&context, request, &failed).ok());
+    if (failed.state() == v1::JOB_STATE_FAILED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(failed.state(), v1::JOB_STATE_FAILED);
+  EXPECT_NE(failed.message().find("bad_alloc"), std::string::npos) << failed.message();
+  EXPECT_EQ(failed.status_code(), static_cast<int>(grpc::StatusCode::INTERNAL));
+  EXPECT_EQ(state.repository->GetMapInfo(reserved->map_id)->state, storage::MapState::kFailed);
+  EXPECT_EQ(state.repository->GetJob(reserved->job_id)->state, storage::JobState::kFailed);
+  // The job thread and the server go on.
+  EXPECT_GT(BuildAndWait(uploaded.session_id()), 0);
 }
 
 }  // namespace
