@@ -96,6 +96,8 @@ absl::Status ValidateImportedMetadata(const map::MapFileContents& contents) {
   }
   absl::StatusOr<learn::DecodedAdapter> adapter =
       learn::DecodeAdapter(contents.adapter_bytes, contents.sparse_map.descriptor_dim());
+  // An adapter of a newer format, like a map of one: this server cannot read it yet.
+  if (absl::IsFailedPrecondition(adapter.status())) return adapter.status();
   if (adapter.ok() && !adapter->info.build_parameters_json.empty()) {
     FLATVPR_RETURN_IF_ERROR(
         ValidateImportedJson("adapter parameters", adapter->info.build_parameters_json));

@@ -48,7 +48,8 @@ class MapServiceImpl final : public v1::MapService::Service {
 // the adapter's parameters) is what a built map would store: JSON objects
 // of bounded size whose strings are printable UTF-8 (no control or
 // bidirectional characters), with a provenance.session_name of at most
-// storage::kMaxNameBytes. InvalidArgument naming the field otherwise.
+// storage::kMaxNameBytes. InvalidArgument naming the field otherwise;
+// FailedPrecondition for an adapter of a newer format than this server reads.
 absl::Status ValidateImportedMetadata(const map::MapFileContents& contents);
 
 }  // namespace flatvpr::server

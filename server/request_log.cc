@@ -80,6 +80,12 @@ class RequestLogInterceptor : public grpc::experimental::Interceptor {
       grpc::Status sent = status;
       if (IsUnparsedRequestStatus(status)) {
         sent = UnparsedStatus();
+      } else if (IsHandlerExceptionStatus(status)) {
+        // gRPC caught an exception a synchronous handler let escape.
+        spdlog::error("rpc method={} request_id={}: the handler threw an exception", method_,
+                      RequestId());
+        sent = grpc::Status(grpc::StatusCode::INTERNAL,
+                            "internal error while handling the request (see the server log)");
       } else if (oversize_bytes_ > 0 && status.ok()) {
         sent = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                             absl::StrCat("the answer is ", oversize_bytes_,
@@ -194,6 +200,11 @@ class RequestLogInterceptor : public grpc::experimental::Interceptor {
 grpc::experimental::Interceptor* RequestLogInterceptorFactory::CreateServerInterceptor(
     grpc::experimental::ServerRpcInfo* info) {
   return new RequestLogInterceptor(info, metrics_, auth_, max_send_bytes_);
+}
+
+bool IsHandlerExceptionStatus(const grpc::Status& status) {
+  return status.error_code() == grpc::StatusCode::UNKNOWN &&
+         status.error_message() == "Unexpected error in RPC handling";
 }
 
 bool IsUnparsedRequestStatus(const grpc::Status& status) {

@@ -73,6 +73,11 @@ class RequestLogInterceptorFactory
   int max_send_bytes_;
 };
 
+// True for what gRPC answers when a synchronous handler throws (it catches
+// the exception): UNKNOWN "Unexpected error in RPC handling". The
+// interceptor logs it and answers INTERNAL instead.
+bool IsHandlerExceptionStatus(const grpc::Status& status);
+
 // True for gRPC's answer to a request it could not deserialize: INTERNAL
 // with an empty message.
 bool IsUnparsedRequestStatus(const grpc::Status& status);

@@ -36,12 +36,14 @@ constexpr char kReadKey[] = "read-key-7d2a";
 constexpr char kOtherReadKey[] = "read-key-0b9e";
 constexpr char kWriteKey[] = "write-key-55c1";
 
-// Resident memory of process `pid`, bytes (VmRSS of /proc/PID/status).
-int64_t ResidentBytes(pid_t pid) {
+// The address space of process `pid`, bytes (VmSize of /proc/PID/status):
+// a reservation (std::vector::reserve) takes address space at once, and
+// under an address-space limit or strict overcommit it is what fails.
+int64_t AddressSpaceBytes(pid_t pid) {
   std::ifstream status(absl::StrCat("/proc/", pid, "/status"));
   std::string line;
   while (std::getline(status, line)) {
-    if (line.rfind("VmRSS:", 0) != 0) continue;
+    if (line.rfind("VmSize:", 0) != 0) continue;
     int64_t kib = 0;
     const std::vector<std::string> parts = absl::StrSplit(line, ' ', absl::SkipEmpty());
     if (parts.size() >= 2 && absl::SimpleAtoi(parts[1], &kib)) return kib * 1024;
@@ -114,44 +116,68 @@ class ResourcesTest : public ServiceTest {
 // (~100 bytes) reserved ~2 GiB; an ImportMap's first chunk reserved its
 // declared total_bytes (up to 1 GiB); an unfinished 100 MiB upload held 184
 // MiB for as long as its client liked, then committed.
-TEST_F(ResourcesTest, DeclaredSizesReserveNothingAndQuietStreamsAreCutOff) {
-  StartServer({"--log-level", "warn", "--limit", "stream_idle_timeout_ms=800"});
-  auto channel = OwnChannel(server_->target(), 1);
-  const int64_t idle_rss = ResidentBytes(server_->pid());
-  ASSERT_GT(idle_rss, 0);
-
-  // A header that declares 2 GiB of frames, then nothing.
-  auto sessions = v1::SessionService::NewStub(channel);
-  grpc::ClientContext upload_context;
+// Holds an upload whose header declares 10^6 frames of dim 512 (2 GiB) and
+// an import whose first chunk declares 1 GiB, each open after its first
+// message; Finish() waits for the server to end them.
+struct DeclaredStreams {
+  explicit DeclaredStreams(const std::shared_ptr<grpc::Channel>& channel)
+      : sessions(v1::SessionService::NewStub(channel)), maps(v1::MapService::NewStub(channel)) {
+    upload = sessions->UploadSession(&upload_context, &upload_response);
+    v1::UploadSessionRequest header;
+    header.mutable_header()->set_name("declared");
+    header.mutable_header()->set_descriptor_dim(512);
+    header.mutable_header()->set_num_frames(1000000);
+    EXPECT_TRUE(upload->Write(header));
+    import = maps->ImportMap(&import_context, &import_response);
+    v1::MapFileChunk first;
+    first.set_total_bytes(int64_t{1} << 30);
+    first.set_data("FVPM");
+    EXPECT_TRUE(import->Write(first));
+  }
+  std::unique_ptr<v1::SessionService::Stub> sessions;
+  std::unique_ptr<v1::MapService::Stub> maps;
+  grpc::ClientContext upload_context, import_context;
   v1::UploadSessionResponse upload_response;
-  std::unique_ptr<grpc::ClientWriter<v1::UploadSessionRequest>> upload =
-      sessions->UploadSession(&upload_context, &upload_response);
-  v1::UploadSessionRequest header;
-  header.mutable_header()->set_name("declared");
-  header.mutable_header()->set_descriptor_dim(512);
-  header.mutable_header()->set_num_frames(1000000);
-  ASSERT_TRUE(upload->Write(header));
-  // An import whose first chunk declares 1 GiB.
-  auto maps = v1::MapService::NewStub(channel);
-  grpc::ClientContext import_context;
   v1::ImportMapResponse import_response;
-  std::unique_ptr<grpc::ClientWriter<v1::MapFileChunk>> import =
-      maps->ImportMap(&import_context, &import_response);
-  v1::MapFileChunk first;
-  first.set_total_bytes(int64_t{1} << 30);
-  first.set_data("FVPM");
-  ASSERT_TRUE(import->Write(first));
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const int64_t held_rss = ResidentBytes(server_->pid());
-  std::printf("server RSS: %.1f MiB idle, %.1f MiB holding a 2 GiB header and a 1 GiB import\n",
-              idle_rss / 1048576.0, held_rss / 1048576.0);
-  EXPECT_LT(held_rss - idle_rss, int64_t{64} << 20);
+  std::unique_ptr<grpc::ClientWriter<v1::UploadSessionRequest>> upload;
+  std::unique_ptr<grpc::ClientWriter<v1::MapFileChunk>> import;
+};
 
-  // Both streams go quiet: the server ends them after the idle timeout,
-  // storing nothing.
+// Item 4. Reproduction: an upload header declaring 10^6 frames of dim 512
+// (~100 bytes) reserved ~2 GiB; an ImportMap's first chunk reserved its
+// declared total_bytes (up to 1 GiB). Measured as the server's address
+// space (+3.2 GiB before the fix).
+TEST_F(ResourcesTest, DeclaredSizesReserveNothing) {
+  StartServer();
+  const int64_t idle_bytes = AddressSpaceBytes(server_->pid());
+  ASSERT_GT(idle_bytes, 0);
+  {
+    DeclaredStreams streams(OwnChannel(server_->target(), 1));
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    const int64_t held_bytes = AddressSpaceBytes(server_->pid());
+    std::printf("server address space: %.0f MiB idle, %.0f MiB holding a 2 GiB header and a "
+                "1 GiB import\n",
+                idle_bytes / 1048576.0, held_bytes / 1048576.0);
+    // The streams' threads take some (stacks, allocator arenas); the
+    // declared 3 GiB would take it all.
+    EXPECT_LT(held_bytes - idle_bytes, int64_t{1} << 30);
+    streams.upload_context.TryCancel();
+    streams.import_context.TryCancel();
+    (void)streams.upload->Finish();
+    (void)streams.import->Finish();
+  }
+  EXPECT_TRUE(client_->ListSessions()->empty());
+}
+
+// Item 4. Reproduction: an unfinished 100 MiB upload held 184 MiB for as
+// long as its client liked, then committed.
+TEST_F(ResourcesTest, QuietStreamsAreCutOffAndStoreNothing) {
+  StartServer({"--log-level", "warn", "--limit", "stream_idle_timeout_ms=800"});
+  DeclaredStreams streams(OwnChannel(server_->target(), 1));
+  // Both go quiet: the server ends them after the idle timeout.
   const Clock::time_point quiet = Clock::now();
-  const grpc::Status upload_status = upload->Finish();
-  const grpc::Status import_status = import->Finish();
+  const grpc::Status upload_status = streams.upload->Finish();
+  const grpc::Status import_status = streams.import->Finish();
   const double waited_s = std::chrono::duration<double>(Clock::now() - quiet).count();
   EXPECT_EQ(upload_status.error_code(), grpc::StatusCode::CANCELLED) << upload_status.error_message();
   EXPECT_EQ(import_status.error_code(), grpc::StatusCode::CANCELLED) << import_status.error_message();
