@@ -257,7 +257,7 @@ void Listener::AcceptLoop(grpc::experimental::ExternalConnectionAcceptor* accept
       while (true) {
         const int fd = accept4(polled[i].fd, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
         if (fd >= 0) {
-          Admit(fd, acceptor);
+          AdmitConnection(fd, acceptor);
           continue;
         }
         if (errno == EINTR || errno == ECONNABORTED) continue;
@@ -289,7 +289,8 @@ void Listener::PruneLocked() {
               open_.end());
 }
 
-void Listener::Admit(int fd, grpc::experimental::ExternalConnectionAcceptor* acceptor) {
+void Listener::AdmitConnection(int fd,
+                               grpc::experimental::ExternalConnectionAcceptor* acceptor) {
   sockaddr_storage peer{};
   socklen_t peer_length = sizeof(peer);
   struct stat info {};

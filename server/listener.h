@@ -96,9 +96,9 @@ class Listener {
            std::vector<std::string> bound);
 
   void AcceptLoop(grpc::experimental::ExternalConnectionAcceptor* acceptor);
-  // Handles one accepted socket: admits it (returns true, it is gRPC's now)
-  // or closes it.
-  void Admit(int fd, grpc::experimental::ExternalConnectionAcceptor* acceptor);
+  // Handles one accepted socket: hands it to gRPC (it is gRPC's from then
+  // on) or, beyond a bound, closes it.
+  void AdmitConnection(int fd, grpc::experimental::ExternalConnectionAcceptor* acceptor);
   // Drops the tracked connections gRPC has closed since.
   void PruneLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
