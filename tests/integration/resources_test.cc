@@ -45,7 +45,8 @@ int64_t AddressSpaceBytes(pid_t pid) {
   while (std::getline(status, line)) {
     if (line.rfind("VmSize:", 0) != 0) continue;
     int64_t kib = 0;
-    const std::vector<std::string> parts = absl::StrSplit(line, ' ', absl::SkipEmpty());
+    const std::vector<std::string> parts =
+        absl::StrSplit(line, absl::ByAnyChar(" \t"), absl::SkipEmpty());
     if (parts.size() >= 2 && absl::SimpleAtoi(parts[1], &kib)) return kib * 1024;
   }
   return -1;
