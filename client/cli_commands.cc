@@ -390,8 +390,20 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
       !s.ok()) {
     return s;
   }
+  if (options.fitted_anchors && options.sampled_anchors) {
+    return absl::InvalidArgumentError("--fitted-anchors and --sampled-anchors contradict");
+  }
+  if (options.metric == "l2") {
+    request.set_metric(v1::METRIC_L2);
+  } else if (options.metric == "cosine") {
+    request.set_metric(v1::METRIC_COSINE);
+  } else if (!options.metric.empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--metric must be l2 or cosine, got '", options.metric, "'"));
+  }
   v1::AnchorSelection* anchors = request.mutable_anchors();
-  anchors->set_fitted_anchors(options.fitted_anchors);
+  anchors->set_values(options.sampled_anchors ? v1::ANCHOR_VALUES_SAMPLED
+                                              : v1::ANCHOR_VALUES_FITTED);
   if (options.em) {
     anchors->set_method(v1::ANCHOR_METHOD_EM);
     if (options.em_iterations >= 0) anchors->set_iterations(options.em_iterations);

@@ -118,7 +118,11 @@ int main(int argc, char** argv) {
   build_command->add_option("--anchor-storage", build.anchor_storage,
                             "Stored anchor descriptors: float32 (default) or float16");
   build_command->add_flag("--fitted-anchors", build.fitted_anchors,
-                          "Least-squares anchor values instead of the anchor frames' own");
+                          "Least-squares anchor values (the default)");
+  build_command->add_flag("--sampled-anchors", build.sampled_anchors,
+                          "The anchor frames' own descriptors as anchor values");
+  build_command->add_option("--metric", build.metric,
+                            "l2 | cosine (default: cosine for unit-norm descriptors, else l2)");
   AddTrainingFlags(build_command, &build.training);
   build_command->callback([&] { run(cli::RunBuild(global, build)); });
 

@@ -17,7 +17,16 @@ def main():
     maps = json.load(open(sys.argv[2]))
     maps = maps.get("maps", maps) if isinstance(maps, dict) else maps
     head = "{:<14} | {:>6} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} {:>6} | {:>7} | {}"
-    print("\nTable I through the map service (EvaluateMap); tau = 25 m; R@k in %\n")
+    # How the maps rank and what their anchors hold (BuildMap's defaults:
+    # cosine for unit-norm descriptors, fitted anchor values); the baseline
+    # uses the same metric and anchor values on the raw descriptors.
+    metrics = sorted({m.get("parameters", {}).get("metric", "METRIC_L2") for m in maps})
+    values = sorted({m.get("parameters", {}).get("anchors", {}).get("values", "")
+                     for m in maps})
+    print("\nTable I through the map service (EvaluateMap); tau = 25 m; R@k in %")
+    print("metric: {}; anchor values: {}\n".format(
+        ", ".join(x.replace("METRIC_", "").lower() for x in metrics),
+        ", ".join(x.replace("ANCHOR_VALUES_", "").lower() or "sampled" for x in values)))
     print(head.format("", "Base", "", "", "", "FlatVPR", "", "", "", "", ""))
     print(head.format("DB season", "MRR", "R@1", "R@5", "R@10", "MRR", "R@1", "R@5", "R@10",
                       "dMRR", "wins"))

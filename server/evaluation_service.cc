@@ -6,18 +6,23 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
+#include "core/map/anchor_selection.h"
+#include "core/map/route.h"
 #include "core/query/evaluation.h"
 #include "core/query/place_search.h"
 #include "server/auth.h"
 #include "server/proto_convert.h"
 #include "server/query_service.h"
+#include "server/stored_json.h"
 #include "proto/status_mapping.h"
 
 namespace flatvpr::server {
 namespace {
 
-// The baseline searcher: the map's anchors with the raw descriptors of the
-// source session's anchor frames, interpolated (dense mode, at the same
+// The baseline searcher, the strongest honest one (issue 14): the map's
+// anchors with raw descriptors — the source session's anchor frames', or,
+// when the map's own anchors are fitted, raw values fitted the same way —
+// interpolated and ranked with the map's metric (dense mode, at the same
 // places as the map's own dense searcher). nullopt when the source session
 // is not in this database (an imported map).
 absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState* state,
@@ -29,6 +34,7 @@ absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState
   if (absl::IsNotFound(source.status())) return std::optional<query::PlaceSearcher>();
   if (!source.ok()) return source.status();
   DescriptorMatrix raw_anchors(adapted_map.num_anchors(), adapted_map.descriptor_dim());
+  std::vector<int> anchor_frames;
   for (int i = 0; i < adapted_map.num_anchors(); ++i) {
     const int frame = adapted_map.anchors()[i].frame_index;
     if (frame < 0 || frame >= source->num_frames() ||
@@ -37,6 +43,15 @@ absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState
           "map ", info.id.value, " does not match its source session ", source->name));
     }
     raw_anchors.row(i) = source->descriptors.row(frame);
+    anchor_frames.push_back(frame);
+  }
+  v1::MapParameters parameters;
+  FromStoredJson(info.params_json, &parameters);
+  if (UsesFittedAnchors(parameters)) {
+    FLATVPR_ASSIGN_OR_RETURN(raw_anchors,
+                             map::FitAnchorDescriptors(source->descriptors,
+                                                       map::ArcLengths(source->poses),
+                                                       anchor_frames));
   }
   FLATVPR_ASSIGN_OR_RETURN(map::SparseMap raw_map,
                            map::SparseMap::Create(adapted_map.anchors(), std::move(raw_anchors),
@@ -44,6 +59,7 @@ absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState
   query::PlaceSearchOptions options;
   options.mode = query::SearchMode::kDense;
   options.step_m = LoadedMap::kDenseStepM;
+  options.metric = loaded.metric();
   FLATVPR_ASSIGN_OR_RETURN(
       query::PlaceSearcher searcher,
       query::PlaceSearcher::Create(std::move(raw_map), options, loaded.dense_arc_lengths_m()));

@@ -189,18 +189,26 @@ absl::StatusOr<storage::AdapterId> StoreAdapter(
     const learn::AdapterConfig& config, const std::string& name, const learn::Adapter& adapter,
     const v1::TrainingMetrics& metrics, JobReporter* reporter);
 
+// The metric of a map built from `session`: the one asked for, else cosine
+// when the session's descriptors are unit-norm (map/metric.h), else L2.
+map::Metric MapMetric(std::optional<map::Metric> asked, const Session& session) {
+  return asked.value_or(map::RowsAreUnitNorm(session.descriptors) ? map::Metric::kCosine
+                                                                  : map::Metric::kL2);
+}
+
 // Runs the EM loop on `session` from a fresh adapter of `plan` and stores
 // the adapter it ships; nullopt when cancelled. The summary goes to `em_out`.
 // `traversals` holds the map's session first, then the other traversals.
 absl::StatusOr<std::optional<std::pair<storage::AdapterId, std::vector<int>>>> RunEmAndStore(
     ServerState* state, storage::JobId job_id, const std::vector<storage::SessionId>& ids,
     const std::vector<Session>& traversals, const TrainingPlan& plan, em::EmOptions options,
-    const std::string& name, const std::atomic<bool>& cancel, JobReporter* reporter,
+    std::optional<map::Metric> job_metric, const std::string& name, const std::atomic<bool>& cancel, JobReporter* reporter,
     em::EmSummary* em_out) {
   learn::AdapterConfig config = plan.adapter;
   config.descriptor_dim = traversals.front().descriptor_dim();
   FLATVPR_RETURN_IF_ERROR(config.Validate());
   options.initial_training = plan.trainer;
+  options.validation_metric = MapMetric(job_metric, traversals.front());
   reporter->Stage("em");
   em::EmCallbacks callbacks;
   callbacks.on_epoch = [reporter](int, const learn::EpochStats& s) { reporter->Epoch(s); };
@@ -492,7 +500,7 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
     }
     auto built = RunEmAndStore(
         state, job_id, ids, traversals, job.train.value_or(TrainingPlan{}), *job.em,
-        absl::StrCat(job.name.empty() ? session->name : job.name, " adapter (EM)"), cancel,
+        job.metric, absl::StrCat(job.name.empty() ? session->name : job.name, " adapter (EM)"), cancel,
         &reporter, &summary);
     if (!built.ok()) return fail(built.status(), std::nullopt);
     if (!built->has_value()) return FinishStopped(state, &reporter);
@@ -524,6 +532,7 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   if (cancel.load()) return FinishStopped(state, &reporter);
 
   reporter.Stage("anchors");
+  const map::Metric metric = MapMetric(job.metric, *session);
   const std::vector<double> arc_length_m = map::ArcLengths(session->poses);
   const DescriptorMatrix adapted = decoded->adapter.Forward(session->descriptors);
   absl::StatusOr<std::vector<int>> anchors;
@@ -572,14 +581,17 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   build.set_polyline_tolerance_m(job.polyline_tolerance_m);
   build.set_descriptor_dim(session->descriptor_dim());
   *build.mutable_anchors() = job.anchors;
+  build.mutable_anchors()->set_values(job.fitted_anchors ? v1::ANCHOR_VALUES_FITTED
+                                                         : v1::ANCHOR_VALUES_SAMPLED);
   build.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
+  build.set_metric(MetricToProto(metric));
   nlohmann::json provenance = {{"session_id", job.session_id.value},
                                {"session_name", session->name},
                                {"adapter_id", adapter_id.value},
                                {"job_id", job_id.value},
                                {"built_unix_ms", NowUnixMs()}};
   map::MapFileContents contents{std::string(), *std::move(sparse), ToStoredJson(build),
-                                provenance.dump(), job.anchor_storage};
+                                provenance.dump(), job.anchor_storage, metric};
   const absl::Status completed =
       state->repository->CompleteMap(job.map_id, adapter_id, ToStoredJson(metrics), contents);
   if (!completed.ok()) return fail(completed, adapter_id);

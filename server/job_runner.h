@@ -51,7 +51,10 @@ struct BuildMapJob {
   // EM anchor selection (with `train`: the whole loop; with `adapter_id`:
   // one E-step), and least-squares anchor values.
   std::optional<em::EmOptions> em;
-  bool fitted_anchors = false;
+  bool fitted_anchors = true;
+  // The metric asked for; nullopt: kCosine when the session's descriptors
+  // are unit-norm (map::RowsAreUnitNorm), else kL2.
+  std::optional<map::Metric> metric;
   v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<storage::SessionId> traversal_session_ids;  // EM: other traversals

@@ -9,7 +9,7 @@ namespace flatvpr::server {
 
 absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
     int64_t map_id, learn::Adapter adapter, map::SparseMap map,
-    std::optional<std::vector<double>> dense_arc_lengths_m) {
+    std::optional<std::vector<double>> dense_arc_lengths_m, map::Metric metric) {
   if (adapter.descriptor_dim() != map.descriptor_dim()) {
     return absl::InvalidArgumentError(
         absl::StrCat("map ", map_id, " has descriptor dimension ", map.descriptor_dim(),
@@ -18,9 +18,10 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
   query::PlaceSearchOptions dense_options;
   dense_options.mode = query::SearchMode::kDense;
   dense_options.step_m = kDenseStepM;
-  query::PlaceSearchOptions segment_options;
+  dense_options.metric = metric;
+  query::PlaceSearchOptions segment_options = dense_options;
   segment_options.mode = query::SearchMode::kSegment;
-  query::PlaceSearchOptions anchor_options;
+  query::PlaceSearchOptions anchor_options = dense_options;
   anchor_options.mode = query::SearchMode::kAnchors;
   FLATVPR_ASSIGN_OR_RETURN(query::PlaceSearcher dense,
                            query::PlaceSearcher::Create(map, dense_options, dense_arc_lengths_m));

@@ -32,12 +32,16 @@ class LoadedMap {
   // map's, or as PlaceSearcher::Create.
   static absl::StatusOr<std::shared_ptr<const LoadedMap>> Create(
       int64_t map_id, learn::Adapter adapter, map::SparseMap map,
-      std::optional<std::vector<double>> dense_arc_lengths_m = std::nullopt);
+      std::optional<std::vector<double>> dense_arc_lengths_m = std::nullopt,
+      map::Metric metric = map::Metric::kL2);
 
   static constexpr double kDenseStepM = 1.0;
 
   int64_t map_id() const { return map_id_; }
   int descriptor_dim() const { return adapter_.descriptor_dim(); }
+  // How the map ranks places (its searchers use it; the MCL observation
+  // model keeps its squared-L2 likelihood).
+  map::Metric metric() const { return segment_.options().metric; }
   const learn::Adapter& adapter() const { return adapter_; }
   const map::SparseMap& sparse_map() const { return segment_.map(); }
 

@@ -124,6 +124,7 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   job.polyline_tolerance_m = setup->polyline_tolerance_m;
   job.em = setup->em;
   job.fitted_anchors = setup->fitted_anchors;
+  job.metric = setup->metric;
   job.anchors = setup->anchors;
   job.anchor_storage = setup->anchor_storage;
   for (int64_t id : setup->traversal_session_ids) {
@@ -186,7 +187,11 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   parameters.set_polyline_tolerance_m(job.polyline_tolerance_m);
   parameters.set_descriptor_dim(session->descriptor_dim);
   *parameters.mutable_anchors() = job.anchors;
+  parameters.mutable_anchors()->set_values(job.fitted_anchors ? v1::ANCHOR_VALUES_FITTED
+                                                              : v1::ANCHOR_VALUES_SAMPLED);
+  parameters.mutable_anchors()->set_fitted_anchors(job.fitted_anchors);  // for older clients
   parameters.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
+  if (job.metric.has_value()) parameters.set_metric(MetricToProto(*job.metric));
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
       nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();
@@ -228,6 +233,11 @@ void MapServiceImpl::ToProto(const storage::MapInfo& info, v1::MapInfo* out) {
   out->set_error(info.error);
   FromStoredJson(info.params_json, out->mutable_parameters());
   out->mutable_parameters()->set_descriptor_dim(info.descriptor_dim);
+  // Maps built before the metric was stored rank by L2 (map file versions 1, 2).
+  if (info.state == storage::MapState::kReady &&
+      out->parameters().metric() == v1::METRIC_UNSPECIFIED) {
+    out->mutable_parameters()->set_metric(v1::METRIC_L2);
+  }
   out->set_num_anchors(static_cast<int32_t>(info.num_anchors));
   out->set_storage_bytes(info.storage_bytes);
   FromStoredJson(info.metrics_json, out->mutable_metrics());

@@ -455,6 +455,36 @@ absl::StatusOr<FloatStorage> FloatStorageFromProto(v1::ValueStorage storage,
   }
 }
 
+absl::StatusOr<std::optional<map::Metric>> MetricFromProto(v1::Metric metric,
+                                                          absl::string_view field) {
+  switch (metric) {
+    case v1::METRIC_UNSPECIFIED:
+      return std::optional<map::Metric>();
+    case v1::METRIC_L2:
+      return std::optional<map::Metric>(map::Metric::kL2);
+    case v1::METRIC_COSINE:
+      return std::optional<map::Metric>(map::Metric::kCosine);
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, ": unknown metric ", static_cast<int>(metric)));
+  }
+}
+
+bool UsesFittedAnchors(const v1::MapParameters& parameters) {
+  switch (parameters.anchors().values()) {
+    case v1::ANCHOR_VALUES_FITTED:
+      return true;
+    case v1::ANCHOR_VALUES_SAMPLED:
+      return false;
+    default:
+      return parameters.anchors().fitted_anchors();
+  }
+}
+
+v1::Metric MetricToProto(map::Metric metric) {
+  return metric == map::Metric::kCosine ? v1::METRIC_COSINE : v1::METRIC_L2;
+}
+
 v1::ValueStorage FloatStorageToProto(FloatStorage storage) {
   return storage == FloatStorage::kFloat16 ? v1::VALUE_STORAGE_FLOAT16 : v1::VALUE_STORAGE_FLOAT32;
 }
@@ -535,9 +565,25 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
   }
   FLATVPR_ASSIGN_OR_RETURN(setup.anchor_storage,
                            FloatStorageFromProto(request.anchor_storage(), "anchor_storage"));
+  FLATVPR_ASSIGN_OR_RETURN(setup.metric, MetricFromProto(request.metric(), "metric"));
   const v1::AnchorSelection& anchors = request.anchors();
   setup.anchors = anchors;
-  setup.fitted_anchors = anchors.fitted_anchors();
+  switch (anchors.values()) {
+    case v1::ANCHOR_VALUES_UNSPECIFIED:
+    case v1::ANCHOR_VALUES_FITTED:
+      setup.fitted_anchors = true;
+      break;
+    case v1::ANCHOR_VALUES_SAMPLED:
+      if (anchors.fitted_anchors()) {
+        return absl::InvalidArgumentError(
+            "anchors.fitted_anchors = true contradicts anchors.values = ANCHOR_VALUES_SAMPLED");
+      }
+      setup.fitted_anchors = false;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("anchors.values ", static_cast<int>(anchors.values()), " is unknown"));
+  }
   if (anchors.has_anchor_budget() && anchors.anchor_budget() != 0 && anchors.anchor_budget() < 2) {
     return absl::InvalidArgumentError(
         absl::StrCat("anchors.anchor_budget must be 0 or >= 2, got ", anchors.anchor_budget()));

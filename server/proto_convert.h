@@ -175,7 +175,9 @@ struct MapBuildSetup {
   double anchor_spacing_m = 100.0;     // uniform anchor spacing, metres
   double polyline_tolerance_m = 0.25;  // polyline simplification, metres
   std::optional<em::EmOptions> em;     // set for ANCHOR_METHOD_EM
-  bool fitted_anchors = false;
+  bool fitted_anchors = true;          // AnchorSelection.values (FITTED unless SAMPLED)
+  // The requested metric; nullopt: chosen from the source descriptors.
+  std::optional<map::Metric> metric;
   v1::AnchorSelection anchors;         // as requested, stored with the map
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<int64_t> traversal_session_ids;  // EM: other traversals of the route
@@ -191,6 +193,17 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
 absl::StatusOr<FloatStorage> FloatStorageFromProto(v1::ValueStorage storage,
                                                   absl::string_view field);
 v1::ValueStorage FloatStorageToProto(FloatStorage storage);
+
+// Whether a map built with `parameters` has fitted anchor values: values
+// FITTED, or — for maps stored before `values` existed, whose UNSPECIFIED
+// meant sampled — the old fitted_anchors switch.
+bool UsesFittedAnchors(const v1::MapParameters& parameters);
+
+// METRIC_* to the map's metric (nullopt for METRIC_UNSPECIFIED);
+// InvalidArgument naming `field` for an unknown value.
+absl::StatusOr<std::optional<map::Metric>> MetricFromProto(v1::Metric metric,
+                                                          absl::string_view field);
+v1::Metric MetricToProto(map::Metric metric);
 
 // The EM summary into a map's metrics.
 void EmSummaryToProto(const em::EmSummary& summary, v1::MapMetrics* out);

@@ -151,7 +151,7 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state
     FLATVPR_ASSIGN_OR_RETURN(std::optional<std::vector<double>> source_arc_lengths_m,
                              SourceFrameArcLengths(state, map_id));
     return LoadedMap::Create(map_id, std::move(adapter->adapter), std::move(contents.sparse_map),
-                             std::move(source_arc_lengths_m));
+                             std::move(source_arc_lengths_m), contents.metric);
   });
 }
 

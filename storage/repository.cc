@@ -1221,7 +1221,7 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(
       map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
-                           contents.provenance_json, contents.anchor_storage});
+                           contents.provenance_json, contents.anchor_storage, contents.metric});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -1359,7 +1359,7 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(
       map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
-                           contents.provenance_json, contents.anchor_storage});
+                           contents.provenance_json, contents.anchor_storage, contents.metric});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,

@@ -96,6 +96,7 @@ absl::StatusOr<Scored> Validate(const learn::Adapter& adapter, const std::vector
   scored.storage_bytes = sparse.StorageBytes();
   query::PlaceSearchOptions search;
   search.mode = query::SearchMode::kDense;
+  search.metric = options.validation_metric;
   FLATVPR_ASSIGN_OR_RETURN(
       query::PlaceSearcher searcher,
       query::PlaceSearcher::Create(std::move(sparse), search, primary.train.arc_length_m));

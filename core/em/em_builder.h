@@ -42,6 +42,7 @@
 #include "core/learn/adapter.h"
 #include "core/learn/trainer.h"
 #include "core/map/anchor_selection.h"
+#include "core/map/metric.h"
 #include "core/query/evaluation.h"
 
 namespace flatvpr::em {
@@ -62,6 +63,7 @@ struct EmOptions {
   int epochs_per_iteration = 100;          // the warm-started M-steps (≥ 1)
   int validation_stride = 10;              // every stride-th frame held out (≥ 2)
   query::EvaluationOptions validation;     // τ and k_max of the validation MRR
+  map::Metric validation_metric = map::Metric::kL2;  // how the validation ranks (the map's)
   double polyline_tolerance_m = 0.25;      // of the maps whose bytes are reported
 
   absl::Status Validate() const;

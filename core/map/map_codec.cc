@@ -26,6 +26,7 @@ constexpr size_t kVertexRecordBytes = 4 * 8;
 // layout older readers know.
 constexpr uint32_t kFloat32Version = 1;
 constexpr uint32_t kFloat16Version = 2;
+constexpr uint32_t kMetricVersion = 3;
 
 absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   const std::string_view magic(kMapFileMagic, sizeof(kMapFileMagic));
@@ -112,6 +113,17 @@ absl::Status ReadAnchorStorage(ByteReader* reader, FloatStorage* storage) {
   return absl::OkStatus();
 }
 
+absl::Status ReadMetric(ByteReader* reader, Metric* metric) {
+  uint8_t code = 0;
+  FLATVPR_RETURN_IF_ERROR(reader->U8("metric", &code));
+  if (code != static_cast<uint8_t>(Metric::kL2) && code != static_cast<uint8_t>(Metric::kCosine)) {
+    return absl::DataLossError(absl::StrCat("map file metric code ", static_cast<int>(code),
+                                            " is unknown (0 = L2, 1 = cosine)"));
+  }
+  *metric = static_cast<Metric>(code);
+  return absl::OkStatus();
+}
+
 // Reads descriptors.size() values stored as `storage`; the caller has checked
 // that they fit in what is left.
 absl::Status ReadDescriptors(ByteReader* reader, FloatStorage storage,
@@ -152,12 +164,14 @@ std::string EncodeMapFile(const MapFileContents& contents) {
   ByteWriter w;
   w.Bytes(std::string_view(kMapFileMagic, sizeof(kMapFileMagic)));
   const bool float16 = contents.anchor_storage == FloatStorage::kFloat16;
-  w.U32(float16 ? kFloat16Version : kFloat32Version);
+  const bool cosine = contents.metric == Metric::kCosine;
+  w.U32(cosine ? kMetricVersion : float16 ? kFloat16Version : kFloat32Version);
   w.U64(0);  // total size, patched below
   w.U32(static_cast<uint32_t>(map.descriptor_dim()));
   w.U32(static_cast<uint32_t>(map.num_anchors()));
   w.U32(static_cast<uint32_t>(polyline.num_vertices()));
-  if (float16) w.U8(static_cast<uint8_t>(FloatStorage::kFloat16));
+  if (float16 || cosine) w.U8(static_cast<uint8_t>(contents.anchor_storage));
+  if (cosine) w.U8(static_cast<uint8_t>(contents.metric));
   w.U64(contents.adapter_bytes.size());
   w.Bytes(contents.adapter_bytes);
   w.U32(static_cast<uint32_t>(contents.build_parameters_json.size()));
@@ -224,6 +238,8 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   if (version >= 2) {
     FLATVPR_RETURN_IF_ERROR(ReadAnchorStorage(&reader, &anchor_storage));
   }
+  Metric metric = Metric::kL2;
+  if (version >= 3) FLATVPR_RETURN_IF_ERROR(ReadMetric(&reader, &metric));
   uint64_t adapter_length = 0;
   FLATVPR_RETURN_IF_ERROR(reader.U64("adapter length", &adapter_length));
   if (adapter_length > kMaxMapFileAdapterBytes) {
@@ -284,7 +300,7 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   FLATVPR_RETURN_IF_ERROR(AsDataLoss(sparse_map.status()));
   return MapFileContents{std::string(adapter_bytes), *std::move(sparse_map),
                          std::move(build_parameters_json), std::move(provenance_json),
-                         anchor_storage};
+                         anchor_storage, metric};
 }
 
 }  // namespace flatvpr::map

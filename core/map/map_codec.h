@@ -35,9 +35,19 @@
 //           N_v ×     polyline vertices, as version 1
 //   end-4   u32       CRC-32 (IEEE 802.3) of every byte before it
 //
-// EncodeMapFile writes version 1 when the anchors are stored in float32 (the
-// same bytes as before version 2 existed, readable by older readers) and
-// version 2 only for float16. DecodeMapFile reads both.
+// Format version 3 (the ranking metric stored): version 2 with one more byte.
+//
+//   offset  type      field
+//   0…32              as version 2, with format version (3) at offset 8
+//   33      u8        metric M: 0 = L2, 1 = cosine (map::Metric, metric.h)
+//   34      u64       adapter length L_a, then L_a bytes
+//           ...       the rest as version 2
+//
+// EncodeMapFile writes the oldest version that holds the contents: version 1
+// for float32 anchors ranked by L2 (the same bytes as before version 2
+// existed, readable by older readers), version 2 for float16 anchors ranked
+// by L2, version 3 for a cosine map. DecodeMapFile reads all three; maps of
+// versions 1 and 2 rank by L2.
 //
 // Every version keeps the magic, the version field at offset 8, the total
 // size at offset 12 and the trailing CRC-32, so that a reader can always tell
@@ -56,14 +66,14 @@
 
 #include "absl/status/statusor.h"
 #include "core/common/float16.h"
+#include "core/map/metric.h"
 #include "core/map/sparse_map.h"
 
 namespace flatvpr::map {
 
 inline constexpr char kMapFileMagic[8] = {'F', 'V', 'P', 'R', 'M', 'A', 'P', '1'};
-// The newest version DecodeMapFile reads. EncodeMapFile writes version 1 for
-// float32 anchors and version 2 for float16 anchors.
-inline constexpr uint32_t kMapFileFormatVersion = 2;
+// The newest version DecodeMapFile reads (see above for what EncodeMapFile writes).
+inline constexpr uint32_t kMapFileFormatVersion = 3;
 // Decoding limits (guards against absurd sizes before allocating).
 inline constexpr uint32_t kMaxMapFileTextBytes = 1u << 20;        // each JSON text
 inline constexpr uint64_t kMaxMapFileAdapterBytes = 1ull << 30;   // the adapter blob
@@ -85,6 +95,8 @@ struct MapFileContents {
   // only when it is encoded: the decoded SparseMap holds
   // RoundTripFloat16(z) of every anchor descriptor value z, in float32.
   FloatStorage anchor_storage = FloatStorage::kFloat32;
+  // How the map ranks places (kL2 for files of versions 1 and 2).
+  Metric metric = Metric::kL2;
 };
 
 // SparseMap::StorageBytes with the anchor descriptors in `anchor_storage`,
@@ -98,20 +110,22 @@ struct MapFileContents {
 int64_t SparseMapStorageBytes(const SparseMap& map, FloatStorage anchor_storage);
 
 // Encodes `contents`: format version 1 when contents.anchor_storage is
-// kFloat32, version 2 when it is kFloat16. float32 values are written as they
+// kFloat32 and the metric kL2, version 2 when the storage is kFloat16 and the
+// metric kL2, version 3 for kCosine. float32 values are written as they
 // are; SparseMap guarantees they are finite. float16 anchor descriptors are
 // rounded to nearest-even, and a value beyond ±65504 (float16's largest) is
 // stored as ±65504 so that the file always decodes (FloatToFloat16BitsSaturating).
 std::string EncodeMapFile(const MapFileContents& contents);
 
-// Decodes an EncodeMapFile result of format version 1 or 2 (the result's
-// anchor_storage says how the file stored the anchor descriptors; version 1
-// is always float32). Never reads outside `bytes`. Errors:
+// Decodes an EncodeMapFile result of format version 1, 2 or 3 (the result's
+// anchor_storage says how the file stored the anchor descriptors, and its
+// metric how the map ranks; version 1 is always float32, versions 1 and 2
+// always L2). Never reads outside `bytes`. Errors:
 //   InvalidArgument     not a map file (wrong magic)
 //   FailedPrecondition  written by a newer format version than this reader
 //   DataLoss            anything damaged: truncated or over-long data, a
 //                       checksum mismatch, version 0, an unknown anchor
-//                       descriptor storage code, sizes beyond the limits
+//                       descriptor storage or metric code, sizes beyond the limits
 //                       or beyond the data, NaN/Inf values, anchors or a
 //                       polyline that SparseMap/Route reject
 // Messages name the field, anchor or vertex at fault.

@@ -57,6 +57,9 @@ absl::StatusOr<PlaceSearcher> PlaceSearcher::Create(
         FLATVPR_ASSIGN_OR_RETURN(searcher.pseudo_descriptors_,
                                  m.ReconstructEvery(options.step_m, &searcher.entry_arc_length_m_));
       }
+      if (options.metric == map::Metric::kCosine) {
+        searcher.pseudo_descriptors_ = map::NormalizedRows(searcher.pseudo_descriptors_);
+      }
       if (searcher.pseudo_descriptors_.rows() >= options.ann_min_size) {
         FLATVPR_ASSIGN_OR_RETURN(HnswIndex hnsw,
                                  HnswIndex::Build(searcher.pseudo_descriptors_, options.hnsw));
@@ -72,8 +75,12 @@ absl::StatusOr<PlaceSearcher> PlaceSearcher::Create(
       for (const map::Anchor& anchor : m.anchors()) {
         searcher.entry_arc_length_m_.push_back(anchor.arc_length_m);
       }
-      FLATVPR_ASSIGN_OR_RETURN(ExactIndex exact,
-                               ExactIndex::BuildView(m.anchor_descriptors(), options.exact));
+      const DescriptorMatrix* indexed = &m.anchor_descriptors();
+      if (options.metric == map::Metric::kCosine) {
+        searcher.unit_anchors_ = map::NormalizedRows(m.anchor_descriptors());
+        indexed = &searcher.unit_anchors_;
+      }
+      FLATVPR_ASSIGN_OR_RETURN(ExactIndex exact, ExactIndex::BuildView(*indexed, options.exact));
       searcher.exact_ = std::make_unique<ExactIndex>(std::move(exact));
       break;
     }
@@ -125,11 +132,34 @@ std::vector<std::vector<Place>> PlaceSearcher::SearchSegments(const DescriptorMa
   const Eigen::VectorXf q_sq = queries.rowwise().squaredNorm();
 
   const int keep = std::min(k, num_segments);
+  const bool cosine = options_.metric == map::Metric::kCosine;
   std::vector<std::vector<Place>> results(queries.rows());
   std::vector<std::pair<float, int>> scored(num_segments);
   std::vector<double> t_of(num_segments);
   for (Eigen::Index m = 0; m < queries.rows(); ++m) {
     for (int j = 0; j < num_segments; ++j) {
+      if (cosine) {
+        // The queries are unit vectors (Prepared): see the header for t0.
+        const double a = q_dot_za(m, j), b = q_dot_delta(m, j);
+        const double c = z_a_sq[j], e = z_a_dot_delta[j], g = delta_sq[j];
+        const auto cos_at = [&](double t) {
+          const double norm_sq = c + 2.0 * e * t + g * t * t;
+          return norm_sq > 0.0 ? (a + b * t) / std::sqrt(norm_sq) : -1.0;
+        };
+        double best_t = 0.0;
+        double best = cos_at(0.0);
+        if (const double at_one = cos_at(1.0); at_one > best) best = at_one, best_t = 1.0;
+        const double denominator = b * e - a * g;
+        if (denominator != 0.0) {
+          const double t0 = (a * e - b * c) / denominator;
+          if (t0 > 0.0 && t0 < 1.0) {
+            if (const double at_t0 = cos_at(t0); at_t0 > best) best = at_t0, best_t = t0;
+          }
+        }
+        scored[j] = {static_cast<float>(std::max(0.0, 2.0 - 2.0 * best)), j};
+        t_of[j] = best_t;
+        continue;
+      }
       const float projection = q_dot_delta(m, j) - z_a_dot_delta[j];
       const float t = delta_sq[j] > 0.0f ? std::clamp(projection / delta_sq[j], 0.0f, 1.0f) : 0.0f;
       const float dist = q_sq[m] - 2.0f * q_dot_za(m, j) + z_a_sq[j] - 2.0f * t * projection +
@@ -156,12 +186,21 @@ std::vector<std::vector<Place>> PlaceSearcher::SearchSegments(const DescriptorMa
   return results;
 }
 
+DescriptorMatrix PlaceSearcher::Prepared(const DescriptorMatrix& queries) const {
+  return options_.metric == map::Metric::kCosine ? map::NormalizedRows(queries) : queries;
+}
+
 absl::StatusOr<std::vector<Place>> PlaceSearcher::Search(absl::Span<const float> query,
                                                          int k) const {
   FLATVPR_RETURN_IF_ERROR(internal::CheckQuery(query, map_.descriptor_dim(), k));
-  if (options_.mode == SearchMode::kSegment) {
-    const DescriptorMatrix q = Eigen::Map<const DescriptorMatrix>(query.data(), 1, query.size());
-    return std::move(SearchSegments(q, k).front());
+  if (options_.mode == SearchMode::kSegment || options_.metric == map::Metric::kCosine) {
+    const DescriptorMatrix q =
+        Prepared(Eigen::Map<const DescriptorMatrix>(query.data(), 1, query.size()));
+    if (options_.mode == SearchMode::kSegment) return std::move(SearchSegments(q, k).front());
+    const absl::Span<const float> unit(q.data(), static_cast<size_t>(q.size()));
+    FLATVPR_ASSIGN_OR_RETURN(std::vector<Neighbor> neighbors,
+                             hnsw_ != nullptr ? hnsw_->Search(unit, k) : exact_->Search(unit, k));
+    return ToPlaces(neighbors);
   }
   if (hnsw_ != nullptr) {
     FLATVPR_ASSIGN_OR_RETURN(std::vector<Neighbor> neighbors, hnsw_->Search(query, k));
@@ -174,12 +213,15 @@ absl::StatusOr<std::vector<Place>> PlaceSearcher::Search(absl::Span<const float>
 absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatch(
     const DescriptorMatrix& queries, int k) const {
   FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));
-  if (options_.mode == SearchMode::kSegment) return SearchSegments(queries, k);
+  if (options_.mode == SearchMode::kSegment) return SearchSegments(Prepared(queries), k);
+  const DescriptorMatrix unit =
+      options_.metric == map::Metric::kCosine ? Prepared(queries) : DescriptorMatrix();
+  const DescriptorMatrix& searched = options_.metric == map::Metric::kCosine ? unit : queries;
   std::vector<std::vector<Neighbor>> neighbors;
   if (hnsw_ != nullptr) {
-    FLATVPR_ASSIGN_OR_RETURN(neighbors, hnsw_->SearchBatch(queries, k));
+    FLATVPR_ASSIGN_OR_RETURN(neighbors, hnsw_->SearchBatch(searched, k));
   } else {
-    FLATVPR_ASSIGN_OR_RETURN(neighbors, exact_->SearchBatch(queries, k));
+    FLATVPR_ASSIGN_OR_RETURN(neighbors, exact_->SearchBatch(searched, k));
   }
   std::vector<std::vector<Place>> results;
   results.reserve(neighbors.size());

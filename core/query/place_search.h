@@ -12,6 +12,18 @@
 //  - kAnchors: the anchors alone (the nearest-anchor baseline; with every frame
 //    as an anchor this is the dense reference map).
 //
+// Two metrics (map/metric.h): kL2 ranks by ‖q − z‖²; kCosine ranks by
+// cos(q, z) — the pseudo-descriptors (or anchors) and the queries are
+// renormalised, so that exact and HNSW search run on unit vectors, and in
+// segment mode the t ∈ [0, 1] maximising
+//
+//   cos(q, z_A + t d) = (a + b t) / sqrt(c + 2 e t + g t²),
+//   a = q·z_A, b = q·d, c = ‖z_A‖², e = z_A·d, g = ‖d‖²   (q of unit norm)
+//
+// is t0 = (a e − b c) / (b e − a g), where the derivative's numerator
+// (b c − a e) + t (b e − a g) vanishes, or an end of the segment: the best
+// of t ∈ {0, 1, t0 ∈ (0, 1)}.
+//
 // PlaceSearcher owns its map and indexes; it is immutable after Create and
 // const methods are safe to call concurrently.
 #ifndef FLATVPR_CORE_QUERY_PLACE_SEARCH_H_
@@ -28,6 +40,7 @@
 #include "absl/status/statusor.h"
 #include "absl/types/span.h"
 #include "core/common/types.h"
+#include "core/map/metric.h"
 #include "core/map/sparse_map.h"
 #include "core/query/evaluation.h"
 #include "core/query/exact_index.h"
@@ -47,11 +60,15 @@ struct Place {
   double arc_length_m = 0.0;
   int segment = 0;           // anchor segment (A = segment, B = segment + 1)
   double t = 0.0;            // position within the segment, [0, 1]
-  float distance_sq = 0.0f;  // squared L2 distance in descriptor space
+  // Squared L2 distance in descriptor space; for a cosine map, between the
+  // unit vectors: 2 − 2·cos(q, ẑ).
+  float distance_sq = 0.0f;
 };
 
 struct PlaceSearchOptions {
   SearchMode mode = SearchMode::kDense;
+  // How places are ranked (the map's metric).
+  map::Metric metric = map::Metric::kL2;
   // kDense: spacing of the reconstructed pseudo-descriptors when no explicit
   // arc lengths are given, metres.
   double step_m = 1.0;
@@ -100,6 +117,8 @@ class PlaceSearcher {
   PlaceSearcher(map::SparseMap map, const PlaceSearchOptions& options);
 
   std::vector<std::vector<Place>> SearchSegments(const DescriptorMatrix& queries, int k) const;
+  // `queries` as the indexes compare them: unit rows for a cosine map.
+  DescriptorMatrix Prepared(const DescriptorMatrix& queries) const;
   Place PlaceAtArcLength(double s_m, float distance_sq) const;
   std::vector<Place> ToPlaces(const std::vector<Neighbor>& neighbors) const;
 
@@ -109,6 +128,7 @@ class PlaceSearcher {
   std::unique_ptr<ExactIndex> exact_;
   std::unique_ptr<HnswIndex> hnsw_;
   DescriptorMatrix pseudo_descriptors_;  // kDense: what exact_/hnsw_ index
+  DescriptorMatrix unit_anchors_;        // kAnchors with kCosine: what exact_ indexes
 };
 
 // Searches every row of `rectified_queries` (top options.k_max) and scores the

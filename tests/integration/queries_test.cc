@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/io/npy.h"
+#include "core/map/map_codec.h"
 #include "tests/integration/service_fixture.h"
 
 namespace flatvpr::integration {
@@ -270,13 +271,13 @@ TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
   EXPECT_EQ(e_step_map.num_anchors(), ExpectedUniformAnchors(world_[1], kAnchorSpacingM));
   EXPECT_EQ(e_step_map.metrics().em_iterations_size(), 0);
 
-  // Fitted anchors: least squares over the frames can only lower the RMS
-  // interpolation error at the same anchors.
+  // Fitted anchors (the default): least squares over the frames can only
+  // lower the RMS interpolation error at the same anchors.
   CommandResult sampled = RunCli(target, {"--json", "-q", "build", "--session", session,
-                                          "--adapter", std::to_string(adapter_id)});
+                                          "--adapter", std::to_string(adapter_id),
+                                          "--sampled-anchors"});
   CommandResult fitted = RunCli(target, {"--json", "-q", "build", "--session", session,
-                                         "--adapter", std::to_string(adapter_id),
-                                         "--fitted-anchors"});
+                                         "--adapter", std::to_string(adapter_id)});
   ASSERT_EQ(sampled.exit_code, 0) << sampled.err << server_->Log();
   ASSERT_EQ(fitted.exit_code, 0) << fitted.err << server_->Log();
   absl::StatusOr<v1::MapInfo> sampled_info =
@@ -285,7 +286,8 @@ TEST_F(QueriesTest, EmBuildsRecordTheirTableKeepTheBudgetAndFitAnchors) {
       client_->GetMap(ParseJson(fitted)["map_id"].get<int64_t>());
   ASSERT_TRUE(sampled_info.ok() && fitted_info.ok());
   EXPECT_EQ(fitted_info->num_anchors(), sampled_info->num_anchors());
-  EXPECT_TRUE(fitted_info->parameters().anchors().fitted_anchors());
+  EXPECT_EQ(fitted_info->parameters().anchors().values(), v1::ANCHOR_VALUES_FITTED);
+  EXPECT_EQ(sampled_info->parameters().anchors().values(), v1::ANCHOR_VALUES_SAMPLED);
   EXPECT_LT(fitted_info->metrics().reconstruction_rmse(),
             sampled_info->metrics().reconstruction_rmse());
 
@@ -399,6 +401,87 @@ TEST_F(QueriesTest, Float16StorageHalvesWeightsAndAnchorsAndSurvivesExport) {
                                       "--anchor-storage", "float8"});
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find("float32 or float16"), std::string::npos) << bad.err;
+}
+
+TEST_F(QueriesTest, L2AndCosineMapsOfOneSessionDifferOnlyInTheMetric) {
+  const std::string target = server_->target();
+  absl::StatusOr<v1::MapInfo> trained = client_->GetMap(map_id_);
+  ASSERT_TRUE(trained.ok());
+  // The world's descriptors are unit-norm: cosine is the default.
+  EXPECT_EQ(trained->parameters().metric(), v1::METRIC_COSINE);
+  const std::vector<std::string> build = {"--json", "-q", "build", "--session",
+                                          std::to_string(session_ids_[0]), "--adapter",
+                                          std::to_string(trained->adapter_id())};
+  std::vector<int64_t> ids;
+  for (const char* metric : {"l2", "cosine"}) {
+    std::vector<std::string> args = build;
+    args.insert(args.end(), {"--metric", metric});
+    CommandResult built = RunCli(target, args);
+    ASSERT_EQ(built.exit_code, 0) << built.err << server_->Log();
+    ids.push_back(ParseJson(built)["map_id"].get<int64_t>());
+  }
+  absl::StatusOr<v1::MapInfo> l2 = client_->GetMap(ids[0]);
+  absl::StatusOr<v1::MapInfo> cosine = client_->GetMap(ids[1]);
+  ASSERT_TRUE(l2.ok() && cosine.ok());
+  EXPECT_EQ(l2->parameters().metric(), v1::METRIC_L2);
+  EXPECT_EQ(cosine->parameters().metric(), v1::METRIC_COSINE);
+  // Everything else of the two MapInfos is equal but identity and time.
+  v1::MapInfo a = *l2, b = *cosine;
+  for (v1::MapInfo* info : {&a, &b}) {
+    info->clear_map_id();
+    info->clear_job_id();
+    info->clear_created_unix_ms();
+    info->mutable_parameters()->clear_metric();
+  }
+  EXPECT_EQ(a.SerializeAsString(), b.SerializeAsString()) << a.DebugString() << b.DebugString();
+  // The stored files: the same adapter, anchors, polyline and texts but the
+  // metric.
+  absl::StatusOr<std::string> l2_file = client_->ExportMap(ids[0]);
+  absl::StatusOr<std::string> cosine_file = client_->ExportMap(ids[1]);
+  ASSERT_TRUE(l2_file.ok() && cosine_file.ok());
+  absl::StatusOr<map::MapFileContents> x = map::DecodeMapFile(*l2_file);
+  absl::StatusOr<map::MapFileContents> y = map::DecodeMapFile(*cosine_file);
+  ASSERT_TRUE(x.ok() && y.ok());
+  EXPECT_EQ(x->metric, map::Metric::kL2);
+  EXPECT_EQ(y->metric, map::Metric::kCosine);
+  EXPECT_EQ(x->adapter_bytes, y->adapter_bytes);
+  EXPECT_EQ(x->anchor_storage, y->anchor_storage);
+  EXPECT_TRUE(x->sparse_map.anchor_descriptors() == y->sparse_map.anchor_descriptors());
+  ASSERT_EQ(x->sparse_map.anchors().size(), y->sparse_map.anchors().size());
+  for (size_t i = 0; i < x->sparse_map.anchors().size(); ++i) {
+    EXPECT_EQ(x->sparse_map.anchors()[i].arc_length_m, y->sparse_map.anchors()[i].arc_length_m);
+  }
+  // And they rank differently only through the metric: a query scaled by a
+  // constant keeps its cosine answer and, in general, not its L2 one.
+  const DescriptorMatrix queries = world_[1].descriptors.middleRows(200, 3);
+  const DescriptorMatrix scaled = 3.0f * queries;
+  auto c1 = client_->QueryPlace(ids[1], queries, 1, v1::SEARCH_MODE_SEGMENT);
+  auto c3 = client_->QueryPlace(ids[1], scaled, 1, v1::SEARCH_MODE_SEGMENT);
+  ASSERT_TRUE(c1.ok() && c3.ok());
+  for (int q = 0; q < 3; ++q) {
+    EXPECT_NEAR((*c1)[q].places(0).arc_length_m(), (*c3)[q].places(0).arc_length_m(), 1e-6);
+  }
+
+  // An L2 map's file is a version-1 file (what servers before the metric
+  // wrote): imported, it ranks by L2 and answers as the map it came from.
+  EXPECT_EQ(static_cast<uint8_t>((*l2_file)[8]), 1u);  // the format version's low byte
+  absl::StatusOr<v1::ImportMapResponse> import = client_->ImportMap(*l2_file, "old");
+  ASSERT_TRUE(import.ok()) << import.status();
+  const int64_t imported = import->map_id();
+  absl::StatusOr<v1::MapInfo> old = client_->GetMap(imported);
+  ASSERT_TRUE(old.ok());
+  EXPECT_EQ(old->parameters().metric(), v1::METRIC_L2);
+  // (Segment mode: dense mode of a built map reconstructs at its source
+  // frames' arc lengths, an imported one every metre.)
+  auto original = client_->QueryPlace(ids[0], queries, 3, v1::SEARCH_MODE_SEGMENT);
+  auto copy = client_->QueryPlace(imported, queries, 3, v1::SEARCH_MODE_SEGMENT);
+  ASSERT_TRUE(original.ok() && copy.ok());
+  for (int q = 0; q < 3; ++q) ExpectPlacesEqual((*copy)[q], (*original)[q]);
+
+  CommandResult bad = RunCli(target, {"build", "--session", std::to_string(session_ids_[0]),
+                                      "--metric", "dot"});
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("l2 or cosine"), std::string::npos) << bad.err;
 }
 
 }  // namespace

@@ -187,12 +187,12 @@ TEST(MapCodec, WrongMagicIsInvalidArgument) {
 
 TEST(MapCodec, NewerVersionIsFailedPreconditionAndVersionZeroIsDataLoss) {
   std::string bytes = EncodeMapFile(Contents(MakeMap(30, 10, 4, 5), ""));
-  ASSERT_EQ(kMapFileFormatVersion, 2u);
-  PutU32(&bytes, kVersionOffset, 3);
+  ASSERT_EQ(kMapFileFormatVersion, 3u);
+  PutU32(&bytes, kVersionOffset, 4);
   Reseal(&bytes);
   absl::Status status = DecodeMapFile(bytes).status();
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_TRUE(Contains(status, "version 3")) << status;
+  EXPECT_TRUE(Contains(status, "version 4")) << status;
   // Newer is recognised even when the rest of the file is not understood.
   EXPECT_EQ(DecodeMapFile(bytes.substr(0, 12)).status().code(),
             absl::StatusCode::kFailedPrecondition);
@@ -533,6 +533,51 @@ TEST(MapCodec, Version2WithFloat32StorageDecodes) {
   EXPECT_EQ(decoded->provenance_json, kProvenance);
   ExpectSameMap(decoded->sparse_map, map);
   EXPECT_EQ(EncodeMapFile(*decoded), v1);  // float32 is written as version 1
+}
+
+// Version 3 (issue 14): a cosine map stores its metric; L2 maps keep the
+// older versions' bytes.
+TEST(MapCodec, CosineMapsAreVersion3AndL2MapsKeepTheirVersion) {
+  const SparseMap map = MakeMap(60, 9, 6, 21);
+  for (const FloatStorage storage : {FloatStorage::kFloat32, FloatStorage::kFloat16}) {
+    MapFileContents contents = Contents(map, "ADPT");
+    contents.anchor_storage = storage;
+    const std::string l2 = EncodeMapFile(contents);
+    contents.metric = Metric::kCosine;
+    const std::string cosine = EncodeMapFile(contents);
+    EXPECT_EQ(static_cast<uint8_t>(l2[kVersionOffset]),
+              storage == FloatStorage::kFloat32 ? 1u : 2u);
+    EXPECT_EQ(static_cast<uint8_t>(cosine[kVersionOffset]), 3u);
+    EXPECT_EQ(cosine.size(), l2.size() + (storage == FloatStorage::kFloat32 ? 2u : 1u));
+    absl::StatusOr<MapFileContents> decoded = DecodeMapFile(cosine);
+    ASSERT_TRUE(decoded.ok()) << decoded.status();
+    EXPECT_EQ(decoded->metric, Metric::kCosine);
+    EXPECT_EQ(decoded->anchor_storage, storage);
+    EXPECT_EQ(decoded->adapter_bytes, "ADPT");
+    EXPECT_EQ(EncodeMapFile(*decoded), cosine);  // re-encoding reproduces the file
+    // The same map with L2 differs only in the metric (and the version).
+    absl::StatusOr<MapFileContents> as_l2 = DecodeMapFile(l2);
+    ASSERT_TRUE(as_l2.ok());
+    EXPECT_EQ(as_l2->metric, Metric::kL2);
+    ExpectSameMap(as_l2->sparse_map, decoded->sparse_map);
+    EXPECT_EQ(as_l2->build_parameters_json, decoded->build_parameters_json);
+  }
+  // Old files rank by L2.
+  EXPECT_EQ(DecodeMapFile(GoldenVersion1())->metric, Metric::kL2);
+}
+
+TEST(MapCodec, UnknownMetricCodeIsDataLoss) {
+  MapFileContents contents = Contents(MakeMap(30, 10, 4, 22), "");
+  contents.metric = Metric::kCosine;
+  std::string bytes = EncodeMapFile(contents);
+  for (const uint8_t code : {2, 255}) {
+    std::string damaged = bytes;
+    damaged[kStorageOffsetV2 + 1] = static_cast<char>(code);
+    Reseal(&damaged);
+    const absl::Status status = DecodeMapFile(damaged).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kDataLoss);
+    EXPECT_TRUE(Contains(status, "metric")) << status;
+  }
 }
 
 TEST(MapCodec, UnknownAnchorStorageCodeIsDataLoss) {

@@ -1,5 +1,6 @@
 #include "core/query/place_search.h"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -139,6 +140,103 @@ TEST(PlaceSearch, BatchEqualsSingleQueries) {
       }
     }
   }
+}
+
+double Cosine(const Descriptor& a, const Descriptor& b) {
+  return a.cast<double>().dot(b.cast<double>()) / (a.cast<double>().norm() * b.cast<double>().norm());
+}
+
+DescriptorMatrix RandomQueries(int rows, int dim, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix queries(rows, dim);
+  for (int i = 0; i < rows; ++i) {
+    for (int d = 0; d < dim; ++d) queries(i, d) = normal(rng);
+  }
+  return queries;
+}
+
+TEST(PlaceSearch, CosineRankingEqualsABruteForceCosineRanking) {
+  const map::SparseMap m = StraightMap(16, 21);
+  PlaceSearchOptions options;
+  options.metric = map::Metric::kCosine;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok()) << searcher.status();
+  const DescriptorMatrix queries = RandomQueries(20, 16, 22);
+  auto batch = searcher->SearchBatch(queries, 5);
+  ASSERT_TRUE(batch.ok());
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    const Descriptor q = queries.row(i).transpose();
+    std::vector<std::pair<double, int>> brute;  // (−cos, metre)
+    for (int s = 0; s <= 400; ++s) brute.push_back({-Cosine(q, m.InterpolateAt(s)), s});
+    std::sort(brute.begin(), brute.end());
+    ASSERT_EQ((*batch)[i].size(), 5u);
+    for (int r = 0; r < 5; ++r) {
+      EXPECT_DOUBLE_EQ((*batch)[i][r].arc_length_m, brute[r].second) << "query " << i << " rank " << r;
+      EXPECT_NEAR((*batch)[i][r].distance_sq, 2.0 + 2.0 * brute[r].first, 1e-4);
+    }
+    // A query's length does not change a cosine ranking.
+    const Descriptor scaled = 3.5f * q;
+    auto single = searcher->Search(absl::MakeConstSpan(scaled.data(), scaled.size()), 5);
+    ASSERT_TRUE(single.ok());
+    for (int r = 0; r < 5; ++r) EXPECT_DOUBLE_EQ((*single)[r].arc_length_m, brute[r].second);
+  }
+}
+
+TEST(PlaceSearch, CosineAnchorModeRanksAnchorsByCosine) {
+  const map::SparseMap m = StraightMap(16, 23);
+  PlaceSearchOptions options;
+  options.mode = SearchMode::kAnchors;
+  options.metric = map::Metric::kCosine;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok());
+  const DescriptorMatrix queries = RandomQueries(20, 16, 24);
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    const Descriptor q = queries.row(i).transpose();
+    std::vector<std::pair<double, int>> brute;
+    for (int a = 0; a < 5; ++a) {
+      brute.push_back({-Cosine(q, m.anchor_descriptors().row(a).transpose()), 100 * a});
+    }
+    std::sort(brute.begin(), brute.end());
+    auto places = searcher->Search(absl::MakeConstSpan(q.data(), q.size()), 5);
+    ASSERT_TRUE(places.ok());
+    for (int r = 0; r < 5; ++r) EXPECT_DOUBLE_EQ((*places)[r].arc_length_m, brute[r].second);
+  }
+}
+
+TEST(PlaceSearch, SegmentCosineMaximiserMatchesADenseScanOfT) {
+  const map::SparseMap m = StraightMap(16, 25);
+  PlaceSearchOptions options;
+  options.mode = SearchMode::kSegment;
+  options.metric = map::Metric::kCosine;
+  auto searcher = PlaceSearcher::Create(m, options);
+  ASSERT_TRUE(searcher.ok());
+  DescriptorMatrix queries = RandomQueries(40, 16, 26);
+  // Half the queries near the curve, where the maximiser is interior.
+  for (int i = 0; i < 20; ++i) {
+    queries.row(i) = m.InterpolateAt(7.0 + 19.7 * i).transpose() + 0.05f * queries.row(i);
+  }
+  auto batch = searcher->SearchBatch(queries, 4);
+  ASSERT_TRUE(batch.ok());
+  int interior = 0;
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    const Descriptor q = queries.row(i).transpose();
+    ASSERT_EQ((*batch)[i].size(), 4u);
+    for (const Place& place : (*batch)[i]) {
+      const Descriptor za = m.anchor_descriptors().row(place.segment).transpose();
+      const Descriptor zb = m.anchor_descriptors().row(place.segment + 1).transpose();
+      double best = -2.0, best_t = 0.0;
+      for (int step = 0; step <= 100000; ++step) {
+        const double t = step / 100000.0;
+        const Descriptor z = (za.cast<double>() + t * (zb - za).cast<double>()).cast<float>();
+        if (const double c = Cosine(q, z); c > best) best = c, best_t = t;
+      }
+      EXPECT_NEAR(place.distance_sq, 2.0 - 2.0 * best, 1e-5) << "query " << i;
+      EXPECT_NEAR(place.t, best_t, 2e-3) << "query " << i << " segment " << place.segment;
+      if (best_t > 0.0 && best_t < 1.0) ++interior;
+    }
+  }
+  EXPECT_GT(interior, 20);  // the interior maximiser was exercised, not only the ends
 }
 
 TEST(PlaceSearch, BadQueriesAreInvalidArgument) {

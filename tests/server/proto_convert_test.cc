@@ -618,6 +618,38 @@ TEST(MapBuildSetupTest, RejectsBadSpacingAndTolerance) {
   EXPECT_EQ(MapBuildSetupFromProto(request).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(MapBuildSetupTest, FittedAnchorsByDefaultAndTheMetricWhenAsked) {
+  v1::BuildMapRequest request;
+  absl::StatusOr<MapBuildSetup> setup = MapBuildSetupFromProto(request);
+  ASSERT_TRUE(setup.ok());
+  EXPECT_TRUE(setup->fitted_anchors);
+  EXPECT_FALSE(setup->metric.has_value());  // chosen from the session's descriptors
+  request.mutable_anchors()->set_values(v1::ANCHOR_VALUES_SAMPLED);
+  request.set_metric(v1::METRIC_L2);
+  setup = MapBuildSetupFromProto(request);
+  ASSERT_TRUE(setup.ok());
+  EXPECT_FALSE(setup->fitted_anchors);
+  EXPECT_EQ(setup->metric, map::Metric::kL2);
+  request.set_metric(v1::METRIC_COSINE);
+  EXPECT_EQ(MapBuildSetupFromProto(request)->metric, map::Metric::kCosine);
+
+  v1::BuildMapRequest contradiction = request;
+  contradiction.mutable_anchors()->set_fitted_anchors(true);
+  absl::Status status = MapBuildSetupFromProto(contradiction).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("fitted_anchors"), std::string::npos) << status;
+  v1::BuildMapRequest unknown_metric = request;
+  unknown_metric.set_metric(static_cast<v1::Metric>(7));
+  status = MapBuildSetupFromProto(unknown_metric).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("metric"), std::string::npos) << status;
+  v1::BuildMapRequest unknown_values = request;
+  unknown_values.mutable_anchors()->set_values(static_cast<v1::AnchorValues>(9));
+  status = MapBuildSetupFromProto(unknown_values).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("anchors.values"), std::string::npos) << status;
+}
+
 // ---------------------------------------------------------------- queries
 
 v1::QueryPlaceRequest Request(int k, const std::vector<float>& values) {
