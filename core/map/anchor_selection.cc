@@ -43,6 +43,24 @@ absl::Status ValidateAnchors(const std::vector<int>& anchors, int num_frames) {
 
 // Position of frame i within the segment of anchors a < b (the trainer's
 // convention: by frame index when the segment has no length).
+// Solves M X = B in place of `rhs` for the symmetric positive definite
+// tridiagonal M = (diag, off: M(k, k+1)) by the Thomas algorithm (no
+// pivoting needed).
+void SolveTridiagonal(const std::vector<double>& diag, const std::vector<double>& off,
+                      Eigen::MatrixXd* rhs) {
+  const int m = static_cast<int>(diag.size());
+  std::vector<double> c_prime(m, 0.0);
+  double denom = diag[0];
+  c_prime[0] = m > 1 ? off[0] / denom : 0.0;
+  rhs->row(0) /= denom;
+  for (int k = 1; k < m; ++k) {
+    denom = diag[k] - off[k - 1] * c_prime[k - 1];
+    c_prime[k] = (k + 1 < m) ? off[k] / denom : 0.0;
+    rhs->row(k) = (rhs->row(k) - off[k - 1] * rhs->row(k - 1)) / denom;
+  }
+  for (int k = m - 2; k >= 0; --k) rhs->row(k) -= c_prime[k] * rhs->row(k + 1);
+}
+
 double SegmentT(const std::vector<double>& s, int a, int b, int i) {
   const double length = s[b] - s[a];
   if (length > 0.0) return (s[i] - s[a]) / length;
@@ -311,18 +329,53 @@ absl::StatusOr<DescriptorMatrix> FitAnchorDescriptors(const DescriptorMatrix& z,
       rhs.row(k + 1) += t * zi;
     }
   }
-  // Thomas algorithm (M is symmetric positive definite: every anchor's own
-  // frame puts 1 on its diagonal, so no pivoting is needed).
-  std::vector<double> c_prime(m, 0.0);
-  double denom = diag[0];
-  c_prime[0] = off[0] / denom;
-  rhs.row(0) /= denom;
-  for (int k = 1; k < m; ++k) {
-    denom = diag[k] - off[k - 1] * c_prime[k - 1];
-    c_prime[k] = (k + 1 < m) ? off[k] / denom : 0.0;
-    rhs.row(k) = (rhs.row(k) - off[k - 1] * rhs.row(k - 1)) / denom;
+  // M is symmetric positive definite: every anchor's own frame puts 1 on its
+  // diagonal.
+  SolveTridiagonal(diag, off, &rhs);
+  return DescriptorMatrix(rhs.cast<float>());
+}
+
+absl::StatusOr<DescriptorMatrix> FitKnotValues(const DescriptorMatrix& z,
+                                               const std::vector<double>& arc_length_m,
+                                               const std::vector<double>& knots_m,
+                                               double smoothness) {
+  FLATVPR_RETURN_IF_ERROR(ValidateFrames(z, arc_length_m));
+  const int m = static_cast<int>(knots_m.size());
+  if (m < 2) return absl::InvalidArgumentError("knot fit: needs at least 2 knots");
+  for (int k = 0; k < m; ++k) {
+    if (!std::isfinite(knots_m[k]) || (k > 0 && knots_m[k] <= knots_m[k - 1])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("knot fit: knot arc lengths must be finite and strictly increasing (knot ",
+                       k, ")"));
+    }
   }
-  for (int k = m - 2; k >= 0; --k) rhs.row(k) -= c_prime[k] * rhs.row(k + 1);
+  if (!(smoothness > 0.0) || !std::isfinite(smoothness)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("knot fit: smoothness must be finite and > 0, got ", smoothness));
+  }
+  const int dim = static_cast<int>(z.cols());
+  std::vector<double> diag(m, 0.0), off(m, 0.0);
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(m, dim);
+  int k = 0;
+  for (Eigen::Index i = 0; i < z.rows(); ++i) {
+    const double s = std::clamp(arc_length_m[i], knots_m.front(), knots_m.back());
+    while (k + 2 < m && s >= knots_m[k + 1]) ++k;
+    const double t = (s - knots_m[k]) / (knots_m[k + 1] - knots_m[k]);
+    diag[k] += (1.0 - t) * (1.0 - t);
+    diag[k + 1] += t * t;
+    off[k] += t * (1.0 - t);
+    const Eigen::RowVectorXd zi = z.row(i).cast<double>();
+    rhs.row(k) += (1.0 - t) * zi;
+    rhs.row(k + 1) += t * zi;
+  }
+  // + smoothness · Σ‖g_{k+1} − g_k‖²: keeps M tridiagonal and positive
+  // definite where a knot has no frame nearby.
+  for (int j = 0; j + 1 < m; ++j) {
+    diag[j] += smoothness;
+    diag[j + 1] += smoothness;
+    off[j] -= smoothness;
+  }
+  SolveTridiagonal(diag, off, &rhs);
   return DescriptorMatrix(rhs.cast<float>());
 }
 

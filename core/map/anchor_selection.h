@@ -104,6 +104,19 @@ absl::StatusOr<DescriptorMatrix> FitAnchorDescriptors(const DescriptorMatrix& z,
                                                       const std::vector<double>& arc_length_m,
                                                       const std::vector<int>& anchors);
 
+// Least-squares values g_k at knots (strictly increasing arc lengths, not
+// necessarily frames) so that the linear interpolation between knots best
+// reproduces every frame (frames beyond the knots are clamped to the end
+// knots), plus smoothness · Σ‖g_{k+1} − g_k‖² so that a knot with no frame
+// nearby takes its neighbours' values:
+//   min Σ_i ‖z_i − ĝ(s_i)‖² + λ Σ_k ‖g_{k+1} − g_k‖².
+// InvalidArgument for mismatched sizes, fewer than 2 knots, knots not
+// increasing or smoothness ≤ 0.
+absl::StatusOr<DescriptorMatrix> FitKnotValues(const DescriptorMatrix& z,
+                                               const std::vector<double>& arc_length_m,
+                                               const std::vector<double>& knots_m,
+                                               double smoothness = 1e-3);
+
 }  // namespace flatvpr::map
 
 #endif  // FLATVPR_CORE_MAP_ANCHOR_SELECTION_H_

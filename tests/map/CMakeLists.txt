@@ -3,3 +3,5 @@ flatvpr_optional_test(NAME map_anchors_test SOURCES anchors_test.cc LIBS flatvpr
 flatvpr_optional_test(NAME map_sparse_map_test SOURCES sparse_map_test.cc LIBS flatvpr::map)
 flatvpr_optional_test(NAME map_codec_test SOURCES map_codec_test.cc LIBS flatvpr::map flatvpr::learn)
 flatvpr_optional_test(NAME map_anchor_selection_test SOURCES anchor_selection_test.cc LIBS flatvpr::map)
+flatvpr_optional_test(NAME map_product_quantizer_test SOURCES product_quantizer_test.cc LIBS flatvpr::map)
+flatvpr_optional_test(NAME map_coded_map_test SOURCES coded_map_test.cc LIBS flatvpr::map)
