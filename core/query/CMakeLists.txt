@@ -1,5 +1,6 @@
 flatvpr_library(NAME query
   SOURCES exact_index.cc hnsw_index.cc flann_index.cc spatial_index.cc evaluation.cc place_search.cc
+          sequence_search.cc
   PUBLIC_DEPS flatvpr::map hnswlib::hnswlib PkgConfig::FLANN OpenMP::OpenMP_CXX)
 # hnswlib 0.6.2's SSE prefetch in searchBaseLayer reads the link one past the
 # end of a neighbour list (hnswalg.h:214, *(datal + j + 1) at the last j): a

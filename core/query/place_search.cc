@@ -210,6 +210,30 @@ absl::StatusOr<std::vector<Place>> PlaceSearcher::Search(absl::Span<const float>
   return ToPlaces(neighbors);
 }
 
+absl::StatusOr<std::vector<Place>> PlaceSearcher::SearchSequence(
+    const DescriptorMatrix& queries, const std::vector<double>& step_m, int k,
+    const SequenceOptions& sequence) const {
+  if (options_.mode != SearchMode::kDense) {
+    return absl::InvalidArgumentError("sequence search runs on dense mode's entries");
+  }
+  FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));
+  const DescriptorMatrix q = Prepared(queries);
+  // d(q_j, z_n) as the single-frame search ranks: ‖q − z‖² (2 − 2 cos for
+  // unit rows), by one GEMM.
+  RowMatrix<float> distances = -2.0f * (q * pseudo_descriptors_.transpose());
+  distances.colwise() += q.rowwise().squaredNorm();
+  distances.rowwise() += pseudo_descriptors_.rowwise().squaredNorm().transpose();
+  distances = distances.cwiseMax(0.0f);
+  FLATVPR_ASSIGN_OR_RETURN(std::vector<double> costs,
+                           SequenceCosts(distances, entry_arc_length_m_, step_m, sequence));
+  std::vector<Place> places;
+  const double frames = static_cast<double>(queries.rows());
+  for (const int n : LowestCosts(costs, k)) {
+    places.push_back(PlaceAtArcLength(entry_arc_length_m_[n], static_cast<float>(costs[n] / frames)));
+  }
+  return places;
+}
+
 absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatch(
     const DescriptorMatrix& queries, int k) const {
   FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));

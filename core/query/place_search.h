@@ -45,6 +45,7 @@
 #include "core/query/evaluation.h"
 #include "core/query/exact_index.h"
 #include "core/query/hnsw_index.h"
+#include "core/query/sequence_search.h"
 
 namespace flatvpr::query {
 
@@ -112,6 +113,15 @@ class PlaceSearcher {
   // One result list per row of `queries`.
   absl::StatusOr<std::vector<std::vector<Place>>> SearchBatch(const DescriptorMatrix& queries,
                                                               int k) const;
+  // kDense only: the best min(k, places that fit) end places of the
+  // sequence `queries` (L rectified frames, oldest first) with the odometry
+  // distances `step_m` between them (L − 1), matched along the route
+  // (sequence_search.h) over this searcher's entries. Place.distance_sq is
+  // the path's mean distance per frame. InvalidArgument for another mode, a
+  // wrong dimension, non-finite values or mismatched sizes.
+  absl::StatusOr<std::vector<Place>> SearchSequence(const DescriptorMatrix& queries,
+                                                    const std::vector<double>& step_m, int k,
+                                                    const SequenceOptions& sequence = {}) const;
 
  private:
   PlaceSearcher(map::SparseMap map, const PlaceSearchOptions& options);

@@ -4,3 +4,4 @@ flatvpr_optional_test(NAME query_flann_index_test SOURCES flann_index_test.cc LI
 flatvpr_optional_test(NAME query_spatial_index_test SOURCES spatial_index_test.cc LIBS flatvpr::query)
 flatvpr_optional_test(NAME query_evaluation_test SOURCES evaluation_test.cc LIBS flatvpr::query)
 flatvpr_optional_test(NAME query_place_search_test SOURCES place_search_test.cc LIBS flatvpr::query)
+flatvpr_optional_test(NAME query_sequence_search_test SOURCES sequence_search_test.cc LIBS flatvpr::query)

@@ -239,6 +239,46 @@ TEST(PlaceSearch, SegmentCosineMaximiserMatchesADenseScanOfT) {
   EXPECT_GT(interior, 20);  // the interior maximiser was exercised, not only the ends
 }
 
+TEST(PlaceSearch, SequenceSearchEndsWhereTheSequenceEnds) {
+  const map::SparseMap m = StraightMap(16, 27);
+  for (const map::Metric metric : {map::Metric::kL2, map::Metric::kCosine}) {
+    PlaceSearchOptions options;
+    options.metric = metric;
+    auto searcher = PlaceSearcher::Create(m, options);
+    ASSERT_TRUE(searcher.ok());
+    // Ten frames 10 m apart along the route, the last at 283 m, with noise.
+    DescriptorMatrix queries = RandomQueries(10, 16, 28) * 0.2f;
+    for (int j = 0; j < 10; ++j) queries.row(j) += m.InterpolateAt(193.0 + 10.0 * j).transpose();
+    const std::vector<double> steps(9, 10.0);
+    auto places = searcher->SearchSequence(queries, steps, 5);
+    ASSERT_TRUE(places.ok()) << places.status();
+    ASSERT_EQ(places->size(), 5u);
+    // (Within one step: the path may slide by the window's slack, 4 m a step.)
+    EXPECT_NEAR((*places)[0].arc_length_m, 283.0, 10.0);
+    // Driven backwards: the same frames in reverse order end at 193 m.
+    const DescriptorMatrix reversed = queries.colwise().reverse();
+    auto back = searcher->SearchSequence(reversed, steps, 1);
+    ASSERT_TRUE(back.ok());
+    EXPECT_NEAR((*back)[0].arc_length_m, 193.0, 10.0);
+    // One frame is the single-frame search.
+    const DescriptorMatrix one = queries.bottomRows(1);
+    auto single = searcher->SearchSequence(one, {}, 3);
+    auto batch = searcher->SearchBatch(one, 3);
+    ASSERT_TRUE(single.ok() && batch.ok());
+    for (int r = 0; r < 3; ++r) {
+      EXPECT_DOUBLE_EQ((*single)[r].arc_length_m, (*batch)[0][r].arc_length_m);
+    }
+    EXPECT_EQ(searcher->SearchSequence(queries, {10.0}, 1).status().code(),
+              absl::StatusCode::kInvalidArgument);
+  }
+  PlaceSearchOptions segment;
+  segment.mode = SearchMode::kSegment;
+  auto searcher = PlaceSearcher::Create(m, segment);
+  ASSERT_TRUE(searcher.ok());
+  EXPECT_EQ(searcher->SearchSequence(RandomQueries(2, 16, 29), {1.0}, 1).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(PlaceSearch, BadQueriesAreInvalidArgument) {
   const map::SparseMap m = StraightMap(8, 8);
   auto searcher = PlaceSearcher::Create(m, {});

@@ -5,6 +5,10 @@
 //   flatvpr-bench em    (the same) [--iterations K] [--epochs-per-iteration N]
 //                       [--curve-spacings 25,50,100,200,400]
 //   flatvpr-bench mcl   [--out-dir out/mcl] [--max-steps 1500] [--epochs 500] ...
+//   flatvpr-bench frontier (the same as table) [--metric cosine|l2] [--svg FILE]
+//                       [--pq-bytes 4,8,...] [--spacings 25,...] [--knot-spacings 2,4,8]
+//                       [--knot-bytes 16,32,64] [--coarse-spacings 0,100] [--no-faiss]
+//                       [--sequence-lengths 1,5,10,20] [--sequence-spacing-m 5]
 //
 // Without --data, a synthetic world (docs/WORLD.md) of one training traversal
 // plus --seasons evaluation seasons is generated in memory.
@@ -25,6 +29,7 @@
 #include "core/learn/adapter_codec.h"
 #include "core/sim/world.h"
 #include "tools/bench/em_experiment.h"
+#include "tools/bench/frontier.h"
 #include "tools/bench/mcl_experiment.h"
 #include "tools/bench/season_table.h"
 
@@ -118,6 +123,19 @@ flatvpr::tools::SeasonTableOptions TableOptions(const TableFlags& flags) {
   return options;
 }
 
+// Writes a table's JSON to --json with the world it ran on; 1 on failure.
+int WriteJson(const TableFlags& flags, nlohmann::json j) {
+  j["data"] = flags.data_dir.empty() ? "synthetic" : flags.data_dir;
+  j["route_length_m"] = flags.length_m;
+  std::ofstream out(flags.json_path);
+  out << j.dump(2) << "\n";
+  if (!out) {
+    std::cerr << "flatvpr-bench: cannot write " << flags.json_path << "\n";
+    return 1;
+  }
+  return 0;
+}
+
 int RunTable(const TableFlags& flags) {
   using flatvpr::Session;
   const auto start = std::chrono::steady_clock::now();
@@ -152,14 +170,7 @@ int RunTable(const TableFlags& flags) {
   if (!flags.json_path.empty()) {
     nlohmann::json j = flatvpr::tools::SeasonTableToJson(*table);
     j["total_wall_s"] = total_s;
-    j["data"] = flags.data_dir.empty() ? "synthetic" : flags.data_dir;
-    j["route_length_m"] = flags.length_m;
-    std::ofstream out(flags.json_path);
-    out << j.dump(2) << "\n";
-    if (!out) {
-      std::cerr << "flatvpr-bench: cannot write " << flags.json_path << "\n";
-      return 1;
-    }
+    return WriteJson(flags, std::move(j));
   }
   return 0;
 }
@@ -196,6 +207,44 @@ int RunEmBench(const TableFlags& flags, const EmFlags& em_flags) {
       return 1;
     }
   }
+  return 0;
+}
+
+struct FrontierFlags {
+  std::string metric = "cosine";
+  std::string svg_path = "out/frontier.svg";
+  flatvpr::tools::FrontierOptions options;
+  bool no_faiss = false;
+};
+
+int RunFrontierBench(const TableFlags& flags, FrontierFlags frontier_flags) {
+  flatvpr::Session training;
+  std::vector<flatvpr::Session> seasons;
+  if (absl::Status loaded = LoadSessions(flags, &training, &seasons); !loaded.ok()) {
+    return Fail("loading the sessions", loaded);
+  }
+  flatvpr::tools::FrontierOptions options = frontier_flags.options;
+  options.table = TableOptions(flags);
+  options.faiss = !frontier_flags.no_faiss;
+  if (frontier_flags.metric == "cosine") {
+    options.metric = flatvpr::map::Metric::kCosine;
+  } else if (frontier_flags.metric == "l2") {
+    options.metric = flatvpr::map::Metric::kL2;
+  } else {
+    std::cerr << "flatvpr-bench: --metric must be cosine or l2\n";
+    return 2;
+  }
+  auto frontier = flatvpr::tools::RunFrontier(
+      training, seasons, options, [](const std::string& line) { std::cerr << line << "\n"; });
+  if (!frontier.ok()) return Fail("frontier", frontier.status());
+  flatvpr::tools::PrintFrontier(*frontier, std::cout);
+  if (!frontier_flags.svg_path.empty()) {
+    const absl::Status written = flatvpr::io::WriteFileBytesAtomic(
+        frontier_flags.svg_path, flatvpr::tools::FrontierSvg(*frontier));
+    if (!written.ok()) return Fail("writing the SVG", written);
+    std::cerr << "SVG written to " << frontier_flags.svg_path << "\n";
+  }
+  if (!flags.json_path.empty()) return WriteJson(flags, flatvpr::tools::FrontierToJson(*frontier));
   return 0;
 }
 
@@ -270,11 +319,53 @@ int main(int argc, char** argv) {
                      "anchor intervals of the accuracy-storage curve, metres")
       ->delimiter(',')
       ->capture_default_str();
+  TableFlags frontier_table;
+  FrontierFlags frontier;
+  CLI::App* frontier_cmd = app.add_subcommand(
+      "frontier", "MRR against bytes per map: dense raw, Faiss PQ/OPQ, every FlatVPR variant, "
+                  "coded maps, sequences; writes an SVG");
+  AddCommonFlags(frontier_cmd, &frontier_table);
+  frontier_cmd->add_option("--metric", frontier.metric, "cosine or l2")->capture_default_str();
+  frontier_cmd->add_option("--svg", frontier.svg_path, "the frontier plot ('' for none)")
+      ->capture_default_str();
+  frontier_cmd->add_option("--pq-bytes", frontier.options.pq_bytes, "PQ/OPQ code bytes")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_flag("--no-faiss", frontier.no_faiss, "skip the PQ/OPQ rows");
+  frontier_cmd->add_option("--spacings", frontier.options.anchor_spacings_m,
+                           "FlatVPR anchor intervals, metres")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_option("--coarse-spacings", frontier.options.coarse_spacings_m,
+                           "coded maps' coarse anchor intervals (0: none), metres")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_option("--knot-spacings", frontier.options.knot_spacings_m,
+                           "coded maps' knot intervals, metres")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_option("--knot-bytes", frontier.options.knot_bytes,
+                           "coded maps' code bytes per knot")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_option("--sequence-lengths", frontier.options.sequence_lengths,
+                           "sequence lengths L")
+      ->delimiter(',')
+      ->capture_default_str();
+  frontier_cmd->add_option("--sequence-spacing-m", frontier.options.sequence_spacing_m,
+                           "odometry distance between a sequence's frames, metres")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  frontier_cmd->add_option("--sequence-stride", frontier.options.sequence_end_stride,
+                           "every N-th query frame ends a sequence")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   std::function<int()> run_mcl;
   flatvpr::tools::AddMclCommand(&app, &run_mcl);
   CLI11_PARSE(app, argc, argv);
   if (run_mcl) return run_mcl();
   if (table_cmd->parsed()) return RunTable(table);
   if (em_cmd->parsed()) return RunEmBench(em_table, em);
+  if (frontier_cmd->parsed()) return RunFrontierBench(frontier_table, frontier);
   return 0;
 }

@@ -114,10 +114,6 @@ RetrievalMetrics MeanOf(const std::vector<PairRow>& rows, RetrievalMetrics PairR
   return mean;
 }
 
-namespace {
-
-// Trains the table's adapter on `training` (uniform anchors every
-// options.anchor_spacing_m) into table->adapter and table->training.
 absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions& options,
                                const std::function<void(const std::string&)>& say,
                                SeasonTable* table) {
@@ -149,8 +145,6 @@ absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions
   table->adapter = std::move(adapter);
   return absl::OkStatus();
 }
-
-}  // namespace
 
 absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                                            const std::vector<Session>& seasons,

@@ -98,6 +98,13 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                                            const SeasonTableOptions& options,
                                            const ProgressLine& progress = {});
 
+// Trains the table's adapter on `training` (uniform anchors every
+// options.anchor_spacing_m) into table->adapter, table->adapter_bytes and
+// table->training; progress lines to `say`.
+absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions& options,
+                               const std::function<void(const std::string&)>& say,
+                               SeasonTable* table);
+
 // Means over `rows` of one method's metrics.
 query::RetrievalMetrics MeanOf(const std::vector<PairRow>& rows,
                                query::RetrievalMetrics PairRow::*method);
