@@ -367,7 +367,12 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   if (!client.ok()) return client.status();
   v1::BuildMapRequest request;
   request.set_session_id(options.session_id);
-  if (options.adapter_id != 0) {
+  if (options.identity_adapter && options.adapter_id != 0) {
+    return absl::InvalidArgumentError("--identity-adapter and --adapter exclude each other");
+  }
+  if (options.identity_adapter) {
+    request.set_identity_adapter(true);
+  } else if (options.adapter_id != 0) {
     request.set_adapter_id(options.adapter_id);
   } else {
     FillTraining(options.training, request.mutable_train());
@@ -400,6 +405,15 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   } else if (!options.metric.empty()) {
     return absl::InvalidArgumentError(
         absl::StrCat("--metric must be l2 or cosine, got '", options.metric, "'"));
+  }
+  if (options.knots_m != 0.0) {
+    request.mutable_knots()->set_spacing_m(options.knots_m);
+    request.mutable_knots()->set_code_bytes(options.knot_bytes);
+    for (const int64_t id : options.codebook_session_ids) {
+      request.mutable_knots()->add_codebook_session_ids(id);
+    }
+  } else if (options.knot_bytes != 0 || !options.codebook_session_ids.empty()) {
+    return absl::InvalidArgumentError("--knot-bytes and --codebook-session need --knots-m");
   }
   v1::AnchorSelection* anchors = request.mutable_anchors();
   anchors->set_values(options.sampled_anchors ? v1::ANCHOR_VALUES_SAMPLED
@@ -555,6 +569,40 @@ absl::StatusOr<std::vector<v1::PlaceList>> StreamQueries(Client& client, int64_t
   return results;
 }
 
+namespace {
+
+// The odometry distances between a sequence's rows (empty unless
+// --sequence). InvalidArgument for both or neither of --steps-m/--step-m
+// with more than one row, or a count other than rows − 1.
+absl::StatusOr<std::vector<double>> SequenceSteps(const QueryOptions& options) {
+  if (!options.sequence) {
+    if (!options.steps_m.empty() || options.step_m != 0.0) {
+      return absl::InvalidArgumentError("--steps-m and --step-m need --sequence");
+    }
+    return std::vector<double>();
+  }
+  if (options.stream) return absl::InvalidArgumentError("--sequence and --stream exclude each other");
+  const int steps = options.num_rows - 1;
+  if (!options.steps_m.empty() && options.step_m != 0.0) {
+    return absl::InvalidArgumentError("give one of --steps-m and --step-m");
+  }
+  if (!options.steps_m.empty()) {
+    if (static_cast<int>(options.steps_m.size()) != steps) {
+      return absl::InvalidArgumentError(absl::StrCat("--steps-m has ", options.steps_m.size(),
+                                                     " values; ", options.num_rows,
+                                                     " rows need ", steps));
+    }
+    return options.steps_m;
+  }
+  if (steps > 0 && !(options.step_m > 0.0)) {
+    return absl::InvalidArgumentError(
+        "a sequence of more than one row needs --steps-m or --step-m (metres between rows)");
+  }
+  return std::vector<double>(steps, options.step_m);
+}
+
+}  // namespace
+
 absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) {
   absl::StatusOr<v1::SearchMode> mode = ParseMode(options.mode);
   if (!mode.ok()) return mode.status();
@@ -567,24 +615,42 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
                      ") outside ", options.descriptors_npy, "'s ", all->rows(), " rows"));
   }
   const DescriptorMatrix queries = all->middleRows(options.first_row, options.num_rows);
+  absl::StatusOr<std::vector<double>> steps = SequenceSteps(options);
+  if (!steps.ok()) return steps.status();
   absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
   if (!client.ok()) return client.status();
-  absl::StatusOr<std::vector<v1::PlaceList>> results =
-      options.stream ? StreamQueries(**client, options.map_id, queries, options.k, *mode)
-                     : (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
+  absl::StatusOr<std::vector<v1::PlaceList>> results;
+  if (options.sequence) {
+    absl::StatusOr<v1::PlaceList> end =
+        (*client)->QueryPlaceSequence(options.map_id, queries, *steps, options.k);
+    if (!end.ok()) return end.status();
+    results = std::vector<v1::PlaceList>{*std::move(end)};
+  } else {
+    results = options.stream ? StreamQueries(**client, options.map_id, queries, options.k, *mode)
+                             : (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
+  }
   if (!results.ok()) return results.status();
+  // A sequence answers for its last row.
+  const int first_answered =
+      options.sequence ? options.first_row + options.num_rows - 1 : options.first_row;
   if (global.json) {
     nlohmann::json out = nlohmann::json::array();
     for (size_t i = 0; i < results->size(); ++i) {
       nlohmann::json entry = ToJson((*results)[i]);
-      entry["row"] = options.first_row + static_cast<int>(i);
+      entry["row"] = first_answered + static_cast<int>(i);
+      if (options.sequence) entry["sequence_rows"] = options.num_rows;
       out.push_back(std::move(entry));
     }
     PrintJson(out);
     return absl::OkStatus();
   }
   for (size_t i = 0; i < results->size(); ++i) {
-    std::printf("query row %d\n", options.first_row + static_cast<int>(i));
+    if (options.sequence) {
+      std::printf("query row %d, the end of a sequence of %d rows\n", first_answered,
+                  options.num_rows);
+    } else {
+      std::printf("query row %d\n", first_answered + static_cast<int>(i));
+    }
     std::printf("  %4s  %10s  %10s  %9s  %12s  %7s  %12s\n", "rank", "x_m", "y_m", "theta_rad",
                 "arc_length_m", "segment", "distance_sq");
     int rank = 1;

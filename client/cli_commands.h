@@ -80,6 +80,10 @@ struct BuildOptions {
   bool sampled_anchors = false;  // the anchor frames' own values instead of fitted ones
   std::string anchor_storage;  // "float32" | "float16" | empty (float32)
   std::string metric;          // "l2" | "cosine" | empty (chosen by the server)
+  double knots_m = 0.0;        // > 0: a coded map, knots every knots_m metres
+  int knot_bytes = 0;          // code bytes per knot (0: the server's default, 64)
+  std::vector<int64_t> codebook_session_ids;  // the codebook's sessions (empty: the server's choice)
+  bool identity_adapter = false;  // no adapter: raw descriptors
 };
 
 struct QueryOptions {
@@ -90,6 +94,12 @@ struct QueryOptions {
   int k = 5;
   std::string mode = "dense";  // dense | segment | anchors
   bool stream = false;         // one QueryPlaceStream request per row instead of one batch
+  // The rows as ONE sequence (oldest first) for QueryPlaceSequence, with the
+  // odometry distances between consecutive rows: `steps_m` (rows − 1
+  // values) or every step `step_m` (> 0).
+  bool sequence = false;
+  std::vector<double> steps_m;
+  double step_m = 0.0;
 };
 
 // Where `flatvpr reconstruct` asks for pseudo-descriptors: exactly one of

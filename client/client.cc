@@ -162,6 +162,28 @@ absl::StatusOr<v1::QueryPlaceResponse> PlaceQueryStream::Query(const DescriptorM
   return call_.Call(request);
 }
 
+namespace {
+
+v1::QueryPlaceSequenceRequest SequenceRequest(int64_t map_id, int k,
+                                              const DescriptorMatrix& descriptors,
+                                              const std::vector<double>& step_m) {
+  v1::QueryPlaceSequenceRequest request;
+  request.set_map_id(map_id);
+  request.set_k(k);
+  request.set_descriptors_f32(EncodeDescriptors(descriptors));
+  for (const double step : step_m) request.add_step_m(step);
+  return request;
+}
+
+}  // namespace
+
+absl::StatusOr<v1::QueryPlaceSequenceResponse> SequenceQueryStream::Query(
+    const DescriptorMatrix& descriptors, const std::vector<double>& step_m, uint64_t tag) {
+  v1::QueryPlaceSequenceRequest request = SequenceRequest(map_id_, k_, descriptors, step_m);
+  request.set_request_tag(tag);
+  return call_.Call(request);
+}
+
 absl::StatusOr<v1::LocalizeResponse> LocalizeStream::Odometry(const Pose2& increment,
                                                               uint64_t tag) {
   v1::LocalizeRequest request;
@@ -661,6 +683,36 @@ absl::StatusOr<std::unique_ptr<PlaceQueryStream>> Client::OpenPlaceQueryStream(
   if (stream == nullptr) return absl::InternalError("could not open QueryPlaceStream");
   return std::unique_ptr<PlaceQueryStream>(
       new PlaceQueryStream(target_, map_id, k, mode, std::move(context), std::move(stream)));
+}
+
+absl::StatusOr<v1::QueryPlaceSequenceResponse> Client::QueryPlaceSequenceRaw(
+    const v1::QueryPlaceSequenceRequest& request) {
+  grpc::ClientContext context;
+  PrepareUnary(&context);
+  v1::QueryPlaceSequenceResponse response;
+  const grpc::Status status = queries_->QueryPlaceSequence(&context, request, &response);
+  if (!status.ok()) return Convert(status);
+  return response;
+}
+
+absl::StatusOr<v1::PlaceList> Client::QueryPlaceSequence(int64_t map_id,
+                                                         const DescriptorMatrix& descriptors,
+                                                         const std::vector<double>& step_m,
+                                                         int k) {
+  absl::StatusOr<v1::QueryPlaceSequenceResponse> response =
+      QueryPlaceSequenceRaw(SequenceRequest(map_id, k, descriptors, step_m));
+  if (!response.ok()) return response.status();
+  return response->places();
+}
+
+absl::StatusOr<std::unique_ptr<SequenceQueryStream>> Client::OpenSequenceQueryStream(
+    int64_t map_id, int k) {
+  auto context = std::make_unique<grpc::ClientContext>();
+  Authorize(context.get());
+  auto stream = queries_->QueryPlaceSequenceStream(context.get());
+  if (stream == nullptr) return absl::InternalError("could not open QueryPlaceSequenceStream");
+  return std::unique_ptr<SequenceQueryStream>(
+      new SequenceQueryStream(target_, map_id, k, std::move(context), std::move(stream)));
 }
 
 absl::StatusOr<std::unique_ptr<LocalizeStream>> Client::OpenLocalizeStream(

@@ -112,6 +112,32 @@ class PlaceQueryStream {
   BidiCall<v1::QueryPlaceRequest, v1::QueryPlaceResponse> call_;
 };
 
+// A QueryPlaceSequenceStream call: a robot sends its sliding window of the
+// last L frames each time it wants an answer; one response per request, in
+// order. Not thread-safe; the call ends with Finish or destruction.
+class SequenceQueryStream {
+ public:
+  // The end places of the sequence `descriptors` (raw, oldest first) with
+  // the L − 1 odometry distances `step_m` between its frames. After an error
+  // the stream is over, as PlaceQueryStream.
+  absl::StatusOr<v1::QueryPlaceSequenceResponse> Query(const DescriptorMatrix& descriptors,
+                                                       const std::vector<double>& step_m,
+                                                       uint64_t tag);
+  absl::Status Finish() { return call_.Finish(); }
+
+ private:
+  friend class Client;
+  SequenceQueryStream(std::string target, int64_t map_id, int k,
+                      std::unique_ptr<grpc::ClientContext> context,
+                      std::unique_ptr<grpc::ClientReaderWriter<
+                          v1::QueryPlaceSequenceRequest, v1::QueryPlaceSequenceResponse>> stream)
+      : map_id_(map_id), k_(k), call_(std::move(target), std::move(context), std::move(stream)) {}
+
+  int64_t map_id_;
+  int k_;
+  BidiCall<v1::QueryPlaceSequenceRequest, v1::QueryPlaceSequenceResponse> call_;
+};
+
 // A Localize call: one particle filter on the server, fed odometry
 // increments and raw descriptors in the robot's order, each answered with
 // the filter's estimate. Not thread-safe (one caller drives it); the filter
@@ -234,6 +260,18 @@ class Client {
   // stream has no deadline; errors of the map arrive with the first answer.
   absl::StatusOr<std::unique_ptr<PlaceQueryStream>> OpenPlaceQueryStream(int64_t map_id, int k,
                                                                         v1::SearchMode mode);
+  // The top-k places of the last of L frames (`descriptors`, raw, oldest
+  // first) matched as a sequence along the route, with the L − 1 odometry
+  // distances `step_m` between them (default slack, both directions).
+  absl::StatusOr<v1::PlaceList> QueryPlaceSequence(int64_t map_id,
+                                                   const DescriptorMatrix& descriptors,
+                                                   const std::vector<double>& step_m, int k);
+  // As above with a prepared request (slack, direction, tag).
+  absl::StatusOr<v1::QueryPlaceSequenceResponse> QueryPlaceSequenceRaw(
+      const v1::QueryPlaceSequenceRequest& request);
+  // Opens a QueryPlaceSequenceStream on `map_id` (k places per answer).
+  absl::StatusOr<std::unique_ptr<SequenceQueryStream>> OpenSequenceQueryStream(int64_t map_id,
+                                                                              int k);
   // Opens a Localize stream with `start` (its map and filter options) and
   // waits for the start's answer. Errors of the start (unknown map, options
   // out of range) are returned here. The stream has no deadline.

@@ -121,6 +121,16 @@ int main(int argc, char** argv) {
                           "Least-squares anchor values (the default)");
   build_command->add_flag("--sampled-anchors", build.sampled_anchors,
                           "The anchor frames' own descriptors as anchor values");
+  build_command->add_option("--knots-m", build.knots_m,
+                            "A coded map: knots every M metres coded as product-quantizer codes "
+                            "(e.g. 8; docs/RESULTS.md frontier)");
+  build_command->add_option("--knot-bytes", build.knot_bytes,
+                            "Code bytes per knot (must divide D; default 64)");
+  build_command->add_option("--codebook-session", build.codebook_session_ids,
+                            "Session(s) the knot codebook is trained on (default: the adapter's "
+                            "training sessions)");
+  build_command->add_flag("--identity-adapter", build.identity_adapter,
+                          "No adapter: the map keeps the raw descriptors");
   build_command->add_option("--metric", build.metric,
                             "l2 | cosine (default: cosine for unit-norm descriptors, else l2)");
   AddTrainingFlags(build_command, &build.training);
@@ -154,6 +164,14 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   query_command->add_flag("--stream", query.stream,
                           "Send each row as its own request on one QueryPlaceStream");
+  query_command->add_flag("--sequence", query.sequence,
+                          "The rows are one sequence, oldest first (QueryPlaceSequence): "
+                          "answers the last row's place");
+  query_command->add_option("--steps-m", query.steps_m,
+                            "Odometry distances between consecutive rows, m (rows - 1 values)")
+      ->delimiter(',');
+  query_command->add_option("--step-m", query.step_m,
+                            "One odometry distance for every step of the sequence, m");
   query_command->callback([&] { run(cli::RunQuery(global, query)); });
 
   cli::ReconstructOptions reconstruct;

@@ -33,25 +33,36 @@ absl::StatusOr<std::optional<query::PlaceSearcher>> BaselineSearcher(ServerState
   absl::StatusOr<Session> source = state->repository->LoadSession(*info.source_session_id);
   if (absl::IsNotFound(source.status())) return std::optional<query::PlaceSearcher>();
   if (!source.ok()) return source.status();
-  DescriptorMatrix raw_anchors(adapted_map.num_anchors(), adapted_map.descriptor_dim());
-  std::vector<int> anchor_frames;
-  for (int i = 0; i < adapted_map.num_anchors(); ++i) {
-    const int frame = adapted_map.anchors()[i].frame_index;
-    if (frame < 0 || frame >= source->num_frames() ||
-        source->descriptor_dim() != adapted_map.descriptor_dim()) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "map ", info.id.value, " does not match its source session ", source->name));
-    }
-    raw_anchors.row(i) = source->descriptors.row(frame);
-    anchor_frames.push_back(frame);
+  if (source->descriptor_dim() != adapted_map.descriptor_dim()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "map ", info.id.value, " does not match its source session ", source->name));
   }
   v1::MapParameters parameters;
   FromStoredJson(info.params_json, &parameters);
-  if (UsesFittedAnchors(parameters)) {
+  const std::vector<double> source_arc_m = map::ArcLengths(source->poses);
+  DescriptorMatrix raw_anchors(adapted_map.num_anchors(), adapted_map.descriptor_dim());
+  if (parameters.knots().spacing_m() > 0.0) {
+    // A coded map: raw values least-squares fitted at its knots, unquantized
+    // (what the map would be without its adapter and its codes).
+    std::vector<double> knots_m;
+    for (const map::Anchor& a : adapted_map.anchors()) knots_m.push_back(a.arc_length_m);
     FLATVPR_ASSIGN_OR_RETURN(raw_anchors,
-                             map::FitAnchorDescriptors(source->descriptors,
-                                                       map::ArcLengths(source->poses),
-                                                       anchor_frames));
+                             map::FitKnotValues(source->descriptors, source_arc_m, knots_m));
+  } else {
+    std::vector<int> anchor_frames;
+    for (int i = 0; i < adapted_map.num_anchors(); ++i) {
+      const int frame = adapted_map.anchors()[i].frame_index;
+      if (frame < 0 || frame >= source->num_frames()) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "map ", info.id.value, " does not match its source session ", source->name));
+      }
+      raw_anchors.row(i) = source->descriptors.row(frame);
+      anchor_frames.push_back(frame);
+    }
+    if (UsesFittedAnchors(parameters)) {
+      FLATVPR_ASSIGN_OR_RETURN(raw_anchors, map::FitAnchorDescriptors(source->descriptors,
+                                                                      source_arc_m, anchor_frames));
+    }
   }
   FLATVPR_ASSIGN_OR_RETURN(map::SparseMap raw_map,
                            map::SparseMap::Create(adapted_map.anchors(), std::move(raw_anchors),

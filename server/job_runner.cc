@@ -14,7 +14,9 @@
 #include "core/learn/adapter_codec.h"
 #include "core/map/anchor_selection.h"
 #include "core/map/anchors.h"
+#include "core/map/coded_map.h"
 #include "core/map/map_codec.h"
+#include "core/map/product_quantizer.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
 #include "server/stored_json.h"
@@ -469,6 +471,71 @@ void RunTrainAdapterJob(ServerState* state, storage::JobId job_id, const TrainAd
   reporter.Finish(JobState::kSucceeded, absl::OkStatus(), **trained, std::nullopt);
 }
 
+namespace {
+
+// A coded map's knots over `polyline` from the session's adapted frames,
+// and their codebook: trained on knots.codebook_session_ids, else on the
+// adapter's training sessions (the frontier's protocol: the training
+// session), else — an identity adapter, or sessions deleted since — on the
+// session itself; with the trainer's default seed.
+absl::StatusOr<map::CodedSection> CodeKnots(ServerState* state, storage::AdapterId adapter_id,
+                                            const learn::Adapter& adapter,
+                                            const MapBuildSetup::Knots& knots,
+                                            const Session& session, const DescriptorMatrix& adapted,
+                                            const std::vector<double>& arc_length_m,
+                                            const map::Route& polyline, FloatStorage storage) {
+  if (session.descriptor_dim() % knots.code_bytes != 0 ||
+      knots.code_bytes > session.descriptor_dim()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("knots.code_bytes ", knots.code_bytes, " must divide D = ",
+                     session.descriptor_dim()));
+  }
+  std::vector<storage::SessionId> ids;
+  for (const int64_t id : knots.codebook_session_ids) ids.push_back(storage::SessionId{id});
+  if (ids.empty()) {
+    FLATVPR_ASSIGN_OR_RETURN(storage::AdapterInfo info,
+                             state->repository->GetAdapter(adapter_id));
+    ids = info.training_session_ids;
+  }
+  std::vector<DescriptorMatrix> frames;
+  std::vector<std::vector<double>> arcs;
+  for (const storage::SessionId id : ids) {
+    absl::StatusOr<Session> training = state->repository->LoadSession(id);
+    if (absl::IsNotFound(training.status()) && knots.codebook_session_ids.empty()) {
+      continue;  // an adapter's training session deleted since
+    }
+    if (!training.ok()) return training.status();
+    frames.push_back(adapter.Forward(training->descriptors));
+    arcs.push_back(map::ArcLengths(training->poses));
+  }
+  std::vector<map::KnotTrainingSession> sources;
+  for (size_t i = 0; i < frames.size(); ++i) sources.push_back({&frames[i], &arcs[i], nullptr});
+  if (sources.empty()) sources.push_back({&adapted, &arc_length_m, nullptr});
+  map::ProductQuantizerOptions options;
+  options.num_subspaces = knots.code_bytes;
+  options.seed = learn::TrainerOptions{}.seed;
+  FLATVPR_ASSIGN_OR_RETURN(map::ProductQuantizer codebook,
+                           map::TrainKnotCodebook(sources, knots.spacing_m, options));
+  if (storage == FloatStorage::kFloat16) {
+    // The codes are chosen against the codebook as the file stores it.
+    std::vector<float> rounded = codebook.centroid_values();
+    for (float& v : rounded) v = RoundTripFloat16(v);
+    FLATVPR_ASSIGN_OR_RETURN(codebook, map::ProductQuantizer::FromCentroids(
+                                           codebook.dim(), codebook.num_subspaces(),
+                                           codebook.num_centroids(), std::move(rounded)));
+  }
+  FLATVPR_ASSIGN_OR_RETURN(std::vector<double> knot_m,
+                           map::KnotArcLengths(polyline.start_arc_length_m(),
+                                               polyline.end_arc_length_m(), knots.spacing_m));
+  FLATVPR_ASSIGN_OR_RETURN(DescriptorMatrix values,
+                           map::KnotResiduals(adapted, arc_length_m, knot_m, nullptr));
+  FLATVPR_ASSIGN_OR_RETURN(map::CodedKnots coded,
+                           map::EncodeKnots(values, knots.spacing_m, codebook));
+  return map::CodedSection{std::move(coded), std::move(codebook)};
+}
+
+}  // namespace
+
 void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob& job,
                     const std::atomic<bool>& cancel) {
   JobReporter reporter(state, job_id);
@@ -488,6 +555,18 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   std::optional<std::vector<int>> em_anchors;
   if (job.adapter_id.has_value()) {
     adapter_id = *job.adapter_id;
+  } else if (job.identity_adapter) {
+    learn::AdapterConfig config;
+    config.descriptor_dim = session->descriptor_dim();
+    TrainingPlan plan;
+    plan.trainer.epochs = 0;
+    auto stored = StoreAdapter(state, job_id, {}, {}, plan, config,
+                               absl::StrCat(job.name.empty() ? session->name : job.name,
+                                            " identity adapter"),
+                               learn::Adapter::Identity(session->descriptor_dim()),
+                               v1::TrainingMetrics(), &reporter);
+    if (!stored.ok()) return fail(stored.status(), std::nullopt);
+    adapter_id = *stored;
   } else if (job.em.has_value()) {
     em::EmSummary summary;
     std::vector<storage::SessionId> ids = {job.session_id};
@@ -564,17 +643,33 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
     if (!sparse.ok()) return fail(sparse.status(), adapter_id);
   }
   if (cancel.load()) return FinishStopped(state, &reporter);
+  std::optional<map::CodedSection> coded;
+  if (job.knots.has_value()) {
+    reporter.Stage("coding");
+    absl::StatusOr<map::CodedSection> made =
+        CodeKnots(state, adapter_id, decoded->adapter, *job.knots, *session, adapted,
+                  arc_length_m, sparse->polyline(), job.anchor_storage);
+    if (!made.ok()) return fail(made.status(), adapter_id);
+    coded = *std::move(made);
+    sparse = map::DecodeKnots(sparse->polyline(), nullptr, coded->knots, coded->codebook);
+    if (!sparse.ok()) return fail(sparse.status(), adapter_id);
+  }
+  if (cancel.load()) return FinishStopped(state, &reporter);
 
   reporter.Stage("saving");
   const int64_t dense_bytes =
       map::SparseMap::DenseStorageBytes(session->num_frames(), session->descriptor_dim());
-  const int64_t sparse_bytes = map::SparseMapStorageBytes(*sparse, job.anchor_storage);
   v1::MapMetrics metrics;
+  map::MapFileContents contents{std::string(), *std::move(sparse), "", "", job.anchor_storage,
+                                metric, std::move(coded)};
+  const int64_t sparse_bytes = map::MapStorageBytes(contents);
+  const map::SparseMap& stored = contents.sparse_map;
+  metrics.set_codebook_bytes(map::CodebookStorageBytes(contents));
   metrics.set_num_source_frames(session->num_frames());
   metrics.set_dense_bytes(dense_bytes);
   metrics.set_compression_ratio(sparse_bytes > 0 ? static_cast<double>(dense_bytes) / sparse_bytes
                                                  : 0.0);
-  metrics.set_reconstruction_rmse(ReconstructionRmse(*sparse, arc_length_m, adapted));
+  metrics.set_reconstruction_rmse(ReconstructionRmse(stored, arc_length_m, adapted));
   if (em_summary.has_value()) EmSummaryToProto(*em_summary, &metrics);
   v1::MapParameters build;
   build.set_anchor_spacing_m(job.anchor_spacing_m);
@@ -585,13 +680,17 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
                                                          : v1::ANCHOR_VALUES_SAMPLED);
   build.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
   build.set_metric(MetricToProto(metric));
+  if (job.knots.has_value()) {
+    build.mutable_knots()->set_spacing_m(job.knots->spacing_m);
+    build.mutable_knots()->set_code_bytes(job.knots->code_bytes);
+  }
   nlohmann::json provenance = {{"session_id", job.session_id.value},
                                {"session_name", session->name},
                                {"adapter_id", adapter_id.value},
                                {"job_id", job_id.value},
                                {"built_unix_ms", NowUnixMs()}};
-  map::MapFileContents contents{std::string(), *std::move(sparse), ToStoredJson(build),
-                                provenance.dump(), job.anchor_storage, metric};
+  contents.build_parameters_json = ToStoredJson(build);
+  contents.provenance_json = provenance.dump();
   const absl::Status completed =
       state->repository->CompleteMap(job.map_id, adapter_id, ToStoredJson(metrics), contents);
   if (!completed.ok()) return fail(completed, adapter_id);

@@ -45,6 +45,8 @@ struct BuildMapJob {
   // session first.
   std::optional<storage::AdapterId> adapter_id;
   std::optional<TrainingPlan> train;
+  // Neither: no adapter (an identity adapter is stored for the map).
+  bool identity_adapter = false;
   double anchor_spacing_m = 100.0;
   double polyline_tolerance_m = 0.25;
   std::string name;  // map label; the session's name when empty
@@ -58,6 +60,9 @@ struct BuildMapJob {
   v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<storage::SessionId> traversal_session_ids;  // EM: other traversals
+  // A coded map: knots instead of anchors (the anchors above then only give
+  // the polyline); the codebook is trained on the adapter's training sessions.
+  std::optional<MapBuildSetup::Knots> knots;
 };
 
 // Before a job is submitted: RESOURCE_EXHAUSTED naming the parameter when

@@ -127,6 +127,27 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   job.metric = setup->metric;
   job.anchors = setup->anchors;
   job.anchor_storage = setup->anchor_storage;
+  job.knots = setup->knots;
+  if (job.knots.has_value()) {
+    for (const int64_t id : job.knots->codebook_session_ids) {
+      absl::StatusOr<storage::SessionInfo> source =
+          state_->repository->GetSessionInfo(storage::SessionId{id});
+      if (!source.ok()) return ToGrpcStatus(source.status());
+      if (source->descriptor_dim != session->descriptor_dim) {
+        return ToGrpcStatus(absl::InvalidArgumentError(
+            absl::StrCat("knots.codebook_session_ids: session ", id, " has descriptor dimension ",
+                         source->descriptor_dim, ", session ", session->id.value, " ",
+                         session->descriptor_dim)));
+      }
+      num_frames += source->num_frames;
+    }
+  }
+  if (job.knots.has_value() && (session->descriptor_dim % job.knots->code_bytes != 0 ||
+                                job.knots->code_bytes > session->descriptor_dim)) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("knots.code_bytes ", job.knots->code_bytes, " must divide the session's D = ",
+                     session->descriptor_dim)));
+  }
   for (int64_t id : setup->traversal_session_ids) {
     if (!request->has_train()) {
       return ToGrpcStatus(absl::InvalidArgumentError(
@@ -166,9 +187,15 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
         TrainingSetupFromProto(request->train(), session->descriptor_dim);
     if (!train.ok()) return ToGrpcStatus(train.status());
     job.train = *train;
+  } else if (request->identity_adapter()) {
+    if (job.em.has_value()) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          "EM anchors train an adapter: they exclude identity_adapter"));
+    }
+    job.identity_adapter = true;
   } else {
-    return ToGrpcStatus(
-        absl::InvalidArgumentError("BuildMap needs an adapter_id or training parameters"));
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        "BuildMap needs an adapter_id, training parameters or identity_adapter"));
   }
   if (absl::Status fits = CheckBuildMapMemory(*state_, num_frames, session->descriptor_dim,
                                               adapter_hidden_dim, &job);
@@ -192,6 +219,10 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   parameters.mutable_anchors()->set_fitted_anchors(job.fitted_anchors);  // for older clients
   parameters.set_anchor_storage(FloatStorageToProto(job.anchor_storage));
   if (job.metric.has_value()) parameters.set_metric(MetricToProto(*job.metric));
+  if (job.knots.has_value()) {
+    parameters.mutable_knots()->set_spacing_m(job.knots->spacing_m);
+    parameters.mutable_knots()->set_code_bytes(job.knots->code_bytes);
+  }
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
       nlohmann::json{{"session_id", session->id.value}, {"session_name", session->name}}.dump();

@@ -568,6 +568,30 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
   FLATVPR_ASSIGN_OR_RETURN(setup.metric, MetricFromProto(request.metric(), "metric"));
   const v1::AnchorSelection& anchors = request.anchors();
   setup.anchors = anchors;
+  if (request.has_knots() && request.knots().spacing_m() != 0.0) {
+    const v1::KnotCoding& knots = request.knots();
+    if (!std::isfinite(knots.spacing_m()) || knots.spacing_m() < 0.5 ||
+        knots.spacing_m() > 1000.0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "knots.spacing_m must be in [0.5, 1000] metres (or 0: no knots), got ",
+          knots.spacing_m()));
+    }
+    if (knots.code_bytes() < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("knots.code_bytes must be >= 1 (0: 64), got ", knots.code_bytes()));
+    }
+    if (anchors.method() == v1::ANCHOR_METHOD_EM || anchors.values() == v1::ANCHOR_VALUES_SAMPLED) {
+      return absl::InvalidArgumentError(
+          "knots replace the anchors: they exclude anchors.method EM and ANCHOR_VALUES_SAMPLED");
+    }
+    setup.knots = MapBuildSetup::Knots{
+        knots.spacing_m(), knots.code_bytes() == 0 ? 64 : knots.code_bytes(),
+        std::vector<int64_t>(knots.codebook_session_ids().begin(),
+                             knots.codebook_session_ids().end())};
+  } else if (request.has_knots() &&
+             (request.knots().code_bytes() != 0 || !request.knots().codebook_session_ids().empty())) {
+    return absl::InvalidArgumentError("knots.code_bytes and codebook_session_ids need knots.spacing_m");
+  }
   switch (anchors.values()) {
     case v1::ANCHOR_VALUES_UNSPECIFIED:
     case v1::ANCHOR_VALUES_FITTED:
@@ -678,6 +702,39 @@ absl::StatusOr<PlaceQuery> PlaceQueryFromProto(const v1::QueryPlaceRequest& requ
   }
   FLATVPR_ASSIGN_OR_RETURN(query.descriptors,
                            DescriptorsFromBytes(request.descriptors_f32(), descriptor_dim, "query"));
+  return query;
+}
+
+absl::StatusOr<PlaceSequenceQuery> PlaceSequenceQueryFromProto(
+    const v1::QueryPlaceSequenceRequest& request, int descriptor_dim, int max_frames) {
+  // The frames as a batch of queries: k, the block's length, its values and
+  // the frame limit are checked as QueryPlace checks them.
+  v1::QueryPlaceRequest frames;
+  frames.set_k(request.k());
+  frames.set_descriptors_f32(request.descriptors_f32());
+  FLATVPR_ASSIGN_OR_RETURN(PlaceQuery decoded,
+                           PlaceQueryFromProto(frames, descriptor_dim, max_frames));
+  PlaceSequenceQuery query;
+  query.k = decoded.k;
+  query.descriptors = std::move(decoded.descriptors);
+  const int length = static_cast<int>(query.descriptors.rows());
+  if (request.step_m_size() != length - 1) {
+    return absl::InvalidArgumentError(absl::StrCat("step_m has ", request.step_m_size(),
+                                                   " distances; ", length,
+                                                   " frames need ", length - 1));
+  }
+  for (int j = 0; j < request.step_m_size(); ++j) {
+    const double step = request.step_m(j);
+    if (!std::isfinite(step) || step < 0.0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("step_m[", j, "] = ", step, " must be finite and >= 0"));
+    }
+    query.step_m.push_back(step);
+  }
+  if (request.has_scale_slack()) query.options.scale_slack = request.scale_slack();
+  if (request.has_slack_m()) query.options.slack_m = request.slack_m();
+  query.options.both_directions = !request.forward_only();
+  FLATVPR_RETURN_IF_ERROR(query.options.Validate());
   return query;
 }
 

@@ -181,11 +181,20 @@ struct MapBuildSetup {
   v1::AnchorSelection anchors;         // as requested, stored with the map
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<int64_t> traversal_session_ids;  // EM: other traversals of the route
+  // A coded map's knots (KnotCoding); nullopt: an anchor map.
+  struct Knots {
+    double spacing_m = 8.0;
+    int code_bytes = 64;
+    std::vector<int64_t> codebook_session_ids;  // empty: the adapter's training sessions
+  };
+  std::optional<Knots> knots;
 };
 
 // The build parameters of `request` (not its adapter source). InvalidArgument
 // when anchor_spacing_m is not finite and > 0, polyline_tolerance_m not
-// finite and ≥ 0, or an anchor selection field is out of range (named).
+// finite and ≥ 0, an anchor selection field is out of range (named), or
+// knots are out of range or combined with EM anchors or sampled values (the
+// divisibility of D by code_bytes is checked against the session).
 absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& request);
 
 // VALUE_STORAGE_* to the codecs' storage; InvalidArgument naming `field`
@@ -223,6 +232,21 @@ struct PlaceQuery {
 // ResourceExhausted for more than `max_queries` (> 0) descriptors.
 absl::StatusOr<PlaceQuery> PlaceQueryFromProto(const v1::QueryPlaceRequest& request,
                                                int descriptor_dim, int max_queries);
+
+// A validated sequence query.
+struct PlaceSequenceQuery {
+  int k = 1;
+  DescriptorMatrix descriptors;  // raw, L × D, oldest first, L ≥ 1
+  std::vector<double> step_m;    // L − 1 odometry distances
+  query::SequenceOptions options;
+};
+
+// Decodes a QueryPlaceSequenceRequest against a map of `descriptor_dim`.
+// InvalidArgument as PlaceQueryFromProto, and for step_m not of length
+// L − 1, a negative or non-finite step, slack out of range;
+// ResourceExhausted for more than `max_frames` (> 0) frames.
+absl::StatusOr<PlaceSequenceQuery> PlaceSequenceQueryFromProto(
+    const v1::QueryPlaceSequenceRequest& request, int descriptor_dim, int max_frames);
 
 // One PlaceList per query, in order, and the request's tag.
 void PlacesToProto(const std::vector<std::vector<query::Place>>& results, uint64_t request_tag,

@@ -122,6 +122,31 @@ class QueryStreamReactor final
   Admission::Ticket ticket_;
 };
 
+// One QueryPlaceSequenceStream: each request answered as QueryPlaceSequence would.
+class SequenceStreamReactor final
+    : public RequestResponseReactor<v1::QueryPlaceSequenceRequest,
+                                    v1::QueryPlaceSequenceResponse> {
+ public:
+  SequenceStreamReactor(ServerState* state, grpc::CallbackServerContext* context)
+      : state_(state) {
+    if (grpc::Status admit = state_->Admit(*context, "QueryPlaceSequenceStream", &ticket_);
+        !admit.ok()) {
+      Finish(admit);
+      return;
+    }
+    Begin(state_->streams.Register(context));
+  }
+
+ private:
+  absl::Status Answer(const v1::QueryPlaceSequenceRequest& request,
+                      v1::QueryPlaceSequenceResponse* response) override {
+    return AnswerPlaceSequenceQuery(state_, request, response);
+  }
+
+  ServerState* state_;
+  Admission::Ticket ticket_;
+};
+
 // The arc lengths of the frames of a map's source session (where the
 // paper reconstructs its dense pseudo-descriptors), or nullopt when the map
 // has no source session in this database (an imported map).
@@ -183,6 +208,28 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
                          "send fewer queries per request or ask for a smaller k");
 }
 
+absl::Status AnswerPlaceSequenceQuery(ServerState* state,
+                                      const v1::QueryPlaceSequenceRequest& request,
+                                      v1::QueryPlaceSequenceResponse* response) {
+  FLATVPR_ASSIGN_OR_RETURN(std::shared_ptr<const LoadedMap> loaded,
+                           GetLoadedMap(state, request.map_id()));
+  const int max_frames = static_cast<int>(std::min<int64_t>(
+      state->config.limits.max_queries_per_request, std::numeric_limits<int>::max()));
+  FLATVPR_ASSIGN_OR_RETURN(
+      PlaceSequenceQuery query,
+      PlaceSequenceQueryFromProto(request, loaded->descriptor_dim(), max_frames));
+  FLATVPR_ASSIGN_OR_RETURN(
+      std::vector<query::Place> places,
+      loaded->searcher(query::SearchMode::kDense)
+          .SearchSequence(loaded->Rectify(query.descriptors), query.step_m, query.k,
+                          query.options));
+  v1::QueryPlaceResponse one;
+  PlacesToProto({std::move(places)}, request.request_tag(), &one);
+  response->mutable_places()->Swap(one.mutable_results(0));
+  response->set_request_tag(request.request_tag());
+  return absl::OkStatus();
+}
+
 grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerContext* context,
                                                        const v1::QueryPlaceRequest* request,
                                                        v1::QueryPlaceResponse* response) {
@@ -201,6 +248,26 @@ grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlace(grpc::CallbackServerConte
 grpc::ServerBidiReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse>*
 QueryServiceImpl::QueryPlaceStream(grpc::CallbackServerContext* context) {
   return new QueryStreamReactor(state_, context);
+}
+
+grpc::ServerUnaryReactor* QueryServiceImpl::QueryPlaceSequence(
+    grpc::CallbackServerContext* context, const v1::QueryPlaceSequenceRequest* request,
+    v1::QueryPlaceSequenceResponse* response) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  Admission::Ticket ticket;
+  grpc::Status status = state_->Admit(*context, "QueryPlaceSequence", &ticket);
+  if (status.ok()) {
+    status = ToGrpcStatus(Guarded("QueryPlaceSequence", [&] {
+      return AnswerPlaceSequenceQuery(state_, *request, response);
+    }));
+  }
+  reactor->Finish(status);
+  return reactor;
+}
+
+grpc::ServerBidiReactor<v1::QueryPlaceSequenceRequest, v1::QueryPlaceSequenceResponse>*
+QueryServiceImpl::QueryPlaceSequenceStream(grpc::CallbackServerContext* context) {
+  return new SequenceStreamReactor(state_, context);
 }
 
 grpc::ServerUnaryReactor* QueryServiceImpl::Reconstruct(grpc::CallbackServerContext* context,

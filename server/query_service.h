@@ -1,7 +1,7 @@
 // flatvpr.v1.QueryService on gRPC's callback API (the lowest p99 for short
 // handlers on this machine, issue 3): QueryPlace (unary, batch),
-// QueryPlaceStream (bidirectional, one response per request, in order) and
-// Reconstruct. Handlers run inline on gRPC's callback threads; a query is a
+// QueryPlaceStream (bidirectional, one response per request, in order),
+// QueryPlaceSequence (and its stream) and Reconstruct. Handlers run inline on gRPC's callback threads; a query is a
 // few hundred microseconds of memory-bound search on a cached LoadedMap.
 //
 // Thread-safety: handlers run concurrently; loaded maps are immutable and
@@ -34,6 +34,12 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
                               const v1::QueryPlaceRequest& request,
                               v1::QueryPlaceResponse* response);
 
+// One QueryPlaceSequence request answered (validate → rectify → match the
+// sequence over the dense pseudo-descriptors → convert).
+absl::Status AnswerPlaceSequenceQuery(ServerState* state,
+                                      const v1::QueryPlaceSequenceRequest& request,
+                                      v1::QueryPlaceSequenceResponse* response);
+
 class QueryServiceImpl final : public v1::QueryService::CallbackService {
  public:
   explicit QueryServiceImpl(ServerState* state) : state_(state) {}
@@ -43,6 +49,11 @@ class QueryServiceImpl final : public v1::QueryService::CallbackService {
                                        v1::QueryPlaceResponse* response) override;
   grpc::ServerBidiReactor<v1::QueryPlaceRequest, v1::QueryPlaceResponse>* QueryPlaceStream(
       grpc::CallbackServerContext* context) override;
+  grpc::ServerUnaryReactor* QueryPlaceSequence(grpc::CallbackServerContext* context,
+                                               const v1::QueryPlaceSequenceRequest* request,
+                                               v1::QueryPlaceSequenceResponse* response) override;
+  grpc::ServerBidiReactor<v1::QueryPlaceSequenceRequest, v1::QueryPlaceSequenceResponse>*
+  QueryPlaceSequenceStream(grpc::CallbackServerContext* context) override;
   grpc::ServerUnaryReactor* Reconstruct(grpc::CallbackServerContext* context,
                                         const v1::ReconstructRequest* request,
                                         v1::ReconstructResponse* response) override;

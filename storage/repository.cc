@@ -1221,7 +1221,8 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(
       map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
-                           contents.provenance_json, contents.anchor_storage, contents.metric});
+                           contents.provenance_json, contents.anchor_storage, contents.metric,
+                           contents.coded});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -1241,7 +1242,7 @@ absl::StatusOr<MapId> Repository::InsertMapLocked(const MapMetadata& meta,
   s.BindText(6, meta.metrics_json);
   s.BindInt64(7, dim);
   s.BindInt64(8, contents.sparse_map.num_anchors());
-  s.BindInt64(9, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
+  s.BindInt64(9, map::MapStorageBytes(contents));
   s.BindBlob(10, file.data(), file.size());
   s.BindInt64(11, NowUnixMs());
   s.BindInt64(12, figures.file_bytes);
@@ -1359,7 +1360,8 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   // Stored without the adapter: it is referenced by id.
   const std::string file = map::EncodeMapFile(
       map::MapFileContents{"", contents.sparse_map, contents.build_parameters_json,
-                           contents.provenance_json, contents.anchor_storage, contents.metric});
+                           contents.provenance_json, contents.anchor_storage, contents.metric,
+                           contents.coded});
   FLATVPR_ASSIGN_OR_RETURN(
       Statement s,
       Statement::Prepare(db_,
@@ -1373,7 +1375,7 @@ absl::Status Repository::CompleteMap(MapId id, AdapterId adapter_id, std::string
   s.BindText(3, contents.provenance_json);
   s.BindText(4, metrics_json);
   s.BindInt64(5, contents.sparse_map.num_anchors());
-  s.BindInt64(6, map::SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage));
+  s.BindInt64(6, map::MapStorageBytes(contents));
   s.BindBlob(7, file.data(), file.size());
   s.BindInt64(8, figures.file_bytes);
   s.BindInt64(9, figures.num_polyline_points);

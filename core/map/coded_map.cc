@@ -1,5 +1,6 @@
 #include "core/map/coded_map.h"
 
+#include <algorithm>
 #include <cmath>
 #include <utility>
 
@@ -77,6 +78,47 @@ absl::StatusOr<SparseMap> DecodeKnots(const Route& polyline, const SparseMap* co
   anchors.reserve(knots_m.size());
   for (const double s : knots_m) anchors.push_back({-1, polyline.PoseAtArcLength(s), s});
   return SparseMap::Create(std::move(anchors), std::move(values), polyline);
+}
+
+absl::StatusOr<ProductQuantizer> TrainKnotCodebook(const std::vector<KnotTrainingSession>& sessions,
+                                                   double spacing_m,
+                                                   const ProductQuantizerOptions& options) {
+  if (sessions.empty()) return absl::InvalidArgumentError("a knot codebook needs a session");
+  if (!std::isfinite(spacing_m) || spacing_m <= 0.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("knot spacing must be finite and > 0, got ", spacing_m));
+  }
+  const int phases = std::clamp(static_cast<int>(std::lround(spacing_m)), 1, 8);
+  std::vector<DescriptorMatrix> parts;
+  Eigen::Index rows = 0;
+  for (const KnotTrainingSession& session : sessions) {
+    if (session.frames == nullptr || session.frame_arc_length_m == nullptr ||
+        session.frame_arc_length_m->empty()) {
+      return absl::InvalidArgumentError("a knot training session without frames");
+    }
+    const std::vector<double>& arc = *session.frame_arc_length_m;
+    for (int p = 0; p < phases; ++p) {
+      const double offset = spacing_m * p / phases;
+      if (arc.front() + offset >= arc.back()) break;
+      FLATVPR_ASSIGN_OR_RETURN(std::vector<double> knots,
+                               KnotArcLengths(arc.front() + offset, arc.back(), spacing_m));
+      FLATVPR_ASSIGN_OR_RETURN(DescriptorMatrix r,
+                               KnotResiduals(*session.frames, arc, knots, session.coarse));
+      rows += r.rows();
+      parts.push_back(std::move(r));
+    }
+  }
+  if (parts.empty()) return absl::InvalidArgumentError("the knot training sessions have no length");
+  DescriptorMatrix all(rows, parts.front().cols());
+  Eigen::Index at = 0;
+  for (const DescriptorMatrix& part : parts) {
+    if (part.cols() != all.cols()) {
+      return absl::InvalidArgumentError("knot training sessions of different dimensions");
+    }
+    all.middleRows(at, part.rows()) = part;
+    at += part.rows();
+  }
+  return ProductQuantizer::Train(all, options);
 }
 
 int64_t CodedKnotsBytes(const CodedKnots& knots) {

@@ -62,6 +62,23 @@ absl::StatusOr<CodedKnots> EncodeKnots(const DescriptorMatrix& residuals, double
 absl::StatusOr<SparseMap> DecodeKnots(const Route& polyline, const SparseMap* coarse,
                                       const CodedKnots& knots, const ProductQuantizer& pq);
 
+// One session a knot codebook learns from: its (adapted) frames, their arc
+// lengths, and the coarse map its residuals are taken against (may be null).
+struct KnotTrainingSession {
+  const DescriptorMatrix* frames = nullptr;
+  const std::vector<double>* frame_arc_length_m = nullptr;
+  const SparseMap* coarse = nullptr;
+};
+
+// Learns the codebook of knots every `spacing_m` from the sessions' knot
+// residuals (KnotResiduals) at P = clamp(round(spacing_m), 1, 8) phases of
+// the knot grid (offsets spacing_m·p/P: more rows of the same distribution).
+// InvalidArgument for no session, mismatched sizes, or as
+// ProductQuantizer::Train.
+absl::StatusOr<ProductQuantizer> TrainKnotCodebook(const std::vector<KnotTrainingSession>& sessions,
+                                                   double spacing_m,
+                                                   const ProductQuantizerOptions& options);
+
 // Bytes the knots add to a stored map: the codes plus the spacing (float64).
 int64_t CodedKnotsBytes(const CodedKnots& knots);
 

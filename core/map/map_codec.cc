@@ -3,6 +3,7 @@
 #include <array>
 #include <bit>
 #include <cmath>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -27,6 +28,7 @@ constexpr size_t kVertexRecordBytes = 4 * 8;
 constexpr uint32_t kFloat32Version = 1;
 constexpr uint32_t kFloat16Version = 2;
 constexpr uint32_t kMetricVersion = 3;
+constexpr uint32_t kCodedVersion = 4;
 
 absl::Status CheckMagicAndVersion(std::string_view bytes, uint32_t* version) {
   const std::string_view magic(kMapFileMagic, sizeof(kMapFileMagic));
@@ -143,6 +145,72 @@ absl::Status ReadDescriptors(ByteReader* reader, FloatStorage storage,
   return absl::OkStatus();
 }
 
+// Writes n values as `storage` (float16: rounded, saturating at ±65504).
+void WriteValues(ByteWriter* w, const float* values, size_t n, FloatStorage storage) {
+  if (storage == FloatStorage::kFloat16) {
+    for (size_t i = 0; i < n; ++i) {
+      const uint16_t bits = FloatToFloat16BitsSaturating(values[i]);
+      w->U8(static_cast<uint8_t>(bits));
+      w->U8(static_cast<uint8_t>(bits >> 8));
+    }
+  } else {
+    for (size_t i = 0; i < n; ++i) w->F32(values[i]);
+  }
+}
+
+// The coded section of a version-4 file (after the texts): knot spacing,
+// M, K, knot count, the codebook (M × K × D/M values in `storage`), the codes.
+void WriteCodedSection(ByteWriter* w, const CodedSection& coded, FloatStorage storage) {
+  const ProductQuantizer& pq = coded.codebook;
+  w->F64(coded.knots.spacing_m);
+  w->U32(static_cast<uint32_t>(pq.num_subspaces()));
+  w->U32(static_cast<uint32_t>(pq.num_centroids()));
+  w->U32(static_cast<uint32_t>(coded.knots.codes.size() / pq.code_bytes()));
+  WriteValues(w, pq.centroid_values().data(), pq.centroid_values().size(), storage);
+  w->Bytes(std::string_view(reinterpret_cast<const char*>(coded.knots.codes.data()),
+                            coded.knots.codes.size()));
+}
+
+absl::StatusOr<CodedSection> ReadCodedSection(ByteReader* reader, uint32_t descriptor_dim,
+                                              FloatStorage storage) {
+  double spacing_m = 0.0;
+  uint32_t subspaces = 0, centroids = 0, knots = 0;
+  FLATVPR_RETURN_IF_ERROR(reader->F64("knot spacing", &spacing_m));
+  FLATVPR_RETURN_IF_ERROR(reader->U32("code bytes", &subspaces));
+  FLATVPR_RETURN_IF_ERROR(reader->U32("codebook centroids", &centroids));
+  FLATVPR_RETURN_IF_ERROR(reader->U32("knot count", &knots));
+  if (!std::isfinite(spacing_m) || spacing_m <= 0.0) {
+    return absl::DataLossError(absl::StrCat("map file knot spacing ", spacing_m, " is not > 0"));
+  }
+  if (subspaces == 0 || subspaces > descriptor_dim || descriptor_dim % subspaces != 0 ||
+      centroids < 2 || centroids > 256 || knots < 2) {
+    return absl::DataLossError(absl::StrCat("map file coding of ", subspaces, " bytes, ",
+                                            centroids, " centroids, ", knots,
+                                            " knots does not fit dimension ", descriptor_dim));
+  }
+  const uint64_t values = uint64_t{centroids} * descriptor_dim;
+  const uint64_t needed =
+      values * static_cast<uint64_t>(BytesPerValue(storage)) + uint64_t{knots} * subspaces;
+  if (needed > reader->remaining()) {
+    return absl::DataLossError(absl::StrCat("map file coded section needs ", needed,
+                                            " bytes but has ", reader->remaining()));
+  }
+  DescriptorMatrix codebook(1, static_cast<Eigen::Index>(values));
+  FLATVPR_RETURN_IF_ERROR(ReadDescriptors(reader, storage, &codebook));
+  std::string_view codes;
+  FLATVPR_RETURN_IF_ERROR(reader->Bytes(uint64_t{knots} * subspaces, "knot codes", &codes));
+  absl::StatusOr<ProductQuantizer> pq = ProductQuantizer::FromCentroids(
+      static_cast<int>(descriptor_dim), static_cast<int>(subspaces), static_cast<int>(centroids),
+      std::vector<float>(codebook.data(), codebook.data() + codebook.size()));
+  if (!pq.ok()) {
+    return absl::DataLossError(absl::StrCat("map file codebook is invalid: ", pq.status().message()));
+  }
+  CodedKnots coded;
+  coded.spacing_m = spacing_m;
+  coded.codes.assign(codes.begin(), codes.end());
+  return CodedSection{std::move(coded), *std::move(pq)};
+}
+
 // A core validation failure of decoded data means the file is damaged.
 absl::Status AsDataLoss(const absl::Status& status) {
   if (status.ok()) return status;
@@ -150,6 +218,21 @@ absl::Status AsDataLoss(const absl::Status& status) {
 }
 
 }  // namespace
+
+int64_t MapStorageBytes(const MapFileContents& contents) {
+  if (!contents.coded.has_value()) {
+    return SparseMapStorageBytes(contents.sparse_map, contents.anchor_storage);
+  }
+  return int64_t{contents.sparse_map.polyline().num_vertices()} *
+             static_cast<int64_t>(kVertexRecordBytes) +
+         CodedKnotsBytes(contents.coded->knots);
+}
+
+int64_t CodebookStorageBytes(const MapFileContents& contents) {
+  if (!contents.coded.has_value()) return 0;
+  return static_cast<int64_t>(contents.coded->codebook.centroid_values().size()) *
+         BytesPerValue(contents.anchor_storage);
+}
 
 int64_t SparseMapStorageBytes(const SparseMap& map, FloatStorage anchor_storage) {
   const int64_t anchor_bytes = int64_t{BytesPerValue(anchor_storage)} * map.descriptor_dim() +
@@ -165,36 +248,36 @@ std::string EncodeMapFile(const MapFileContents& contents) {
   w.Bytes(std::string_view(kMapFileMagic, sizeof(kMapFileMagic)));
   const bool float16 = contents.anchor_storage == FloatStorage::kFloat16;
   const bool cosine = contents.metric == Metric::kCosine;
-  w.U32(cosine ? kMetricVersion : float16 ? kFloat16Version : kFloat32Version);
+  const bool coded = contents.coded.has_value();
+  w.U32(coded    ? kCodedVersion
+        : cosine ? kMetricVersion
+        : float16 ? kFloat16Version
+                  : kFloat32Version);
   w.U64(0);  // total size, patched below
   w.U32(static_cast<uint32_t>(map.descriptor_dim()));
-  w.U32(static_cast<uint32_t>(map.num_anchors()));
+  w.U32(coded ? 0u : static_cast<uint32_t>(map.num_anchors()));  // a coded map's knots are coded
   w.U32(static_cast<uint32_t>(polyline.num_vertices()));
-  if (float16 || cosine) w.U8(static_cast<uint8_t>(contents.anchor_storage));
-  if (cosine) w.U8(static_cast<uint8_t>(contents.metric));
+  if (float16 || cosine || coded) w.U8(static_cast<uint8_t>(contents.anchor_storage));
+  if (cosine || coded) w.U8(static_cast<uint8_t>(contents.metric));
   w.U64(contents.adapter_bytes.size());
   w.Bytes(contents.adapter_bytes);
   w.U32(static_cast<uint32_t>(contents.build_parameters_json.size()));
   w.Bytes(contents.build_parameters_json);
   w.U32(static_cast<uint32_t>(contents.provenance_json.size()));
   w.Bytes(contents.provenance_json);
-  for (const Anchor& anchor : map.anchors()) {
-    w.U32(static_cast<uint32_t>(anchor.frame_index));
-    w.F64(anchor.pose.x_m);
-    w.F64(anchor.pose.y_m);
-    w.F64(anchor.pose.theta_rad);
-    w.F64(anchor.arc_length_m);
-  }
-  const DescriptorMatrix& z = map.anchor_descriptors();
-  // Row-major: row by row.
-  if (float16) {
-    for (Eigen::Index i = 0; i < z.size(); ++i) {
-      const uint16_t bits = FloatToFloat16BitsSaturating(z.data()[i]);
-      w.U8(static_cast<uint8_t>(bits));
-      w.U8(static_cast<uint8_t>(bits >> 8));
-    }
+  if (coded) {
+    WriteCodedSection(&w, *contents.coded, contents.anchor_storage);
   } else {
-    for (Eigen::Index i = 0; i < z.size(); ++i) w.F32(z.data()[i]);
+    for (const Anchor& anchor : map.anchors()) {
+      w.U32(static_cast<uint32_t>(anchor.frame_index));
+      w.F64(anchor.pose.x_m);
+      w.F64(anchor.pose.y_m);
+      w.F64(anchor.pose.theta_rad);
+      w.F64(anchor.arc_length_m);
+    }
+    // Row-major: row by row.
+    const DescriptorMatrix& z = map.anchor_descriptors();
+    WriteValues(&w, z.data(), static_cast<size_t>(z.size()), contents.anchor_storage);
   }
   for (int v = 0; v < polyline.num_vertices(); ++v) {
     const Pose2& pose = polyline.vertices()[v];
@@ -226,7 +309,13 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
     return absl::DataLossError(absl::StrCat("map file descriptor_dim ", descriptor_dim,
                                             " is outside [1, ", kMaxMapFileDescriptorDim, "]"));
   }
-  if (num_anchors < 2) {
+  // A coded map (version 4) stores no anchors: its knots are the coded section.
+  const bool coded = version >= kCodedVersion;
+  if (coded && num_anchors != 0) {
+    return absl::DataLossError(
+        absl::StrCat("coded map file has ", num_anchors, " anchor records, 0 expected"));
+  }
+  if (!coded && num_anchors < 2) {
     return absl::DataLossError(
         absl::StrCat("map file has ", num_anchors, " anchors, at least 2 are needed"));
   }
@@ -252,6 +341,11 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   std::string provenance_json;
   FLATVPR_RETURN_IF_ERROR(ReadText(&reader, "build parameters", &build_parameters_json));
   FLATVPR_RETURN_IF_ERROR(ReadText(&reader, "provenance", &provenance_json));
+  std::optional<CodedSection> coded_section;
+  if (coded) {
+    FLATVPR_ASSIGN_OR_RETURN(coded_section,
+                             ReadCodedSection(&reader, descriptor_dim, anchor_storage));
+  }
 
   // Guard before allocating: every record must fit in what is left (64-bit
   // arithmetic: the counts are at most 2^32 and D at most 2^16).
@@ -296,11 +390,12 @@ absl::StatusOr<MapFileContents> DecodeMapFile(std::string_view bytes) {
   absl::StatusOr<Route> polyline = Route::Create(std::move(vertices), std::move(vertex_arc_length_m));
   FLATVPR_RETURN_IF_ERROR(AsDataLoss(polyline.status()));
   absl::StatusOr<SparseMap> sparse_map =
-      SparseMap::Create(std::move(anchors), std::move(descriptors), *std::move(polyline));
+      coded ? DecodeKnots(*polyline, nullptr, coded_section->knots, coded_section->codebook)
+            : SparseMap::Create(std::move(anchors), std::move(descriptors), *std::move(polyline));
   FLATVPR_RETURN_IF_ERROR(AsDataLoss(sparse_map.status()));
   return MapFileContents{std::string(adapter_bytes), *std::move(sparse_map),
                          std::move(build_parameters_json), std::move(provenance_json),
-                         anchor_storage, metric};
+                         anchor_storage, metric, std::move(coded_section)};
 }
 
 }  // namespace flatvpr::map

@@ -43,11 +43,29 @@
 //   34      u64       adapter length L_a, then L_a bytes
 //           ...       the rest as version 2
 //
+// Format version 4 (a coded map, issue 14): version 3's header (format
+// version 4, anchor count 0, S the codebook's storage), then after the
+// provenance a coded section in place of the anchor records and descriptors:
+//
+//           f64       knot spacing Δ_k, metres (> 0)
+//           u32       code bytes M (divides D)
+//           u32       centroids per subspace K (2…256)
+//           u32       knot count N_k (what KnotArcLengths gives over the polyline)
+//           M·K·D/M   codebook values in S, subspace-major (ProductQuantizer)
+//           N_k × M   u8 codes, knot after knot
+//           N_v ×     polyline vertices, as version 1
+//   end-4   u32       CRC-32
+//
+// The decoded SparseMap's anchors are the knots (coded_map.h DecodeKnots).
+// The codebook travels in the file as the adapter does; like the adapter it
+// is shared by every map built with the same adapter and coding and is not
+// counted in the map's own bytes (MapStorageBytes).
+//
 // EncodeMapFile writes the oldest version that holds the contents: version 1
 // for float32 anchors ranked by L2 (the same bytes as before version 2
 // existed, readable by older readers), version 2 for float16 anchors ranked
-// by L2, version 3 for a cosine map. DecodeMapFile reads all three; maps of
-// versions 1 and 2 rank by L2.
+// by L2, version 3 for a cosine map, version 4 for a coded one. DecodeMapFile reads
+// all four; maps of versions 1 and 2 rank by L2.
 //
 // Every version keeps the magic, the version field at offset 8, the total
 // size at offset 12 and the trailing CRC-32, so that a reader can always tell
@@ -61,11 +79,13 @@
 #define FLATVPR_CORE_MAP_MAP_CODEC_H_
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 
 #include "absl/status/statusor.h"
 #include "core/common/float16.h"
+#include "core/map/coded_map.h"
 #include "core/map/metric.h"
 #include "core/map/sparse_map.h"
 
@@ -73,11 +93,17 @@ namespace flatvpr::map {
 
 inline constexpr char kMapFileMagic[8] = {'F', 'V', 'P', 'R', 'M', 'A', 'P', '1'};
 // The newest version DecodeMapFile reads (see above for what EncodeMapFile writes).
-inline constexpr uint32_t kMapFileFormatVersion = 3;
+inline constexpr uint32_t kMapFileFormatVersion = 4;
 // Decoding limits (guards against absurd sizes before allocating).
 inline constexpr uint32_t kMaxMapFileTextBytes = 1u << 20;        // each JSON text
 inline constexpr uint64_t kMaxMapFileAdapterBytes = 1ull << 30;   // the adapter blob
 inline constexpr uint32_t kMaxMapFileDescriptorDim = 1u << 16;
+
+// A coded map's knots and the codebook that decodes them.
+struct CodedSection {
+  CodedKnots knots;
+  ProductQuantizer codebook;
+};
 
 // Everything a map file holds.
 struct MapFileContents {
@@ -97,7 +123,17 @@ struct MapFileContents {
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   // How the map ranks places (kL2 for files of versions 1 and 2).
   Metric metric = Metric::kL2;
+  // A coded map (version 4): sparse_map is then the decoding of these knots
+  // over its polyline (EncodeMapFile writes the codes, not sparse_map's
+  // anchors), and anchor_storage is the codebook's.
+  std::optional<CodedSection> coded = std::nullopt;
 };
+
+// The map's own bytes as stored: SparseMapStorageBytes, or for a coded map
+// its polyline (32 bytes a vertex) and CodedKnotsBytes. The codebook (like
+// the adapter) is not counted: CodebookStorageBytes gives it.
+int64_t MapStorageBytes(const MapFileContents& contents);
+int64_t CodebookStorageBytes(const MapFileContents& contents);
 
 // SparseMap::StorageBytes with the anchor descriptors in `anchor_storage`,
 // i.e. the map's own bytes in an EncodeMapFile result:
@@ -117,7 +153,7 @@ int64_t SparseMapStorageBytes(const SparseMap& map, FloatStorage anchor_storage)
 // stored as ±65504 so that the file always decodes (FloatToFloat16BitsSaturating).
 std::string EncodeMapFile(const MapFileContents& contents);
 
-// Decodes an EncodeMapFile result of format version 1, 2 or 3 (the result's
+// Decodes an EncodeMapFile result of format version 1 to 4 (the result's
 // anchor_storage says how the file stored the anchor descriptors, and its
 // metric how the map ranks; version 1 is always float32, versions 1 and 2
 // always L2). Never reads outside `bytes`. Errors:

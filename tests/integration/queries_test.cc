@@ -484,5 +484,216 @@ TEST_F(QueriesTest, L2AndCosineMapsOfOneSessionDifferOnlyInTheMetric) {
   EXPECT_NE(bad.err.find("l2 or cosine"), std::string::npos) << bad.err;
 }
 
+// A sequence of L frames of another season, spaced about `spacing_m` apart
+// by that season's own trajectory, ending at frame `end`: its frames (oldest
+// first) and the distances between them.
+struct FrameSequence {
+  std::vector<int> frames;
+  std::vector<double> step_m;
+};
+
+FrameSequence SequenceEndingAt(const Session& season, int end, int length, double spacing_m) {
+  const std::vector<double> s = FrameArcLengths(season);
+  FrameSequence out;
+  out.frames.push_back(end);
+  int i = end;
+  while (static_cast<int>(out.frames.size()) < length && i > 0) {
+    const double target = s[out.frames.back()] - spacing_m;
+    while (i > 0 && s[i] > target) --i;
+    out.frames.push_back(i);
+  }
+  std::reverse(out.frames.begin(), out.frames.end());
+  for (size_t j = 1; j < out.frames.size(); ++j) {
+    out.step_m.push_back(s[out.frames[j]] - s[out.frames[j - 1]]);
+  }
+  return out;
+}
+
+DescriptorMatrix Rows(const DescriptorMatrix& m, const std::vector<int>& rows) {
+  DescriptorMatrix out(static_cast<Eigen::Index>(rows.size()), m.cols());
+  for (size_t i = 0; i < rows.size(); ++i) out.row(i) = m.row(rows[i]);
+  return out;
+}
+
+TEST_F(QueriesTest, SequencesEndNearTheRobotAndAOneFrameSequenceIsAPlaceQuery) {
+  const Session& season = world_[1];
+  // One frame: the sequence's answer is dense QueryPlace's.
+  const DescriptorMatrix one = season.descriptors.middleRows(300, 1);
+  absl::StatusOr<v1::PlaceList> single = client_->QueryPlaceSequence(map_id_, one, {}, 5);
+  absl::StatusOr<std::vector<v1::PlaceList>> place =
+      client_->QueryPlace(map_id_, one, 5, v1::SEARCH_MODE_DENSE);
+  ASSERT_TRUE(single.ok() && place.ok()) << single.status() << place.status();
+  ASSERT_EQ(single->places_size(), 5);
+  EXPECT_NEAR(single->places(0).arc_length_m(), (*place)[0].places(0).arc_length_m(), 1e-6);
+  EXPECT_NEAR(single->places(0).distance_sq(), (*place)[0].places(0).distance_sq(), 1e-4);
+
+  // Ten frames 5 m apart: the best end place is where the last frame was
+  // taken, on most of the route (the synthetic seasons differ in appearance).
+  absl::StatusOr<std::unique_ptr<client::SequenceQueryStream>> stream =
+      client_->OpenSequenceQueryStream(map_id_, 3);
+  ASSERT_TRUE(stream.ok()) << stream.status();
+  int ends = 0, near = 0, near_backwards = 0;
+  for (int end = 100; end < season.num_frames(); end += 50) {
+    const FrameSequence seq = SequenceEndingAt(season, end, 10, 5.0);
+    ASSERT_EQ(seq.frames.size(), 10u);
+    const DescriptorMatrix frames = Rows(season.descriptors, seq.frames);
+    absl::StatusOr<v1::PlaceList> answer =
+        client_->QueryPlaceSequence(map_id_, frames, seq.step_m, 3);
+    ASSERT_TRUE(answer.ok()) << answer.status();
+    ASSERT_GE(answer->places_size(), 1);
+    const v1::Pose2& found = answer->places(0).pose();
+    const double error = std::hypot(found.x_m() - season.poses[end].x_m,
+                                    found.y_m() - season.poses[end].y_m);
+    ++ends;
+    if (error <= 25.0) ++near;
+    // The stream answers each window as the unary call does.
+    absl::StatusOr<v1::QueryPlaceSequenceResponse> streamed =
+        (*stream)->Query(frames, seq.step_m, 7000 + end);
+    ASSERT_TRUE(streamed.ok()) << streamed.status();
+    EXPECT_EQ(streamed->request_tag(), 7000u + end);
+    ExpectPlacesEqual(streamed->places(), *answer);
+    // Driving the route backwards: the reversed window ends at its oldest frame.
+    std::vector<int> reversed_frames(seq.frames.rbegin(), seq.frames.rend());
+    std::vector<double> reversed_steps(seq.step_m.rbegin(), seq.step_m.rend());
+    absl::StatusOr<v1::PlaceList> back = client_->QueryPlaceSequence(
+        map_id_, Rows(season.descriptors, reversed_frames), reversed_steps, 3);
+    ASSERT_TRUE(back.ok()) << back.status();
+    ASSERT_GE(back->places_size(), 1);
+    const Pose2& oldest = season.poses[seq.frames.front()];
+    if (std::hypot(back->places(0).pose().x_m() - oldest.x_m,
+                   back->places(0).pose().y_m() - oldest.y_m) <= 25.0) {
+      ++near_backwards;
+    }
+  }
+  EXPECT_TRUE((*stream)->Finish().ok());
+  ASSERT_GE(ends, 10);
+  EXPECT_GE(near, ends * 8 / 10) << near << " of " << ends << " within 25 m";
+  EXPECT_GE(near_backwards, ends * 8 / 10) << near_backwards << " of " << ends << " backwards";
+
+  // Bad sequences are refused, naming the problem; the map is unharmed.
+  const FrameSequence seq = SequenceEndingAt(season, 400, 4, 5.0);
+  const DescriptorMatrix frames = Rows(season.descriptors, seq.frames);
+  auto code_of = [&](const v1::QueryPlaceSequenceRequest& request) {
+    return client_->QueryPlaceSequenceRaw(request).status();
+  };
+  v1::QueryPlaceSequenceRequest good;
+  good.set_map_id(map_id_);
+  good.set_k(3);
+  good.set_descriptors_f32(std::string(reinterpret_cast<const char*>(frames.data()),
+                                       sizeof(float) * frames.size()));
+  for (const double step : seq.step_m) good.add_step_m(step);
+  ASSERT_TRUE(client_->QueryPlaceSequenceRaw(good).ok());
+  v1::QueryPlaceSequenceRequest r = good;
+  r.mutable_step_m()->RemoveLast();
+  absl::Status status = code_of(r);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("step_m has 2"), std::string::npos) << status;
+  r = good;
+  r.set_step_m(1, -1.0);
+  EXPECT_EQ(code_of(r).code(), absl::StatusCode::kInvalidArgument);
+  r = good;
+  r.set_scale_slack(1.0);
+  status = code_of(r);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("scale_slack"), std::string::npos) << status;
+  r = good;
+  r.set_k(0);
+  EXPECT_EQ(code_of(r).code(), absl::StatusCode::kInvalidArgument);
+  r = good;
+  r.set_map_id(map_id_ + 1000);
+  EXPECT_EQ(code_of(r).code(), absl::StatusCode::kNotFound);
+  // The CLI: rows of an NPY file as one sequence with a constant step.
+  const std::string npy = dir_.File("sequence.npy");
+  ASSERT_TRUE(io::WriteNpyMatrix(npy, frames).ok());
+  CommandResult cli = RunCli(server_->target(),
+                             {"--json", "query", "--map", std::to_string(map_id_), "--npy", npy,
+                              "--rows", "4", "--sequence", "--step-m", "5", "-k", "2"});
+  ASSERT_EQ(cli.exit_code, 0) << cli.err;
+  const nlohmann::json j = ParseJson(cli);
+  ASSERT_EQ(j.size(), 1u);
+  EXPECT_EQ(j[0]["row"].get<int>(), 3);
+  EXPECT_EQ(j[0]["sequence_rows"].get<int>(), 4);
+  CommandResult wrong = RunCli(server_->target(), {"query", "--map", std::to_string(map_id_),
+                                                   "--npy", npy, "--rows", "4", "--sequence"});
+  EXPECT_NE(wrong.exit_code, 0);
+  EXPECT_NE(wrong.err.find("--step"), std::string::npos) << wrong.err;
+}
+
+TEST_F(QueriesTest, CodedMapsAreBuiltQueriedEvaluatedAndExportedAsVersion4) {
+  const std::string target = server_->target();
+  absl::StatusOr<v1::MapInfo> anchors = client_->GetMap(map_id_);
+  ASSERT_TRUE(anchors.ok());
+  const std::string adapter = std::to_string(anchors->adapter_id());
+  const std::string session = std::to_string(session_ids_[0]);
+  CommandResult built = RunCli(target, {"--json", "-q", "build", "--session", session,
+                                        "--adapter", adapter, "--knots-m", "8",
+                                        "--knot-bytes", "8"});
+  ASSERT_EQ(built.exit_code, 0) << built.err << server_->Log();
+  const int64_t coded_id = ParseJson(built)["map_id"].get<int64_t>();
+  absl::StatusOr<v1::MapInfo> coded = client_->GetMap(coded_id);
+  ASSERT_TRUE(coded.ok()) << coded.status();
+  EXPECT_EQ(coded->parameters().knots().spacing_m(), 8.0);
+  EXPECT_EQ(coded->parameters().knots().code_bytes(), 8);
+  // Knots every ~8 m over the ~800 m route; the map's bytes are its polyline
+  // and 8 bytes a knot; the codebook (K = 256 centroids of 32 floats) apart.
+  EXPECT_NEAR(coded->num_anchors(), coded->length_m() / 8.0, 2.0);
+  EXPECT_EQ(coded->storage_bytes(),
+            int64_t{coded->num_polyline_points()} * 32 + int64_t{coded->num_anchors()} * 8 + 8);
+  EXPECT_EQ(coded->metrics().codebook_bytes(), 256 * kDim * 4);
+  EXPECT_LT(coded->storage_bytes(), anchors->storage_bytes());
+
+  // Evaluated against every other season, it beats the 100 m anchor map.
+  v1::EvaluateMapRequest request;
+  request.add_query_session_ids(session_ids_[1]);
+  request.add_query_session_ids(session_ids_[2]);
+  request.set_map_id(map_id_);
+  absl::StatusOr<v1::EvaluateMapResponse> of_anchors = client_->Evaluate(request);
+  request.set_map_id(coded_id);
+  absl::StatusOr<v1::EvaluateMapResponse> of_coded = client_->Evaluate(request);
+  ASSERT_TRUE(of_anchors.ok() && of_coded.ok()) << of_anchors.status() << of_coded.status();
+  EXPECT_TRUE(of_coded->has_baseline());
+  EXPECT_GT(of_coded->mean_flatvpr().mrr(), of_anchors->mean_flatvpr().mrr());
+
+  // Exported, it is a version-4 file; imported, it answers as the original.
+  absl::StatusOr<std::string> file = client_->ExportMap(coded_id);
+  ASSERT_TRUE(file.ok()) << file.status();
+  EXPECT_EQ(static_cast<uint8_t>((*file)[8]), 4u);
+  absl::StatusOr<v1::ImportMapResponse> imported = client_->ImportMap(*file, "coded copy");
+  ASSERT_TRUE(imported.ok()) << imported.status();
+  const DescriptorMatrix queries = world_[1].descriptors.middleRows(250, 4);
+  for (const v1::SearchMode mode : {v1::SEARCH_MODE_DENSE, v1::SEARCH_MODE_SEGMENT}) {
+    auto original = client_->QueryPlace(coded_id, queries, 3, mode);
+    auto copy = client_->QueryPlace(imported->map_id(), queries, 3, mode);
+    ASSERT_TRUE(original.ok() && copy.ok()) << original.status() << copy.status();
+    for (int q = 0; q < queries.rows(); ++q) {
+      // Dense mode of an imported map samples every metre (no source
+      // session): the same place within a metre.
+      EXPECT_NEAR((*original)[q].places(0).arc_length_m(), (*copy)[q].places(0).arc_length_m(),
+                  1.0);
+    }
+  }
+
+  // Without an adapter, the codebook trained on another session: built and
+  // evaluated the same way.
+  CommandResult raw = RunCli(target, {"--json", "-q", "build", "--session", session,
+                                      "--identity-adapter", "--knots-m", "8", "--knot-bytes", "8",
+                                      "--codebook-session", std::to_string(session_ids_[1])});
+  ASSERT_EQ(raw.exit_code, 0) << raw.err << server_->Log();
+  request.set_map_id(ParseJson(raw)["map_id"].get<int64_t>());
+  absl::StatusOr<v1::EvaluateMapResponse> of_raw = client_->Evaluate(request);
+  ASSERT_TRUE(of_raw.ok()) << of_raw.status();
+  EXPECT_GT(of_raw->mean_flatvpr().mrr(), of_anchors->mean_flatvpr().mrr());
+
+  // Bad codings are refused, naming the field.
+  CommandResult ragged = RunCli(target, {"build", "--session", session, "--adapter", adapter,
+                                         "--knots-m", "8", "--knot-bytes", "5"});
+  EXPECT_NE(ragged.exit_code, 0);
+  EXPECT_NE(ragged.err.find("code_bytes 5 must divide"), std::string::npos) << ragged.err;
+  CommandResult tiny = RunCli(target, {"build", "--session", session, "--adapter", adapter,
+                                       "--knots-m", "0.1"});
+  EXPECT_NE(tiny.exit_code, 0);
+  EXPECT_NE(tiny.err.find("knots.spacing_m"), std::string::npos) << tiny.err;
+}
+
 }  // namespace
 }  // namespace flatvpr::integration

@@ -133,7 +133,8 @@ TEST_F(ServiceTest, ServerReflectionListsTheServicesAndServesTheirSchemas) {
       ASSERT_EQ(file.service_size(), 1);
       std::set<std::string> methods;
       for (const auto& method : file.service(0).method()) methods.insert(method.name());
-      EXPECT_EQ(methods, (std::set<std::string>{"QueryPlace", "QueryPlaceStream", "Reconstruct"}));
+      EXPECT_EQ(methods, (std::set<std::string>{"QueryPlace", "QueryPlaceSequence", "QueryPlaceSequenceStream",
+                                              "QueryPlaceStream", "Reconstruct"}));
       found = true;
     }
   }

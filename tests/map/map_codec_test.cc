@@ -14,6 +14,8 @@
 #include <vector>
 
 #include "core/learn/adapter_codec.h"
+#include "core/map/coded_map.h"
+#include "core/map/product_quantizer.h"
 
 namespace flatvpr::map {
 namespace {
@@ -146,6 +148,73 @@ TEST(MapCodec, RoundTripIsBitExact) {
   EXPECT_EQ(EncodeMapFile(*decoded), bytes);
 }
 
+// A coded map of `map`'s polyline and descriptors: knots every 2 m, a PQ of
+// `code_bytes` trained on random rows.
+MapFileContents CodedContents(const SparseMap& anchors_map, int code_bytes, FloatStorage storage) {
+  const int dim = anchors_map.descriptor_dim();
+  std::mt19937 rng(11);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix rows(300, dim);
+  for (Eigen::Index i = 0; i < rows.size(); ++i) rows.data()[i] = normal(rng);
+  ProductQuantizerOptions options;
+  options.num_subspaces = code_bytes;
+  options.num_centroids = 16;
+  absl::StatusOr<ProductQuantizer> pq = ProductQuantizer::Train(rows, options);
+  EXPECT_TRUE(pq.ok()) << pq.status();
+  const Route& polyline = anchors_map.polyline();
+  absl::StatusOr<std::vector<double>> knots =
+      KnotArcLengths(polyline.start_arc_length_m(), polyline.end_arc_length_m(), 2.0);
+  EXPECT_TRUE(knots.ok());
+  DescriptorMatrix values = anchors_map.ReconstructAt(*knots);
+  absl::StatusOr<CodedKnots> coded = EncodeKnots(values, 2.0, *pq);
+  EXPECT_TRUE(coded.ok()) << coded.status();
+  absl::StatusOr<SparseMap> decoded = DecodeKnots(polyline, nullptr, *coded, *pq);
+  EXPECT_TRUE(decoded.ok()) << decoded.status();
+  MapFileContents contents = Contents(*decoded, "AD");
+  contents.anchor_storage = storage;
+  contents.metric = Metric::kCosine;
+  contents.coded = CodedSection{*coded, *pq};
+  return contents;
+}
+
+TEST(MapCodec, CodedMapIsVersion4AndDecodesToItsKnots) {
+  const SparseMap source = MakeMap(120, 30, 8, 21);
+  const MapFileContents contents = CodedContents(source, 4, FloatStorage::kFloat32);
+  const std::string bytes = EncodeMapFile(contents);
+  EXPECT_EQ(static_cast<uint8_t>(bytes[kVersionOffset]), 4u);
+  absl::StatusOr<MapFileContents> decoded = DecodeMapFile(bytes);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  ASSERT_TRUE(decoded->coded.has_value());
+  EXPECT_EQ(decoded->coded->knots.codes, contents.coded->knots.codes);
+  EXPECT_EQ(decoded->coded->knots.spacing_m, 2.0);
+  EXPECT_EQ(decoded->coded->codebook.centroid_values(), contents.coded->codebook.centroid_values());
+  EXPECT_EQ(decoded->metric, Metric::kCosine);
+  EXPECT_TRUE(decoded->sparse_map.anchor_descriptors() == contents.sparse_map.anchor_descriptors());
+  ASSERT_EQ(decoded->sparse_map.num_anchors(), contents.sparse_map.num_anchors());
+  EXPECT_EQ(EncodeMapFile(*decoded), bytes);  // re-encoding reproduces the file
+  // The map's own bytes: polyline and codes, not the codebook.
+  EXPECT_EQ(MapStorageBytes(*decoded),
+            int64_t{source.polyline().num_vertices()} * 32 +
+                static_cast<int64_t>(contents.coded->knots.codes.size()) + 8);
+  EXPECT_EQ(CodebookStorageBytes(*decoded), 16 * 8 * 4);
+
+  // float16 codebooks halve it and decode to the rounded values.
+  const MapFileContents half = CodedContents(source, 2, FloatStorage::kFloat16);
+  absl::StatusOr<MapFileContents> half_decoded = DecodeMapFile(EncodeMapFile(half));
+  ASSERT_TRUE(half_decoded.ok()) << half_decoded.status();
+  EXPECT_EQ(CodebookStorageBytes(*half_decoded), 16 * 8 * 2);
+  const std::vector<float>& c = half_decoded->coded->codebook.centroid_values();
+  for (size_t i = 0; i < c.size(); ++i) {
+    EXPECT_EQ(c[i], RoundTripFloat16(half.coded->codebook.centroid_values()[i]));
+  }
+
+  // Damage is DataLoss, whatever is truncated.
+  for (size_t cut = 1; cut < bytes.size(); cut += 37) {
+    EXPECT_EQ(DecodeMapFile(bytes.substr(0, cut)).status().code(), absl::StatusCode::kDataLoss)
+        << cut;
+  }
+}
+
 TEST(MapCodec, WritesLittleEndianHeaderAndExactSize) {
   const SparseMap map = MakeMap(30, 10, 4, 2);
   const std::string bytes = EncodeMapFile(Contents(map, "ADPT"));
@@ -187,12 +256,12 @@ TEST(MapCodec, WrongMagicIsInvalidArgument) {
 
 TEST(MapCodec, NewerVersionIsFailedPreconditionAndVersionZeroIsDataLoss) {
   std::string bytes = EncodeMapFile(Contents(MakeMap(30, 10, 4, 5), ""));
-  ASSERT_EQ(kMapFileFormatVersion, 3u);
-  PutU32(&bytes, kVersionOffset, 4);
+  ASSERT_EQ(kMapFileFormatVersion, 4u);
+  PutU32(&bytes, kVersionOffset, 5);
   Reseal(&bytes);
   absl::Status status = DecodeMapFile(bytes).status();
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_TRUE(Contains(status, "version 4")) << status;
+  EXPECT_TRUE(Contains(status, "version 5")) << status;
   // Newer is recognised even when the rest of the file is not understood.
   EXPECT_EQ(DecodeMapFile(bytes.substr(0, 12)).status().code(),
             absl::StatusCode::kFailedPrecondition);

@@ -27,7 +27,7 @@ TEST(Frontier, ChargesPqCodesTimesFramesAndEvaluatesEveryRowOnEveryPair) {
   options.coarse_spacings_m = {0, 100};
   options.knot_spacings_m = {4};
   options.knot_bytes = {8};
-  options.sequence_lengths = {1, 5};
+  options.table.sequences.lengths = {1, 5};
   auto frontier = RunFrontier(world->sessions.front(), seasons, options);
   ASSERT_TRUE(frontier.ok()) << frontier.status();
 

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "absl/strings/str_cat.h"
 #include "core/sim/world.h"
 
 namespace flatvpr::tools {
@@ -54,6 +55,51 @@ TEST(SeasonTable, EveryOrderedPairIsEvaluatedWithEveryMethod) {
   EXPECT_EQ(j["pairs"].size(), 6u);
   EXPECT_DOUBLE_EQ(j["overall"]["flatvpr"]["mrr"].get<double>(),
                    MeanOf(table->pairs, &PairRow::flatvpr).mrr);
+}
+
+TEST(SeasonTable, SequenceColumnsAndBothMetricsAreReported) {
+  sim::WorldOptions world_options;
+  world_options.route_length_m = 600.0;
+  world_options.num_sessions = 3;
+  world_options.num_sessions_with_gap = 0;
+  world_options.descriptor_dim = 32;
+  auto world = sim::GenerateWorld(world_options);
+  ASSERT_TRUE(world.ok()) << world.status();
+  const std::vector<Session> seasons(world->sessions.begin() + 1, world->sessions.end());
+  for (const map::Metric metric : {map::Metric::kCosine, map::Metric::kL2}) {
+    SeasonTableOptions options;
+    options.adapter.hidden_dim = 32;
+    options.trainer.epochs = 2;
+    options.metric = metric;
+    options.sequence_methods = true;
+    options.sequences.lengths = {1, 5};
+    auto table = RunSeasonTable(world->sessions.front(), seasons, options);
+    ASSERT_TRUE(table.ok()) << table.status();
+    EXPECT_TRUE(table->options.fitted_anchors);  // the default
+    ASSERT_EQ(table->pairs.size(), 2u);
+    for (const PairRow& row : table->pairs) {
+      ASSERT_EQ(row.flatvpr_sequence.size(), 2u);
+      ASSERT_EQ(row.dense_raw_sequence.size(), 2u);
+      for (const auto* by_length : {&row.flatvpr_sequence, &row.dense_raw_sequence}) {
+        for (const auto& [length, m] : *by_length) {
+          EXPECT_GT(m.num_queries, 0);
+          EXPECT_GE(m.mrr, 0.0);
+          EXPECT_LE(m.mrr, 1.0);
+        }
+        // The same ends for every L.
+        EXPECT_EQ(by_length->at(1).num_queries, by_length->at(5).num_queries);
+      }
+    }
+    std::ostringstream printed;
+    PrintSeasonTable(*table, printed);
+    EXPECT_NE(printed.str().find(absl::StrCat("metric ", map::MetricName(metric))),
+              std::string::npos);
+    EXPECT_NE(printed.str().find("L=5"), std::string::npos);
+    const nlohmann::json j = SeasonTableToJson(*table);
+    EXPECT_EQ(j["metric"].get<std::string>(), map::MetricName(metric));
+    EXPECT_DOUBLE_EQ(j["overall"]["sequence_mrr"]["flatvpr"]["L5"].get<double>(),
+                     MeanSequenceMrr(table->pairs, &PairRow::flatvpr_sequence, 5));
+  }
 }
 
 TEST(SeasonTable, FewerThanTwoSeasonsIsInvalid) {

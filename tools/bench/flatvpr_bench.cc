@@ -2,10 +2,11 @@
 //
 //   flatvpr-bench table [--data DIR] [--train NAME] [--spacing M] [--tau M]
 //                       [--length-m M] [--epochs N] [--json FILE]
+//                       [--metric cosine|l2] [--sampled-anchors]
 //   flatvpr-bench em    (the same) [--iterations K] [--epochs-per-iteration N]
 //                       [--curve-spacings 25,50,100,200,400]
 //   flatvpr-bench mcl   [--out-dir out/mcl] [--max-steps 1500] [--epochs 500] ...
-//   flatvpr-bench frontier (the same as table) [--metric cosine|l2] [--svg FILE]
+//   flatvpr-bench frontier (the same as table) [--svg FILE]
 //                       [--pq-bytes 4,8,...] [--spacings 25,...] [--knot-spacings 2,4,8]
 //                       [--knot-bytes 16,32,64] [--coarse-spacings 0,100] [--no-faiss]
 //                       [--sequence-lengths 1,5,10,20] [--sequence-spacing-m 5]
@@ -50,6 +51,10 @@ struct TableFlags {
   uint64_t world_seed = flatvpr::sim::WorldOptions{}.seed;
   uint64_t seed = 1;
   int threads = 0;
+  std::string metric = "cosine";  // table and em: how every method ranks
+  bool sampled_anchors = false;   // table: the anchor frames' own values
+  flatvpr::tools::SequenceProtocol sequences;  // table and frontier
+  bool run_sequences = false;                  // table: the sequence columns
 };
 
 struct EmFlags {
@@ -120,6 +125,10 @@ flatvpr::tools::SeasonTableOptions TableOptions(const TableFlags& flags) {
   options.trainer.num_threads = flags.threads;
   options.adapter_seed = flags.seed;
   options.evaluation.tau_m = flags.tau_m;
+  options.metric = flags.metric == "l2" ? flatvpr::map::Metric::kL2 : flatvpr::map::Metric::kCosine;
+  options.fitted_anchors = !flags.sampled_anchors;
+  options.sequences = flags.sequences;
+  options.sequence_methods = flags.run_sequences;
   return options;
 }
 
@@ -211,7 +220,6 @@ int RunEmBench(const TableFlags& flags, const EmFlags& em_flags) {
 }
 
 struct FrontierFlags {
-  std::string metric = "cosine";
   std::string svg_path = "out/frontier.svg";
   flatvpr::tools::FrontierOptions options;
   bool no_faiss = false;
@@ -226,14 +234,6 @@ int RunFrontierBench(const TableFlags& flags, FrontierFlags frontier_flags) {
   flatvpr::tools::FrontierOptions options = frontier_flags.options;
   options.table = TableOptions(flags);
   options.faiss = !frontier_flags.no_faiss;
-  if (frontier_flags.metric == "cosine") {
-    options.metric = flatvpr::map::Metric::kCosine;
-  } else if (frontier_flags.metric == "l2") {
-    options.metric = flatvpr::map::Metric::kL2;
-  } else {
-    std::cerr << "flatvpr-bench: --metric must be cosine or l2\n";
-    return 2;
-  }
   auto frontier = flatvpr::tools::RunFrontier(
       training, seasons, options, [](const std::string& line) { std::cerr << line << "\n"; });
   if (!frontier.ok()) return Fail("frontier", frontier.status());
@@ -246,6 +246,21 @@ int RunFrontierBench(const TableFlags& flags, FrontierFlags frontier_flags) {
   }
   if (!flags.json_path.empty()) return WriteJson(flags, flatvpr::tools::FrontierToJson(*frontier));
   return 0;
+}
+
+// The sequence protocol's flags (table and frontier).
+void AddSequenceFlags(CLI::App* command, TableFlags* flags) {
+  command->add_option("--sequence-lengths", flags->sequences.lengths, "sequence lengths L")
+      ->delimiter(',')
+      ->capture_default_str();
+  command->add_option("--sequence-spacing-m", flags->sequences.spacing_m,
+                      "odometry distance between a sequence's frames, metres")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  command->add_option("--sequence-stride", flags->sequences.end_stride,
+                      "every N-th query frame ends a sequence")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
 }
 
 // The options `table` and `em` share: data, world, training, evaluation.
@@ -282,6 +297,9 @@ void AddCommonFlags(CLI::App* command, TableFlags* flags) {
   command->add_option("--threads", flags->threads, "threads (0 = all cores)")
       ->capture_default_str();
   command->add_option("--json", flags->json_path, "also write the results as JSON");
+  command->add_option("--metric", flags->metric, "how every method ranks: cosine or l2")
+      ->check(CLI::IsMember({"cosine", "l2"}))
+      ->capture_default_str();
 }
 
 }  // namespace
@@ -293,6 +311,10 @@ int main(int argc, char** argv) {
   CLI::App* table_cmd = app.add_subcommand(
       "table", "Table I: train on one session, evaluate every ordered pair of seasons");
   AddCommonFlags(table_cmd, &table);
+  AddSequenceFlags(table_cmd, &table);
+  table.run_sequences = true;
+  table_cmd->add_flag("--sampled-anchors", table.sampled_anchors,
+                      "anchor values are the anchor frames' own descriptors (default: fitted)");
   table_cmd->add_option("--save-adapter", table.adapter_path,
                         "write the trained adapter (versioned, checksummed file)");
   TableFlags em_table;
@@ -325,7 +347,6 @@ int main(int argc, char** argv) {
       "frontier", "MRR against bytes per map: dense raw, Faiss PQ/OPQ, every FlatVPR variant, "
                   "coded maps, sequences; writes an SVG");
   AddCommonFlags(frontier_cmd, &frontier_table);
-  frontier_cmd->add_option("--metric", frontier.metric, "cosine or l2")->capture_default_str();
   frontier_cmd->add_option("--svg", frontier.svg_path, "the frontier plot ('' for none)")
       ->capture_default_str();
   frontier_cmd->add_option("--pq-bytes", frontier.options.pq_bytes, "PQ/OPQ code bytes")
@@ -348,18 +369,7 @@ int main(int argc, char** argv) {
                            "coded maps' code bytes per knot")
       ->delimiter(',')
       ->capture_default_str();
-  frontier_cmd->add_option("--sequence-lengths", frontier.options.sequence_lengths,
-                           "sequence lengths L")
-      ->delimiter(',')
-      ->capture_default_str();
-  frontier_cmd->add_option("--sequence-spacing-m", frontier.options.sequence_spacing_m,
-                           "odometry distance between a sequence's frames, metres")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
-  frontier_cmd->add_option("--sequence-stride", frontier.options.sequence_end_stride,
-                           "every N-th query frame ends a sequence")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
+  AddSequenceFlags(frontier_cmd, &frontier_table);
   std::function<int()> run_mcl;
   flatvpr::tools::AddMclCommand(&app, &run_mcl);
   CLI11_PARSE(app, argc, argv);

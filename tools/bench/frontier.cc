@@ -29,6 +29,7 @@
 #include "core/map/sparse_map.h"
 #include "core/query/exact_index.h"
 #include "core/query/sequence_search.h"
+#include "tools/bench/sequence_protocol.h"
 
 namespace flatvpr::tools {
 namespace {
@@ -40,7 +41,6 @@ struct SeasonData {
   const Session* session = nullptr;
   std::vector<double> arc_length_m;
   std::vector<Eigen::Vector2d> positions;
-  std::vector<double> odometry_m;  // cumulative distance travelled, by odometry when present
 };
 
 SeasonData PrepareSeason(const Session& session) {
@@ -48,15 +48,6 @@ SeasonData PrepareSeason(const Session& session) {
   data.session = &session;
   data.arc_length_m = map::ArcLengths(session.poses);
   for (const Pose2& pose : session.poses) data.positions.emplace_back(pose.x_m, pose.y_m);
-  if (static_cast<int>(session.odometry.size()) == session.num_frames()) {
-    data.odometry_m.push_back(0.0);
-    for (int i = 1; i < session.num_frames(); ++i) {
-      data.odometry_m.push_back(data.odometry_m.back() +
-                                std::hypot(session.odometry[i].x_m, session.odometry[i].y_m));
-    }
-  } else {
-    data.odometry_m = data.arc_length_m;
-  }
   return data;
 }
 
@@ -87,39 +78,6 @@ struct Method {
   std::function<absl::StatusOr<BuildFn>(const View& view)> prepare;
 };
 
-// The query ends of one query season and, per L, their frames.
-struct SequenceEnds {
-  std::vector<int> ends;
-  std::map<int, std::vector<std::vector<int>>> frames;  // L → per end, L frame indices
-};
-
-SequenceEnds ChooseEnds(const SeasonData& q, const FrontierOptions& options) {
-  SequenceEnds out;
-  const int longest = *std::max_element(options.sequence_lengths.begin(),
-                                        options.sequence_lengths.end());
-  const double history = options.sequence_spacing_m * (longest - 1);
-  const std::vector<double>& c = q.odometry_m;
-  for (int e = 0; e < static_cast<int>(c.size()); e += options.sequence_end_stride) {
-    if (c[e] - c.front() < history) continue;
-    out.ends.push_back(e);
-  }
-  for (const int length : options.sequence_lengths) {
-    std::vector<std::vector<int>>& per_end = out.frames[length];
-    for (const int e : out.ends) {
-      std::vector<int> frames(length);
-      frames[length - 1] = e;
-      int i = e;
-      for (int j = length - 2; j >= 0; --j) {
-        const double target = c[e] - options.sequence_spacing_m * (length - 1 - j);
-        while (i > 0 && c[i] > target) --i;
-        frames[j] = i;
-      }
-      per_end.push_back(std::move(frames));
-    }
-  }
-  return out;
-}
-
 // Ranked DB positions → metrics, accumulated over pairs.
 struct Accumulator {
   double mrr = 0.0, r1 = 0.0, r5 = 0.0, r10 = 0.0, r20 = 0.0;
@@ -142,18 +100,20 @@ class Evaluator {
  public:
   Evaluator(const std::vector<SeasonData>& seasons, const FrontierOptions& options)
       : seasons_(seasons), options_(options) {
-    for (const SeasonData& s : seasons_) ends_.push_back(ChooseEnds(s, options_));
+    for (const SeasonData& s : seasons_) {
+      sequences_.push_back(ChooseSequences(*s.session, options_.table.sequences));
+    }
   }
 
   int MeanEnds() const {
     double total = 0.0;
-    for (const SequenceEnds& e : ends_) total += static_cast<double>(e.ends.size());
-    return static_cast<int>(std::lround(total / std::max<size_t>(1, ends_.size())));
+    for (const SequenceQueries& e : sequences_) total += static_cast<double>(e.ends.size());
+    return static_cast<int>(std::lround(total / std::max<size_t>(1, sequences_.size())));
   }
 
   // Evaluates `build` on every ordered pair; sequences when asked.
   absl::Status Run(const View& view, const BuildFn& build, bool sequences, FrontierRow* row) {
-    const map::Metric metric = options_.metric;
+    const map::Metric metric = options_.table.metric;
     std::vector<DescriptorMatrix> queries;
     for (const DescriptorMatrix& q : view.seasons) queries.push_back(AsCompared(q, metric));
     Accumulator single;
@@ -182,7 +142,7 @@ class Evaluator {
         single.Add(m);
         if (sequences) {
           FLATVPR_RETURN_IF_ERROR(
-              RunSequences(entries, seasons_[d], queries[q], seasons_[q], ends_[q], &by_length));
+              RunSequences(entries, seasons_[d], queries[q], seasons_[q], sequences_[q], &by_length));
         }
       }
     }
@@ -195,54 +155,19 @@ class Evaluator {
  private:
   absl::Status RunSequences(const DescriptorMatrix& entries, const SeasonData& db,
                             const DescriptorMatrix& queries, const SeasonData& q,
-                            const SequenceEnds& ends, std::map<int, Accumulator>* by_length) {
-    if (ends.ends.empty()) return absl::OkStatus();
-    // Distances of every frame any sequence uses, by one GEMM.
-    std::set<int> used_set;
-    for (const auto& [length, per_end] : ends.frames) {
-      for (const std::vector<int>& frames : per_end) used_set.insert(frames.begin(), frames.end());
-    }
-    const std::vector<int> used(used_set.begin(), used_set.end());
-    std::map<int, int> row_of;
-    DescriptorMatrix picked(static_cast<Eigen::Index>(used.size()), queries.cols());
-    for (size_t i = 0; i < used.size(); ++i) {
-      row_of[used[i]] = static_cast<int>(i);
-      picked.row(static_cast<Eigen::Index>(i)) = queries.row(used[i]);
-    }
-    RowMatrix<float> distances = -2.0f * (picked * entries.transpose());
-    distances.colwise() += picked.rowwise().squaredNorm();
-    distances.rowwise() += entries.rowwise().squaredNorm().transpose();
-    distances = distances.cwiseMax(0.0f);
-    query::SequenceOptions sequence;
-    for (const auto& [length, per_end] : ends.frames) {
-      std::vector<std::vector<Eigen::Vector2d>> ranked;
-      std::vector<Eigen::Vector2d> truth;
-      RowMatrix<float> d(length, entries.rows());
-      std::vector<double> steps(length - 1);
-      for (const std::vector<int>& frames : per_end) {
-        for (int j = 0; j < length; ++j) d.row(j) = distances.row(row_of[frames[j]]);
-        for (int j = 0; j + 1 < length; ++j) {
-          steps[j] = q.odometry_m[frames[j + 1]] - q.odometry_m[frames[j]];
-        }
-        FLATVPR_ASSIGN_OR_RETURN(std::vector<double> costs,
-                                 query::SequenceCosts(d, db.arc_length_m, steps, sequence));
-        std::vector<Eigen::Vector2d> places;
-        for (const int n : query::LowestCosts(costs, options_.table.evaluation.k_max)) {
-          places.push_back(db.positions[n]);
-        }
-        ranked.push_back(std::move(places));
-        truth.push_back(q.positions[frames.back()]);
-      }
-      FLATVPR_ASSIGN_OR_RETURN(RetrievalMetrics m,
-                               query::EvaluateRankings(ranked, truth, options_.table.evaluation));
-      (*by_length)[length].Add(m);
-    }
+                            const SequenceQueries& sequences,
+                            std::map<int, Accumulator>* by_length) {
+    FLATVPR_ASSIGN_OR_RETURN(
+        auto by_l, EvaluateSequences(entries, db.arc_length_m, db.positions, queries, q.positions,
+                                     sequences, options_.table.sequences,
+                                     options_.table.evaluation));
+    for (const auto& [length, m] : by_l) (*by_length)[length].Add(m);
     return absl::OkStatus();
   }
 
   const std::vector<SeasonData>& seasons_;
   const FrontierOptions& options_;
-  std::vector<SequenceEnds> ends_;
+  std::vector<SequenceQueries> sequences_;
 };
 
 // ---------------------------------------------------------------- methods
@@ -357,24 +282,13 @@ Method CodedMethod(double coarse_m, double knot_m, int code_bytes, int adapter,
     FLATVPR_ASSIGN_OR_RETURN(std::optional<map::SparseMap> coarse,
                              CoarseMap(train->poses, arc, view.training, coarse_m, tolerance_m,
                                        &polyline));
-    const int phases = std::clamp(static_cast<int>(std::lround(knot_m)), 1, 8);
-    DescriptorMatrix rows(0, view.training.cols());
-    for (int p = 0; p < phases; ++p) {
-      const double offset = knot_m * p / phases;
-      FLATVPR_ASSIGN_OR_RETURN(std::vector<double> knots,
-                               map::KnotArcLengths(arc.front() + offset, arc.back(), knot_m));
-      FLATVPR_ASSIGN_OR_RETURN(
-          DescriptorMatrix r,
-          map::KnotResiduals(view.training, arc, knots, coarse ? &*coarse : nullptr));
-      DescriptorMatrix grown(rows.rows() + r.rows(), rows.cols());
-      grown << rows, r;
-      rows = std::move(grown);
-    }
     map::ProductQuantizerOptions pq_options;
     pq_options.num_subspaces = code_bytes;
     pq_options.seed = seed;
-    FLATVPR_ASSIGN_OR_RETURN(map::ProductQuantizer trained,
-                             map::ProductQuantizer::Train(rows, pq_options));
+    FLATVPR_ASSIGN_OR_RETURN(
+        map::ProductQuantizer trained,
+        map::TrainKnotCodebook({{&view.training, &arc, coarse ? &*coarse : nullptr}}, knot_m,
+                               pq_options));
     auto pq = std::make_shared<const map::ProductQuantizer>(std::move(trained));
     return BuildFn([=](const SeasonData& db,
                        const DescriptorMatrix& descriptors) -> absl::StatusOr<DbMap> {
@@ -417,13 +331,7 @@ absl::StatusOr<Frontier> RunFrontier(const Session& training, const std::vector<
         absl::StrCat("need at least 2 evaluation seasons, got ", seasons.size()));
   }
   FLATVPR_RETURN_IF_ERROR(options.table.evaluation.Validate());
-  if (options.sequence_lengths.empty() || options.sequence_end_stride < 1 ||
-      !(options.sequence_spacing_m >= 0.0)) {
-    return absl::InvalidArgumentError("sequence lengths, stride and spacing must be set");
-  }
-  for (const int l : options.sequence_lengths) {
-    if (l < 1) return absl::InvalidArgumentError("sequence lengths must be >= 1");
-  }
+  FLATVPR_RETURN_IF_ERROR(options.table.sequences.Validate());
   const int dim = training.descriptor_dim();
   for (const Session& s : seasons) {
     if (s.descriptor_dim() != dim) {
@@ -562,7 +470,7 @@ absl::StatusOr<Frontier> RunFrontier(const Session& training, const std::vector<
   std::vector<int> everything(methods.size());
   for (size_t i = 0; i < methods.size(); ++i) everything[i] = static_cast<int>(i);
   say(absl::StrFormat("evaluating %zu methods on %d pairs (%s)", methods.size(),
-                      frontier.num_pairs, map::MetricName(options.metric)));
+                      frontier.num_pairs, map::MetricName(options.table.metric)));
   FLATVPR_RETURN_IF_ERROR(run_all(everything, /*sequences=*/false));
 
   // Sequences: the named rows and the best FlatVPR and coded rows at ~1 %.
@@ -585,7 +493,7 @@ absl::StatusOr<Frontier> RunFrontier(const Session& training, const std::vector<
   }
   if (!chosen.empty() && frontier.num_sequence_ends > 0) {
     say(absl::StrFormat("sequences (L = %zu lengths, %d ends per query season) on %zu rows",
-                        options.sequence_lengths.size(), frontier.num_sequence_ends,
+                        options.table.sequences.lengths.size(), frontier.num_sequence_ends,
                         chosen.size()));
     FLATVPR_RETURN_IF_ERROR(
         run_all(std::vector<int>(chosen.begin(), chosen.end()), /*sequences=*/true));
@@ -619,15 +527,15 @@ void PrintFrontier(const Frontier& f, std::ostream& out) {
   out << absl::StrFormat(
       "\nFrontier: MRR against bytes per map; %d ordered pairs, tau = %.0f m, metric %s; dense = "
       "%.0f B per map (frames x 4D; poses not charged to dense or PQ)\n\n",
-      f.num_pairs, eval.tau_m, map::MetricName(f.options.metric), f.dense_bytes_per_map);
+      f.num_pairs, eval.tau_m, map::MetricName(f.options.table.metric), f.dense_bytes_per_map);
   std::string seq_head;
-  for (const int l : f.options.sequence_lengths) seq_head += absl::StrFormat(" %6s", absl::StrCat("L=", l));
+  for (const int l : f.options.table.sequences.lengths) seq_head += absl::StrFormat(" %6s", absl::StrCat("L=", l));
   out << absl::StrFormat("%-14s %-46s %10s %7s %6s %6s |%s\n", "family", "variant", "B/map",
                          "% dense", "MRR", "R@1", seq_head);
   out << std::string(96 + seq_head.size(), '-') << "\n";
   for (const FrontierRow& r : f.rows) {
     std::string seq;
-    for (const int l : f.options.sequence_lengths) {
+    for (const int l : f.options.table.sequences.lengths) {
       const auto it = r.sequence_mrr.find(l);
       seq += it == r.sequence_mrr.end() ? absl::StrFormat(" %6s", "") : absl::StrFormat(" %6.3f", it->second);
     }
@@ -654,21 +562,21 @@ void PrintFrontier(const Frontier& f, std::ostream& out) {
   }
   out << absl::StrFormat("\nSequence columns: %d query ends per query season (every %d-th frame with "
                          "enough history), frames %.0f m apart by odometry.\n",
-                         f.num_sequence_ends, f.options.sequence_end_stride,
-                         f.options.sequence_spacing_m);
+                         f.num_sequence_ends, f.options.table.sequences.end_stride,
+                         f.options.table.sequences.spacing_m);
   out << absl::StrFormat("Wall time: %.1f s\n", f.wall_s);
 }
 
 nlohmann::json FrontierToJson(const Frontier& f) {
   nlohmann::json j;
-  j["metric"] = map::MetricName(f.options.metric);
+  j["metric"] = map::MetricName(f.options.table.metric);
   j["tau_m"] = f.options.table.evaluation.tau_m;
   j["k_max"] = f.options.table.evaluation.k_max;
   j["epochs"] = f.options.table.trainer.epochs;
   j["num_pairs"] = f.num_pairs;
   j["dense_bytes_per_map"] = f.dense_bytes_per_map;
   j["sequence_ends_per_query_season"] = f.num_sequence_ends;
-  j["sequence_spacing_m"] = f.options.sequence_spacing_m;
+  j["sequence_spacing_m"] = f.options.table.sequences.spacing_m;
   j["wall_s"] = f.wall_s;
   nlohmann::json rows = nlohmann::json::array();
   for (const FrontierRow& r : f.rows) {
@@ -696,7 +604,7 @@ std::string FrontierSvg(const Frontier& f) {
     max_bytes = std::max(max_bytes, r.bytes_per_map);
   }
   io::SvgPlot plot(absl::StrFormat("MRR against bytes per map (%s, tau %.0f m)",
-                                   map::MetricName(f.options.metric),
+                                   map::MetricName(f.options.table.metric),
                                    f.options.table.evaluation.tau_m),
                    {std::pow(10.0, std::floor(std::log10(min_bytes))),
                     std::pow(10.0, std::ceil(std::log10(max_bytes))), true, "bytes per map"},

@@ -22,10 +22,8 @@
 // are NOT charged to them, which favours the dense baselines; FlatVPR maps
 // count anchors, polyline and codes as stored (map_codec.h).
 //
-// Sequences: for selected rows, MRR of QueryPlaceSequence-style matching
-// (sequence_search.h) at each L, on the same query ends for every L: every
-// `sequence_end_stride`-th query frame with enough history, its L frames
-// spaced `sequence_spacing_m` apart by the query's own odometry.
+// Sequences: for selected rows, MRR of QueryPlaceSequence-style matching at
+// each L (table.sequences, sequence_protocol.h).
 #ifndef FLATVPR_TOOLS_BENCH_FRONTIER_H_
 #define FLATVPR_TOOLS_BENCH_FRONTIER_H_
 
@@ -46,19 +44,15 @@
 namespace flatvpr::tools {
 
 struct FrontierOptions {
-  // Adapter, trainer, τ and k_max, polyline tolerance; anchor_spacing_m is
-  // the spacing of the adapter the coded maps use.
+  // Adapter, trainer, τ and k_max, polyline tolerance, the metric;
+  // anchor_spacing_m is the spacing of the adapter the coded maps use.
   SeasonTableOptions table;
-  map::Metric metric = map::Metric::kCosine;
   std::vector<int> pq_bytes = {4, 8, 16, 32, 64, 128};
   bool faiss = true;                                            // PQ and OPQ rows
   std::vector<double> anchor_spacings_m = {25, 50, 100, 200, 400};
   std::vector<double> coarse_spacings_m = {0, 100};  // 0: no coarse map
   std::vector<double> knot_spacings_m = {2, 4, 8};
   std::vector<int> knot_bytes = {16, 32, 64};
-  std::vector<int> sequence_lengths = {1, 5, 10, 20};
-  double sequence_spacing_m = 5.0;
-  int sequence_end_stride = 10;
   // Rows whose label contains one of these also get the sequence columns.
   std::vector<std::string> sequence_rows = {"dense raw", "PQ16", "OPQ16"};
   // Besides those, the best coded and best FlatVPR row at about 1 % of dense.

@@ -114,6 +114,19 @@ RetrievalMetrics MeanOf(const std::vector<PairRow>& rows, RetrievalMetrics PairR
   return mean;
 }
 
+double MeanSequenceMrr(const std::vector<PairRow>& rows,
+                       std::map<int, RetrievalMetrics> PairRow::*method, int length) {
+  double sum = 0.0;
+  int n = 0;
+  for (const PairRow& row : rows) {
+    const auto it = (row.*method).find(length);
+    if (it == (row.*method).end()) continue;
+    sum += it->second.mrr;
+    ++n;
+  }
+  return n > 0 ? sum / n : 0.0;
+}
+
 absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions& options,
                                const std::function<void(const std::string&)>& say,
                                SeasonTable* table) {
@@ -192,10 +205,22 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
 
   query::PlaceSearchOptions dense_options;
   dense_options.mode = query::SearchMode::kDense;
-  query::PlaceSearchOptions segment_options;
+  dense_options.metric = options.metric;
+  query::PlaceSearchOptions segment_options = dense_options;
   segment_options.mode = query::SearchMode::kSegment;
-  query::PlaceSearchOptions anchor_options;
+  query::PlaceSearchOptions anchor_options = dense_options;
   anchor_options.mode = query::SearchMode::kAnchors;
+  const bool cosine = options.metric == map::Metric::kCosine;
+  auto compared = [cosine](const DescriptorMatrix& m) {
+    return cosine ? map::NormalizedRows(m) : m;
+  };
+  std::vector<SequenceQueries> sequences;
+  if (options.sequence_methods) {
+    FLATVPR_RETURN_IF_ERROR(options.sequences.Validate());
+    for (const PreparedSession& p : prepared) {
+      sequences.push_back(ChooseSequences(*p.session, options.sequences));
+    }
+  }
 
   for (size_t d = 0; d < prepared.size(); ++d) {
     const PreparedSession& db = prepared[d];
@@ -215,10 +240,16 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
         auto flatvpr, query::PlaceSearcher::Create(adapted_map, dense_options, db.arc_length_m));
     std::optional<query::PlaceSearcher> nearest, segment;
     std::optional<query::ExactIndex> dense_raw;
+    const DescriptorMatrix dense_entries = compared(db_session.descriptors);
+    // Sequences run on the entries dense mode searches: the map
+    // reconstructed at the DB frames, as compared.
+    const DescriptorMatrix flatvpr_entries =
+        options.sequence_methods ? compared(adapted_map.ReconstructAt(db.arc_length_m))
+                                 : DescriptorMatrix();
     if (options.reference_methods) {
       FLATVPR_ASSIGN_OR_RETURN(nearest, query::PlaceSearcher::Create(raw_map, anchor_options));
       FLATVPR_ASSIGN_OR_RETURN(segment, query::PlaceSearcher::Create(adapted_map, segment_options));
-      FLATVPR_ASSIGN_OR_RETURN(dense_raw, query::ExactIndex::BuildView(db_session.descriptors));
+      FLATVPR_ASSIGN_OR_RETURN(dense_raw, query::ExactIndex::BuildView(dense_entries));
     }
 
     for (size_t q = 0; q < prepared.size(); ++q) {
@@ -238,8 +269,19 @@ absl::StatusOr<SeasonTable> RunSeasonTable(const Session& training,
                                                           *segment, qs.adapted, qs.positions, eval));
         FLATVPR_ASSIGN_OR_RETURN(row.nearest_anchor, query::EvaluateSearcher(
                                                          *nearest, raw_queries, qs.positions, eval));
-        FLATVPR_ASSIGN_OR_RETURN(row.dense_raw, EvaluateDense(*dense_raw, db.positions, raw_queries,
-                                                              qs.positions, eval));
+        FLATVPR_ASSIGN_OR_RETURN(
+            row.dense_raw,
+            EvaluateDense(*dense_raw, db.positions, compared(raw_queries), qs.positions, eval));
+      }
+      if (options.sequence_methods) {
+        FLATVPR_ASSIGN_OR_RETURN(
+            row.flatvpr_sequence,
+            EvaluateSequences(flatvpr_entries, db.arc_length_m, db.positions, compared(qs.adapted),
+                              qs.positions, sequences[q], options.sequences, eval));
+        FLATVPR_ASSIGN_OR_RETURN(
+            row.dense_raw_sequence,
+            EvaluateSequences(dense_entries, db.arc_length_m, db.positions, compared(raw_queries),
+                              qs.positions, sequences[q], options.sequences, eval));
       }
       table.pairs.push_back(std::move(row));
     }
@@ -258,11 +300,12 @@ void PrintSeasonTable(const SeasonTable& table, std::ostream& out) {
   const auto& eval = table.options.evaluation;
   out << absl::StrFormat(
       "\nTable I (synthetic reproduction): adapter trained on %s; %zu seasons, %zu ordered pairs;"
-      " anchors %s%.0f m%s%s; tau = %.0f m\n\n",
+      " anchors %s%.0f m%s%s; tau = %.0f m; metric %s\n\n",
       table.training_session, table.seasons.size(), table.pairs.size(),
       table.options.select_anchors ? "chosen by the caller at the budget of every " : "every ",
-      table.options.anchor_spacing_m, table.options.fitted_anchors ? ", fitted" : "",
-      table.options.float16_anchors ? ", float16" : "", eval.tau_m);
+      table.options.anchor_spacing_m, table.options.fitted_anchors ? ", fitted values" : ", sampled values",
+      table.options.float16_anchors ? ", float16" : "", eval.tau_m,
+      map::MetricName(table.options.metric));
   out << absl::StrFormat("%-14s | %-27s | %-27s | %-7s | %s\n", "", "Baseline (raw, interp.)",
                          "FlatVPR (adapted, interp.)", "", "");
   out << absl::StrFormat("%-14s | %6s %6s %6s %6s | %6s %6s %6s %6s | %7s | %s\n", "DB season",
@@ -302,6 +345,25 @@ void PrintSeasonTable(const SeasonTable& table, std::ostream& out) {
     print_ref("FlatVPR dense pseudo-descriptors", &PairRow::flatvpr);
     print_ref("FlatVPR segment mode", &PairRow::flatvpr_segment);
     print_ref("dense raw map (every DB frame)", &PairRow::dense_raw);
+  }
+  if (table.options.sequence_methods) {
+    const SequenceProtocol& p = table.options.sequences;
+    out << absl::StrFormat(
+        "\nSequences (QueryPlaceSequence matching; MRR, mean over pairs; a sequence ends every"
+        " %d-th query frame, its frames %.0f m apart by odometry):\n  %-36s",
+        p.end_stride, p.spacing_m, "");
+    for (const int l : p.lengths) out << absl::StrFormat(" %6s", absl::StrCat("L=", l));
+    out << "\n";
+    auto print_seq = [&](const char* name,
+                         std::map<int, RetrievalMetrics> PairRow::*method) {
+      out << absl::StrFormat("  %-36s", name);
+      for (const int l : p.lengths) {
+        out << absl::StrFormat(" %6s", Fmt(MeanSequenceMrr(table.pairs, method, l)));
+      }
+      out << "\n";
+    };
+    print_seq("FlatVPR dense pseudo-descriptors", &PairRow::flatvpr_sequence);
+    print_seq("dense raw map (every DB frame)", &PairRow::dense_raw_sequence);
   }
 
   int64_t sparse = 0, dense = 0;
@@ -354,6 +416,8 @@ nlohmann::json SeasonTableToJson(const SeasonTable& table) {
   j["seasons"] = table.seasons;
   j["anchor_spacing_m"] = table.options.anchor_spacing_m;
   j["tau_m"] = table.options.evaluation.tau_m;
+  j["metric"] = map::MetricName(table.options.metric);
+  j["anchor_values"] = table.options.fitted_anchors ? "fitted" : "sampled";
   j["k_max"] = table.options.evaluation.k_max;
   j["epochs"] = table.options.trainer.epochs;
   j["training_wall_s"] = table.training.wall_s;
@@ -369,6 +433,17 @@ nlohmann::json SeasonTableToJson(const SeasonTable& table) {
   overall["flatvpr_segment"] = MetricsToJson(MeanOf(table.pairs, &PairRow::flatvpr_segment));
   overall["nearest_anchor"] = MetricsToJson(MeanOf(table.pairs, &PairRow::nearest_anchor));
   overall["dense_raw"] = MetricsToJson(MeanOf(table.pairs, &PairRow::dense_raw));
+  if (table.options.sequence_methods) {
+    nlohmann::json sequences;
+    for (const int l : table.options.sequences.lengths) {
+      const std::string key = absl::StrCat("L", l);
+      sequences["flatvpr"][key] = MeanSequenceMrr(table.pairs, &PairRow::flatvpr_sequence, l);
+      sequences["dense_raw"][key] = MeanSequenceMrr(table.pairs, &PairRow::dense_raw_sequence, l);
+    }
+    sequences["spacing_m"] = table.options.sequences.spacing_m;
+    sequences["end_stride"] = table.options.sequences.end_stride;
+    overall["sequence_mrr"] = sequences;
+  }
   j["overall"] = overall;
   nlohmann::json pairs = nlohmann::json::array();
   for (const PairRow& r : table.pairs) {

@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <functional>
 #include <iosfwd>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -26,7 +27,9 @@
 #include "absl/status/statusor.h"
 #include "core/common/types.h"
 #include "core/learn/trainer.h"
+#include "core/map/metric.h"
 #include "core/query/evaluation.h"
+#include "tools/bench/sequence_protocol.h"
 
 namespace flatvpr::tools {
 
@@ -48,14 +51,24 @@ struct SeasonTableOptions {
   AnchorSelectorFn select_anchors;
   // Anchor values by least squares over every DB frame (map::FitAnchorDescriptors)
   // instead of the anchor frames' own descriptors: for FlatVPR on the adapted
-  // descriptors, for the baseline on the raw ones.
-  bool fitted_anchors = false;
+  // descriptors, for the baseline on the raw ones. The default (issue 14):
+  // the strongest honest baseline uses them too.
+  bool fitted_anchors = true;
+  // How every method ranks (issue 14): cosine (queries, pseudo-descriptors
+  // and dense frames renormalised; segment mode's closed-form maximiser) or
+  // squared L2 on unnormalised vectors (the tables before issue 14).
+  map::Metric metric = map::Metric::kCosine;
   // Also run segment mode, nearest anchor and the dense raw map (the dense
   // raw map dominates the evaluation time).
   bool reference_methods = true;
   // The adapted anchors are rounded to float16 before searching (what a
   // float16 map file gives back).
   bool float16_anchors = false;
+  // The sequence protocol (sequence_protocol.h): Table I's sequence columns
+  // when sequence_methods (FlatVPR dense and the dense raw map, MRR per L),
+  // and the frontier's sequence rows.
+  SequenceProtocol sequences;
+  bool sequence_methods = false;
 };
 
 // Metrics of every method on one (DB, query) pair.
@@ -67,6 +80,9 @@ struct PairRow {
   query::RetrievalMetrics flatvpr_segment;
   query::RetrievalMetrics nearest_anchor;
   query::RetrievalMetrics dense_raw;
+  // With sequence_methods: L → metrics of FlatVPR dense and of the dense raw map.
+  std::map<int, query::RetrievalMetrics> flatvpr_sequence;
+  std::map<int, query::RetrievalMetrics> dense_raw_sequence;
 };
 
 struct MapStorage {
@@ -108,6 +124,11 @@ absl::Status TrainTableAdapter(const Session& training, const SeasonTableOptions
 // Means over `rows` of one method's metrics.
 query::RetrievalMetrics MeanOf(const std::vector<PairRow>& rows,
                                query::RetrievalMetrics PairRow::*method);
+
+// Mean over `rows` of one method's sequence MRR at L = `length` (rows
+// without it are skipped; 0 when none has it).
+double MeanSequenceMrr(const std::vector<PairRow>& rows,
+                       std::map<int, query::RetrievalMetrics> PairRow::*method, int length);
 
 // The paper's Table I layout, plus the reference columns and storage.
 void PrintSeasonTable(const SeasonTable& table, std::ostream& out);
