@@ -683,6 +683,9 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   if (job.knots.has_value()) {
     build.mutable_knots()->set_spacing_m(job.knots->spacing_m);
     build.mutable_knots()->set_code_bytes(job.knots->code_bytes);
+    for (const int64_t id : job.knots->codebook_session_ids) {
+      build.mutable_knots()->add_codebook_session_ids(id);
+    }
   }
   nlohmann::json provenance = {{"session_id", job.session_id.value},
                                {"session_name", session->name},

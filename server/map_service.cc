@@ -222,6 +222,9 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
   if (job.knots.has_value()) {
     parameters.mutable_knots()->set_spacing_m(job.knots->spacing_m);
     parameters.mutable_knots()->set_code_bytes(job.knots->code_bytes);
+    for (const int64_t id : job.knots->codebook_session_ids) {
+      parameters.mutable_knots()->add_codebook_session_ids(id);
+    }
   }
   reservation.params_json = ToStoredJson(parameters);
   reservation.provenance_json =
