@@ -217,15 +217,10 @@ absl::StatusOr<std::vector<Place>> PlaceSearcher::SearchSequence(
     return absl::InvalidArgumentError("sequence search runs on dense mode's entries");
   }
   FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));
-  const DescriptorMatrix q = Prepared(queries);
-  // d(q_j, z_n) as the single-frame search ranks: ‖q − z‖² (2 − 2 cos for
-  // unit rows), by one GEMM.
-  RowMatrix<float> distances = -2.0f * (q * pseudo_descriptors_.transpose());
-  distances.colwise() += q.rowwise().squaredNorm();
-  distances.rowwise() += pseudo_descriptors_.rowwise().squaredNorm().transpose();
-  distances = distances.cwiseMax(0.0f);
-  FLATVPR_ASSIGN_OR_RETURN(std::vector<double> costs,
-                           SequenceCosts(distances, entry_arc_length_m_, step_m, sequence));
+  FLATVPR_ASSIGN_OR_RETURN(
+      std::vector<double> costs,
+      SequenceCosts(SquaredDistances(Prepared(queries), pseudo_descriptors_), entry_arc_length_m_,
+                    step_m, sequence));
   std::vector<Place> places;
   const double frames = static_cast<double>(queries.rows());
   for (const int n : LowestCosts(costs, k)) {

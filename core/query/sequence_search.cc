@@ -107,6 +107,14 @@ absl::StatusOr<std::vector<double>> SequenceCosts(const RowMatrix<float>& distan
   return costs;
 }
 
+RowMatrix<float> SquaredDistances(const DescriptorMatrix& queries,
+                                  const DescriptorMatrix& entries) {
+  RowMatrix<float> distances = -2.0f * (queries * entries.transpose());
+  distances.colwise() += queries.rowwise().squaredNorm();
+  distances.rowwise() += entries.rowwise().squaredNorm().transpose();
+  return distances.cwiseMax(0.0f);
+}
+
 std::vector<int> LowestCosts(const std::vector<double>& costs, int k) {
   std::vector<int> order;
   for (int i = 0; i < static_cast<int>(costs.size()); ++i) {

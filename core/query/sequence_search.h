@@ -43,6 +43,12 @@ absl::StatusOr<std::vector<double>> SequenceCosts(const RowMatrix<float>& distan
                                                   const std::vector<double>& step_m,
                                                   const SequenceOptions& options);
 
+// The distances SequenceCosts takes: d(q_j, e_n) as the single-frame search
+// ranks them, ‖q_j − e_n‖² (2 − 2 cos for unit rows) clamped at 0, for
+// every row of `queries` (L × D) and `entries` (N × D), by one GEMM.
+RowMatrix<float> SquaredDistances(const DescriptorMatrix& queries,
+                                  const DescriptorMatrix& entries);
+
 // The `k` entries of lowest finite cost, best first (fewer when fewer fit).
 std::vector<int> LowestCosts(const std::vector<double>& costs, int k);
 

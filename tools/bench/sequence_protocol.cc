@@ -78,10 +78,7 @@ absl::StatusOr<std::map<int, query::RetrievalMetrics>> EvaluateSequences(
     row_of[used[i]] = static_cast<int>(i);
     picked.row(static_cast<Eigen::Index>(i)) = queries.row(used[i]);
   }
-  RowMatrix<float> distances = -2.0f * (picked * entries.transpose());
-  distances.colwise() += picked.rowwise().squaredNorm();
-  distances.rowwise() += entries.rowwise().squaredNorm().transpose();
-  distances = distances.cwiseMax(0.0f);
+  const RowMatrix<float> distances = query::SquaredDistances(picked, entries);
   const std::vector<double>& travelled = sequences.travelled_m;
   for (const auto& [length, per_end] : sequences.frames) {
     std::vector<std::vector<Eigen::Vector2d>> ranked;
