@@ -624,27 +624,17 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
   }
   if (!anchors.ok()) return fail(anchors.status(), adapter_id);
   reporter.Stage("building");
-  absl::StatusOr<map::SparseMap> sparse =
-      map::BuildSparseMap(session->poses, adapted, *anchors, job.polyline_tolerance_m);
+  // Metrics describe the map as stored (and as it will be searched). A coded
+  // map only takes the polyline of this one: its values are the knots below.
+  const bool coded_map = job.knots.has_value();
+  absl::StatusOr<map::SparseMap> sparse = map::BuildAnchorMap(
+      session->poses, adapted, arc_length_m, *anchors, job.polyline_tolerance_m,
+      job.fitted_anchors && !coded_map,
+      coded_map ? FloatStorage::kFloat32 : job.anchor_storage);
   if (!sparse.ok()) return fail(sparse.status(), adapter_id);
-  if (job.fitted_anchors || job.anchor_storage == FloatStorage::kFloat16) {
-    DescriptorMatrix values = sparse->anchor_descriptors();
-    if (job.fitted_anchors) {
-      absl::StatusOr<DescriptorMatrix> fitted =
-          map::FitAnchorDescriptors(adapted, arc_length_m, *anchors);
-      if (!fitted.ok()) return fail(fitted.status(), adapter_id);
-      values = *std::move(fitted);
-    }
-    // Metrics describe the map as stored (and as it will be searched).
-    if (job.anchor_storage == FloatStorage::kFloat16) {
-      values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
-    }
-    sparse = map::SparseMap::Create(sparse->anchors(), std::move(values), sparse->polyline());
-    if (!sparse.ok()) return fail(sparse.status(), adapter_id);
-  }
   if (cancel.load()) return FinishStopped(state, &reporter);
   std::optional<map::CodedSection> coded;
-  if (job.knots.has_value()) {
+  if (coded_map) {
     reporter.Stage("coding");
     absl::StatusOr<map::CodedSection> made =
         CodeKnots(state, adapter_id, decoded->adapter, *job.knots, *session, adapted,

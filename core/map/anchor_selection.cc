@@ -41,8 +41,23 @@ absl::Status ValidateAnchors(const std::vector<int>& anchors, int num_frames) {
   return absl::OkStatus();
 }
 
-// Position of frame i within the segment of anchors a < b (the trainer's
-// convention: by frame index when the segment has no length).
+// The normal equations M Z = B of a least-squares fit of piecewise-linear
+// values: M tridiagonal (diag, off = M(k, k+1)), B = rhs, one row per value.
+struct NormalEquations {
+  NormalEquations(int m, int dim)
+      : diag(m, 0.0), off(m, 0.0), rhs(Eigen::MatrixXd::Zero(m, dim)) {}
+  // A frame z_i at fraction t between values k and k + 1.
+  void AddFrame(int k, double t, const Eigen::RowVectorXd& zi) {
+    diag[k] += (1.0 - t) * (1.0 - t);
+    diag[k + 1] += t * t;
+    off[k] += t * (1.0 - t);
+    rhs.row(k) += (1.0 - t) * zi;
+    rhs.row(k + 1) += t * zi;
+  }
+  std::vector<double> diag, off;
+  Eigen::MatrixXd rhs;
+};
+
 // Solves M X = B in place of `rhs` for the symmetric positive definite
 // tridiagonal M = (diag, off: M(k, k+1)) by the Thomas algorithm (no
 // pivoting needed).
@@ -61,6 +76,8 @@ void SolveTridiagonal(const std::vector<double>& diag, const std::vector<double>
   for (int k = m - 2; k >= 0; --k) rhs->row(k) -= c_prime[k] * rhs->row(k + 1);
 }
 
+// Position of frame i within the segment of anchors a < b (the trainer's
+// convention: by frame index when the segment has no length).
 double SegmentT(const std::vector<double>& s, int a, int b, int i) {
   const double length = s[b] - s[a];
   if (length > 0.0) return (s[i] - s[a]) / length;
@@ -313,26 +330,18 @@ absl::StatusOr<DescriptorMatrix> FitAnchorDescriptors(const DescriptorMatrix& z,
   FLATVPR_RETURN_IF_ERROR(ValidateAnchors(anchors, n));
   const int m = static_cast<int>(anchors.size());
   const int dim = static_cast<int>(z.cols());
-  // Normal equations M Z = B, M tridiagonal: diag, and off (M(k, k+1)).
-  std::vector<double> diag(m, 0.0), off(m, 0.0);
-  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(m, dim);
+  NormalEquations eq(m, dim);
   for (int k = 0; k + 1 < m; ++k) {
     const int a = anchors[k], b = anchors[k + 1];
     const int last = (k + 2 == m) ? b : b - 1;  // each frame in exactly one segment
     for (int i = a; i <= last; ++i) {
-      const double t = SegmentT(arc_length_m, a, b, i);
-      diag[k] += (1.0 - t) * (1.0 - t);
-      diag[k + 1] += t * t;
-      off[k] += t * (1.0 - t);
-      const Eigen::RowVectorXd zi = z.row(i).cast<double>();
-      rhs.row(k) += (1.0 - t) * zi;
-      rhs.row(k + 1) += t * zi;
+      eq.AddFrame(k, SegmentT(arc_length_m, a, b, i), z.row(i).cast<double>());
     }
   }
   // M is symmetric positive definite: every anchor's own frame puts 1 on its
   // diagonal.
-  SolveTridiagonal(diag, off, &rhs);
-  return DescriptorMatrix(rhs.cast<float>());
+  SolveTridiagonal(eq.diag, eq.off, &eq.rhs);
+  return DescriptorMatrix(eq.rhs.cast<float>());
 }
 
 absl::StatusOr<DescriptorMatrix> FitKnotValues(const DescriptorMatrix& z,
@@ -354,29 +363,40 @@ absl::StatusOr<DescriptorMatrix> FitKnotValues(const DescriptorMatrix& z,
         absl::StrCat("knot fit: smoothness must be finite and > 0, got ", smoothness));
   }
   const int dim = static_cast<int>(z.cols());
-  std::vector<double> diag(m, 0.0), off(m, 0.0);
-  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(m, dim);
+  NormalEquations eq(m, dim);
   int k = 0;
   for (Eigen::Index i = 0; i < z.rows(); ++i) {
     const double s = std::clamp(arc_length_m[i], knots_m.front(), knots_m.back());
     while (k + 2 < m && s >= knots_m[k + 1]) ++k;
-    const double t = (s - knots_m[k]) / (knots_m[k + 1] - knots_m[k]);
-    diag[k] += (1.0 - t) * (1.0 - t);
-    diag[k + 1] += t * t;
-    off[k] += t * (1.0 - t);
-    const Eigen::RowVectorXd zi = z.row(i).cast<double>();
-    rhs.row(k) += (1.0 - t) * zi;
-    rhs.row(k + 1) += t * zi;
+    eq.AddFrame(k, (s - knots_m[k]) / (knots_m[k + 1] - knots_m[k]), z.row(i).cast<double>());
   }
   // + smoothness · Σ‖g_{k+1} − g_k‖²: keeps M tridiagonal and positive
   // definite where a knot has no frame nearby.
   for (int j = 0; j + 1 < m; ++j) {
-    diag[j] += smoothness;
-    diag[j + 1] += smoothness;
-    off[j] -= smoothness;
+    eq.diag[j] += smoothness;
+    eq.diag[j + 1] += smoothness;
+    eq.off[j] -= smoothness;
   }
-  SolveTridiagonal(diag, off, &rhs);
-  return DescriptorMatrix(rhs.cast<float>());
+  SolveTridiagonal(eq.diag, eq.off, &eq.rhs);
+  return DescriptorMatrix(eq.rhs.cast<float>());
+}
+
+absl::StatusOr<SparseMap> BuildAnchorMap(const std::vector<Pose2>& poses,
+                                         const DescriptorMatrix& descriptors,
+                                         const std::vector<double>& arc_length_m,
+                                         const std::vector<int>& anchors,
+                                         double polyline_tolerance_m, bool fitted,
+                                         FloatStorage storage) {
+  FLATVPR_ASSIGN_OR_RETURN(SparseMap sampled,
+                           BuildSparseMap(poses, descriptors, anchors, polyline_tolerance_m));
+  const bool float16 = storage == FloatStorage::kFloat16;
+  if (!fitted && !float16) return sampled;
+  DescriptorMatrix values = sampled.anchor_descriptors();
+  if (fitted) {
+    FLATVPR_ASSIGN_OR_RETURN(values, FitAnchorDescriptors(descriptors, arc_length_m, anchors));
+  }
+  if (float16) values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
+  return SparseMap::Create(sampled.anchors(), std::move(values), sampled.polyline());
 }
 
 }  // namespace flatvpr::map

@@ -42,7 +42,9 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/common/float16.h"
 #include "core/common/types.h"
+#include "core/map/sparse_map.h"
 
 namespace flatvpr::map {
 
@@ -116,6 +118,18 @@ absl::StatusOr<DescriptorMatrix> FitKnotValues(const DescriptorMatrix& z,
                                                const std::vector<double>& arc_length_m,
                                                const std::vector<double>& knots_m,
                                                double smoothness = 1e-3);
+
+// The anchor map a build stores: BuildSparseMap of `descriptors` (one per
+// pose, at `arc_length_m`) at `anchors`, its values least-squares fitted
+// (FitAnchorDescriptors) when `fitted`, and rounded through float16 when
+// `storage` is kFloat16 (what the map file gives back, so that metrics and
+// searches see the stored values). Errors as those two functions.
+absl::StatusOr<SparseMap> BuildAnchorMap(const std::vector<Pose2>& poses,
+                                         const DescriptorMatrix& descriptors,
+                                         const std::vector<double>& arc_length_m,
+                                         const std::vector<int>& anchors,
+                                         double polyline_tolerance_m, bool fitted,
+                                         FloatStorage storage);
 
 }  // namespace flatvpr::map
 

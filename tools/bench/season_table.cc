@@ -54,17 +54,9 @@ absl::StatusOr<PreparedSession> Prepare(const Session& session, const learn::Ada
 // frames' own values, or the least-squares fit over every frame.
 absl::StatusOr<map::SparseMap> MapOf(const PreparedSession& db, const DescriptorMatrix& descriptors,
                                      const SeasonTableOptions& options, bool float16) {
-  FLATVPR_ASSIGN_OR_RETURN(map::SparseMap sampled,
-                           map::BuildSparseMap(db.session->poses, descriptors, db.anchors,
-                                               options.polyline_tolerance_m));
-  if (!options.fitted_anchors && !float16) return sampled;
-  DescriptorMatrix values = sampled.anchor_descriptors();
-  if (options.fitted_anchors) {
-    FLATVPR_ASSIGN_OR_RETURN(values,
-                             map::FitAnchorDescriptors(descriptors, db.arc_length_m, db.anchors));
-  }
-  if (float16) values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
-  return map::SparseMap::Create(sampled.anchors(), std::move(values), sampled.polyline());
+  return map::BuildAnchorMap(db.session->poses, descriptors, db.arc_length_m, db.anchors,
+                             options.polyline_tolerance_m, options.fitted_anchors,
+                             float16 ? FloatStorage::kFloat16 : FloatStorage::kFloat32);
 }
 
 absl::StatusOr<RetrievalMetrics> EvaluateDense(const query::ExactIndex& index,
