@@ -76,6 +76,7 @@ struct Method {
   // Built once per view (e.g. codebooks trained on the training session),
   // then per DB season.
   std::function<absl::StatusOr<BuildFn>(const View& view)> prepare;
+  std::optional<BuildFn> prepared;  // prepare's result, kept for the sequence stage
 };
 
 // Ranked DB positions → metrics, accumulated over pairs.
@@ -111,7 +112,8 @@ class Evaluator {
     return static_cast<int>(std::lround(total / std::max<size_t>(1, sequences_.size())));
   }
 
-  // Evaluates `build` on every ordered pair; sequences when asked.
+  // Evaluates `build` on every ordered pair: the single-frame metrics and
+  // bytes, or (`sequences`) only the sequence MRR, keeping the rest of `row`.
   absl::Status Run(const View& view, const BuildFn& build, bool sequences, FrontierRow* row) {
     const map::Metric metric = options_.table.metric;
     std::vector<DescriptorMatrix> queries;
@@ -126,6 +128,12 @@ class Evaluator {
       }
       bytes += static_cast<double>(db.bytes);
       const DescriptorMatrix entries = AsCompared(db.entries, metric);
+      for (size_t q = 0; q < seasons_.size() && sequences; ++q) {
+        if (q == d) continue;
+        FLATVPR_RETURN_IF_ERROR(
+            RunSequences(entries, seasons_[d], queries[q], seasons_[q], sequences_[q], &by_length));
+      }
+      if (sequences) continue;
       FLATVPR_ASSIGN_OR_RETURN(query::ExactIndex index, query::ExactIndex::BuildView(entries));
       const std::vector<Eigen::Vector2d>& db_positions = seasons_[d].positions;
       for (size_t q = 0; q < seasons_.size(); ++q) {
@@ -140,15 +148,14 @@ class Evaluator {
                                  query::EvaluateRankings(ranked, seasons_[q].positions,
                                                          options_.table.evaluation));
         single.Add(m);
-        if (sequences) {
-          FLATVPR_RETURN_IF_ERROR(
-              RunSequences(entries, seasons_[d], queries[q], seasons_[q], sequences_[q], &by_length));
-        }
       }
+    }
+    if (sequences) {
+      for (const auto& [length, acc] : by_length) row->sequence_mrr[length] = acc.Mean().mrr;
+      return absl::OkStatus();
     }
     row->metrics = single.Mean();
     row->bytes_per_map = bytes / static_cast<double>(seasons_.size());
-    for (const auto& [length, acc] : by_length) row->sequence_mrr[length] = acc.Mean().mrr;
     return absl::OkStatus();
   }
 
@@ -225,21 +232,13 @@ BuildFn FlatVprBuild(double spacing_m, bool fitted, bool float16, double toleran
   return [=](const SeasonData& db, const DescriptorMatrix& descriptors) -> absl::StatusOr<DbMap> {
     FLATVPR_ASSIGN_OR_RETURN(std::vector<int> anchors,
                              map::SelectUniformAnchors(db.arc_length_m, spacing_m));
-    FLATVPR_ASSIGN_OR_RETURN(map::SparseMap sampled,
-                             map::BuildSparseMap(db.session->poses, descriptors, anchors,
-                                                 tolerance_m));
-    DescriptorMatrix values = sampled.anchor_descriptors();
-    if (fitted) {
-      FLATVPR_ASSIGN_OR_RETURN(values,
-                               map::FitAnchorDescriptors(descriptors, db.arc_length_m, anchors));
-    }
-    if (float16) values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
-    FLATVPR_ASSIGN_OR_RETURN(map::SparseMap m, map::SparseMap::Create(sampled.anchors(), values,
-                                                                      sampled.polyline()));
+    const FloatStorage storage = float16 ? FloatStorage::kFloat16 : FloatStorage::kFloat32;
+    FLATVPR_ASSIGN_OR_RETURN(map::SparseMap m,
+                             map::BuildAnchorMap(db.session->poses, descriptors, db.arc_length_m,
+                                                 anchors, tolerance_m, fitted, storage));
     DbMap out;
     out.entries = m.ReconstructAt(db.arc_length_m);
-    out.bytes = map::SparseMapStorageBytes(
-        m, float16 ? FloatStorage::kFloat16 : FloatStorage::kFloat32);
+    out.bytes = map::SparseMapStorageBytes(m, storage);
     return out;
   };
 }
@@ -250,18 +249,16 @@ absl::StatusOr<std::optional<map::SparseMap>> CoarseMap(const std::vector<Pose2>
                                                         const DescriptorMatrix& descriptors,
                                                         double spacing_m, double tolerance_m,
                                                         map::Route* polyline_out) {
+  const bool coarse = spacing_m > 0.0;
   FLATVPR_ASSIGN_OR_RETURN(std::vector<int> anchors,
-                           map::SelectUniformAnchors(arc_length_m, spacing_m > 0 ? spacing_m : 1e9));
-  FLATVPR_ASSIGN_OR_RETURN(map::SparseMap sampled,
-                           map::BuildSparseMap(poses, descriptors, anchors, tolerance_m));
-  *polyline_out = sampled.polyline();
-  if (spacing_m <= 0.0) return std::optional<map::SparseMap>();
-  FLATVPR_ASSIGN_OR_RETURN(DescriptorMatrix values,
-                           map::FitAnchorDescriptors(descriptors, arc_length_m, anchors));
-  values = values.unaryExpr([](float v) { return RoundTripFloat16(v); }).eval();
-  FLATVPR_ASSIGN_OR_RETURN(map::SparseMap coarse,
-                           map::SparseMap::Create(sampled.anchors(), values, sampled.polyline()));
-  return std::optional<map::SparseMap>(std::move(coarse));
+                           map::SelectUniformAnchors(arc_length_m, coarse ? spacing_m : 1e9));
+  FLATVPR_ASSIGN_OR_RETURN(
+      map::SparseMap m,
+      map::BuildAnchorMap(poses, descriptors, arc_length_m, anchors, tolerance_m, coarse,
+                          coarse ? FloatStorage::kFloat16 : FloatStorage::kFloat32));
+  *polyline_out = m.polyline();
+  if (!coarse) return std::optional<map::SparseMap>();
+  return std::optional<map::SparseMap>(std::move(m));
 }
 
 Method CodedMethod(double coarse_m, double knot_m, int code_bytes, int adapter,
@@ -450,8 +447,10 @@ absl::StatusOr<Frontier> RunFrontier(const Session& training, const std::vector<
       const View view = view_of(adapter);
       for (const int i : mine) {
         const auto method_start = std::chrono::steady_clock::now();
-        FLATVPR_ASSIGN_OR_RETURN(BuildFn build, methods[i].prepare(view));
-        FLATVPR_RETURN_IF_ERROR(evaluator.Run(view, build, sequences, &methods[i].row));
+        if (!methods[i].prepared.has_value()) {
+          FLATVPR_ASSIGN_OR_RETURN(methods[i].prepared, methods[i].prepare(view));
+        }
+        FLATVPR_RETURN_IF_ERROR(evaluator.Run(view, *methods[i].prepared, sequences, &methods[i].row));
         FrontierRow& row = methods[i].row;
         row.fraction_of_dense = row.bytes_per_map / frontier.dense_bytes_per_map;
         std::string seq;
