@@ -14,7 +14,9 @@
 #include "core/io/npy.h"
 #include "core/learn/adapter.h"
 #include "core/learn/adapter_codec.h"
+#include "core/map/coded_map.h"
 #include "core/map/map_codec.h"
+#include "core/map/product_quantizer.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
 
@@ -62,6 +64,27 @@ flatvpr::map::SparseMap SmallMap(int descriptor_dim) {
   return *std::move(map);
 }
 
+// A coded map over SmallMap's polyline: knots every 1 m coded by a
+// two-subspace, four-centroid PQ trained on the map's own reconstruction.
+flatvpr::map::MapFileContents CodedContents(flatvpr::map::MapFileContents contents) {
+  const flatvpr::map::SparseMap& source = contents.sparse_map;
+  const flatvpr::map::Route& polyline = source.polyline();
+  absl::StatusOr<std::vector<double>> knots = flatvpr::map::KnotArcLengths(
+      polyline.start_arc_length_m(), polyline.end_arc_length_m(), 1.0);
+  const DescriptorMatrix values = source.ReconstructAt(*knots);
+  flatvpr::map::ProductQuantizerOptions options;
+  options.num_subspaces = 2;
+  options.num_centroids = 4;
+  absl::StatusOr<flatvpr::map::ProductQuantizer> pq =
+      flatvpr::map::ProductQuantizer::Train(values, options);
+  absl::StatusOr<flatvpr::map::CodedKnots> coded = flatvpr::map::EncodeKnots(values, 1.0, *pq);
+  absl::StatusOr<flatvpr::map::SparseMap> decoded =
+      flatvpr::map::DecodeKnots(polyline, nullptr, *coded, *pq);
+  contents.sparse_map = *std::move(decoded);
+  contents.coded = flatvpr::map::CodedSection{*std::move(coded), *std::move(pq)};
+  return contents;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -105,5 +128,12 @@ int main(int argc, char** argv) {
   contents.adapter_bytes = adapter32;
   WriteSeed(corpus / "map_codec_fuzz", "map_d4_f32_with_adapter.fvpr",
             flatvpr::map::EncodeMapFile(contents));
+  contents.adapter_bytes.clear();
+  contents.anchor_storage = FloatStorage::kFloat16;
+  contents.metric = flatvpr::map::Metric::kCosine;
+  WriteSeed(corpus / "map_codec_fuzz", "map_d4_f16_cosine.fvpr",
+            flatvpr::map::EncodeMapFile(contents));
+  WriteSeed(corpus / "map_codec_fuzz", "map_d4_f16_cosine_coded.fvpr",
+            flatvpr::map::EncodeMapFile(CodedContents(contents)));
   return 0;
 }

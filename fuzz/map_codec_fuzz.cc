@@ -4,8 +4,12 @@
 // accepted input:
 //   * EncodeMapFile of the result decodes, and encodes to the same bytes
 //     again (decode∘encode is the identity on decoded values);
-//   * a canonical input (version 1, or version 2 with float16 anchors: what
-//     EncodeMapFile writes) re-encodes to exactly its own bytes.
+//   * the version matches what the file can hold: float16 anchors from
+//     version 2, a metric other than L2 from version 3, coded knots exactly
+//     in version 4;
+//   * a canonical input (the version EncodeMapFile writes for its contents:
+//     4 coded, else 3 cosine, else 2 float16, else 1) re-encodes to exactly
+//     its own bytes.
 // The embedded adapter blob, opaque to the map codec, is fed to
 // learn::DecodeAdapter as its consumers do (any status).
 #include <cstddef>
@@ -30,11 +34,16 @@ void DecodeAndCheck(std::string_view bytes) {
                            static_cast<uint32_t>(static_cast<uint8_t>(bytes[10])) << 16 |
                            static_cast<uint32_t>(static_cast<uint8_t>(bytes[11])) << 24;
   const bool float16 = decoded->anchor_storage == flatvpr::FloatStorage::kFloat16;
-  FLATVPR_FUZZ_CHECK(version == 1 || version == 2);
-  FLATVPR_FUZZ_CHECK(version == 2 || !float16);
+  const bool cosine = decoded->metric == flatvpr::map::Metric::kCosine;
+  const bool coded = decoded->coded.has_value();
+  FLATVPR_FUZZ_CHECK(version >= 1 && version <= 4);
+  FLATVPR_FUZZ_CHECK(version >= 2 || !float16);
+  FLATVPR_FUZZ_CHECK(version >= 3 || !cosine);
+  FLATVPR_FUZZ_CHECK(coded == (version == 4));
 
+  const uint32_t canonical_version = coded ? 4u : cosine ? 3u : float16 ? 2u : 1u;
   const std::string encoded = flatvpr::map::EncodeMapFile(*decoded);
-  if (version == (float16 ? 2u : 1u)) FLATVPR_FUZZ_CHECK(encoded == bytes);
+  if (version == canonical_version) FLATVPR_FUZZ_CHECK(encoded == bytes);
   const absl::StatusOr<MapFileContents> again = flatvpr::map::DecodeMapFile(encoded);
   FLATVPR_FUZZ_CHECK(again.ok());
   FLATVPR_FUZZ_CHECK(again->anchor_storage == decoded->anchor_storage);

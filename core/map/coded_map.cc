@@ -59,6 +59,17 @@ absl::StatusOr<CodedKnots> EncodeKnots(const DescriptorMatrix& residuals, double
 
 absl::StatusOr<SparseMap> DecodeKnots(const Route& polyline, const SparseMap* coarse,
                                       const CodedKnots& knots, const ProductQuantizer& pq) {
+  // Guard before listing the knots: the polyline and the spacing come from a
+  // file, and must not imply more knots than there are codes (KnotArcLengths
+  // lists about extent / spacing + 1 of them).
+  const double coded_knots =
+      static_cast<double>(knots.codes.size() / static_cast<size_t>(pq.code_bytes()));
+  const double extent_m = polyline.end_arc_length_m() - polyline.start_arc_length_m();
+  if (!(extent_m / knots.spacing_m <= coded_knots + 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "coded knots: ", coded_knots, " knots cannot cover ", extent_m, " m of route every ",
+        knots.spacing_m, " m"));
+  }
   FLATVPR_ASSIGN_OR_RETURN(std::vector<double> knots_m,
                            KnotArcLengths(polyline.start_arc_length_m(),
                                           polyline.end_arc_length_m(), knots.spacing_m));

@@ -2,7 +2,9 @@
 
 #include <cmath>
 #include <random>
+#include <string>
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "core/map/anchor_selection.h"
@@ -158,6 +160,13 @@ TEST(CodedMap, MismatchedCodesAreInvalidArgument) {
   short_codes.codes.pop_back();
   EXPECT_EQ(DecodeKnots(coarse->polyline(), &*coarse, short_codes, *pq).status().code(),
             absl::StatusCode::kInvalidArgument);
+  // A spacing that would list ~6e11 knots (2^39 bytes of arc lengths) is
+  // refused before any is listed (map_codec_fuzz found the allocation).
+  CodedKnots tiny_spacing = *coded;
+  tiny_spacing.spacing_m = 1e-9;
+  const absl::Status tiny = DecodeKnots(coarse->polyline(), &*coarse, tiny_spacing, *pq).status();
+  EXPECT_EQ(tiny.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(tiny.message()), testing::HasSubstr("cannot cover 600 m"));
 }
 
 }  // namespace
