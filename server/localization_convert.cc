@@ -42,7 +42,12 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
                                                      int max_particles_allowed) {
   LocalizeSetup setup;
   setup.map_id = start.map_id();
+  // The service still runs the paper's filter (issue 15 moves it to the
+  // calibrated route-aware defaults with the map's calibration), with its
+  // convergence radius of 5 m.
   mcl::MclOptions& options = setup.options;
+  options = mcl::MclOptions::Paper();
+  options.state.converged_std_m = 5.0;
   switch (start.mode()) {
     case v1::LOCALIZATION_MODE_UNSPECIFIED:
     case v1::LOCALIZATION_MODE_DIFFUSION:
@@ -57,7 +62,7 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
   if (start.has_num_particles()) options.num_particles = start.num_particles();
   if (start.has_seed()) options.seed = start.seed();
   options.estimate_heading = start.estimate_heading();
-  if (start.has_sigma_obs()) options.sigma_obs = start.sigma_obs();
+  if (start.has_sigma_obs()) options.likelihood.sigma_obs = start.sigma_obs();
   if (start.has_motion_noise_std_m()) options.motion_noise_std_m = start.motion_noise_std_m();
   if (start.has_heading_noise_std_rad()) {
     options.heading_noise_std_rad = start.heading_noise_std_rad();
@@ -67,17 +72,17 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
   if (start.has_max_particles()) options.max_particles = start.max_particles();
   options.alpha_slow = start.alpha_slow();
   options.alpha_fast = start.alpha_fast();
-  if (start.has_converged_std_m()) options.converged_std_m = start.converged_std_m();
+  if (start.has_converged_std_m()) options.state.converged_std_m = start.converged_std_m();
   FLATVPR_RETURN_IF_ERROR(options.Validate());
   // Finite but astronomically large values pass Validate and then drive
   // every particle to infinity.
-  FLATVPR_RETURN_IF_ERROR(WithinBound(options.sigma_obs, kMaxSpreadM, "start.sigma_obs"));
+  FLATVPR_RETURN_IF_ERROR(WithinBound(options.likelihood.sigma_obs, kMaxSpreadM, "start.sigma_obs"));
   FLATVPR_RETURN_IF_ERROR(
       WithinBound(options.motion_noise_std_m, kMaxSpreadM, "start.motion_noise_std_m"));
   FLATVPR_RETURN_IF_ERROR(
       WithinBound(options.heading_noise_std_rad, kMaxAngleRad, "start.heading_noise_std_rad"));
   FLATVPR_RETURN_IF_ERROR(
-      WithinBound(options.converged_std_m, kMaxCoordinateM, "start.converged_std_m"));
+      WithinBound(options.state.converged_std_m, kMaxCoordinateM, "start.converged_std_m"));
   const int most = options.kld_adaptive ? std::max(options.num_particles, options.max_particles)
                                         : options.num_particles;
   if (most > max_particles_allowed) {

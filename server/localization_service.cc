@@ -117,7 +117,7 @@ class LocalizeReactor final
           filter.InitializeGaussian(setup.prior_mean, setup.prior_covariance);
       if (!prior.ok()) return absl::InvalidArgumentError(absl::StrCat("start.prior: ", prior.message()));
     } else {
-      filter.InitializeUniform(setup.heading_rad);
+      filter.InitializeGlobal(setup.heading_rad);
     }
     filter_.emplace(std::move(filter));
     snapshot_every_ = setup.snapshot_every;

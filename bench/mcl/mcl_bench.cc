@@ -62,7 +62,7 @@ void BM_Update(benchmark::State& state) {
   const Session& session = fixture.session;
   const auto start = [&] {
     if (state.range(1) == 0) {
-      filter.InitializeUniform(session.poses[0].theta_rad);
+      filter.InitializeGlobal(session.poses[0].theta_rad);
     } else {
       (void)filter.InitializeGaussian(session.poses[0], Eigen::Matrix3d::Identity());
     }

@@ -62,7 +62,11 @@ absl::Status MclOptions::Validate() const {
   if (!NonNegativeFinite(heading_noise_std_rad)) {
     return NotFiniteAndNonNegative("heading_noise_std_rad", heading_noise_std_rad);
   }
-  if (!PositiveFinite(sigma_obs)) return NotFiniteAndPositive("sigma_obs", sigma_obs);
+  if (absl::Status status = likelihood.Validate(); !status.ok()) return status;
+  if (!(residual_ratio_near >= 0.0 && residual_ratio_near <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mcl options: residual_ratio_near must be in [0, 1], got ", residual_ratio_near));
+  }
   if (langevin_steps < 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("mcl options: langevin_steps must be >= 0, got ", langevin_steps));
@@ -79,6 +83,9 @@ absl::Status MclOptions::Validate() const {
   }
   if (!NonNegativeFinite(extent_padding_m)) {
     return NotFiniteAndNonNegative("extent_padding_m", extent_padding_m);
+  }
+  if (!NonNegativeFinite(heading_init_noise_rad)) {
+    return NotFiniteAndNonNegative("heading_init_noise_rad", heading_init_noise_rad);
   }
   if (kld_adaptive) {
     if (!PositiveFinite(kld_epsilon)) return NotFiniteAndPositive("kld_epsilon", kld_epsilon);
@@ -100,10 +107,20 @@ absl::Status MclOptions::Validate() const {
         "got ",
         alpha_slow, ", ", alpha_fast));
   }
-  if (!PositiveFinite(converged_std_m)) {
-    return NotFiniteAndPositive("converged_std_m", converged_std_m);
-  }
-  return absl::OkStatus();
+  return state.Validate();
+}
+
+MclOptions MclOptions::Paper() {
+  MclOptions options;
+  options.estimate_heading = false;
+  options.likelihood.sigma_obs = 0.20;
+  options.likelihood.dof = 0.0;
+  options.likelihood.student_t_nu = 0.0;
+  options.likelihood.corridor_sigma_m = 0.0;
+  options.global_initialization = GlobalInitialization::kBoundingBox;
+  options.alpha_slow = 0.0;
+  options.alpha_fast = 0.0;
+  return options;
 }
 
 absl::StatusOr<MonteCarloLocalizer> MonteCarloLocalizer::Create(
@@ -117,13 +134,15 @@ MonteCarloLocalizer::MonteCarloLocalizer(std::shared_ptr<const RouteObservationM
                                          const MclOptions& options)
     : model_(std::move(model)),
       options_(options),
+      likelihood_(options.likelihood, model_->descriptor_dim()),
+      consistency_(options.residual_ratio_near, options.state.consistency_window),
       rng_(options.seed),
       log_w_slow_(kNegativeInfinity),
       log_w_fast_(kNegativeInfinity) {
   const Eigen::Vector2d padding = Eigen::Vector2d::Constant(options_.extent_padding_m);
   extent_min_m_ = model_->extent_min_m() - padding;
   extent_max_m_ = model_->extent_max_m() + padding;
-  InitializeUniform(0.0);
+  InitializeGlobal(0.0);
 }
 
 void MonteCarloLocalizer::Resize(int n) {
@@ -134,19 +153,40 @@ void MonteCarloLocalizer::Resize(int n) {
   weight_.assign(n, 1.0 / n);
 }
 
-void MonteCarloLocalizer::DrawUniformParticle(int i) {
-  x_m_[i] = rng_.Uniform(extent_min_m_.x(), extent_max_m_.x());
-  y_m_[i] = rng_.Uniform(extent_min_m_.y(), extent_max_m_.y());
+void MonteCarloLocalizer::DrawGlobalParticle(int i) {
+  if (options_.global_initialization == GlobalInitialization::kBoundingBox) {
+    x_m_[i] = rng_.Uniform(extent_min_m_.x(), extent_max_m_.x());
+    y_m_[i] = rng_.Uniform(extent_min_m_.y(), extent_max_m_.y());
+    if (options_.estimate_heading) {
+      theta_rad_[i] = map::NormalizeAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi));
+    }
+    return;
+  }
+  const map::Route& route = model_->map().polyline();
+  const Pose2 on_route =
+      route.PoseAtArcLength(rng_.Uniform(route.start_arc_length_m(), route.end_arc_length_m()));
+  const LikelihoodParameters& corridor = options_.likelihood;
+  double lateral = 0.0;
+  if (corridor.corridor_sigma_m > 0.0) {
+    lateral = std::clamp(corridor.corridor_sigma_m * rng_.Normal(),
+                         -corridor.corridor_half_width_m, corridor.corridor_half_width_m);
+  }
+  x_m_[i] = on_route.x_m - std::sin(on_route.theta_rad) * lateral;
+  y_m_[i] = on_route.y_m + std::cos(on_route.theta_rad) * lateral;
   if (options_.estimate_heading) {
-    theta_rad_[i] = map::NormalizeAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi));
+    const double reverse = rng_.Uniform() < 0.5 ? std::numbers::pi : 0.0;
+    theta_rad_[i] = map::NormalizeAngle(on_route.theta_rad + reverse +
+                                        options_.heading_init_noise_rad * rng_.Normal());
   }
 }
 
-void MonteCarloLocalizer::InitializeUniform(double heading_rad) {
+void MonteCarloLocalizer::InitializeGlobal(double heading_rad) {
   Resize(options_.num_particles);
-  for (int i = 0; i < options_.num_particles; ++i) DrawUniformParticle(i);
+  for (int i = 0; i < options_.num_particles; ++i) DrawGlobalParticle(i);
   heading_rad_ = map::NormalizeAngle(heading_rad);
   log_w_slow_ = log_w_fast_ = kNegativeInfinity;
+  consistency_.Reset();
+  travelled_m_ = std::numeric_limits<double>::infinity();
 }
 
 absl::Status MonteCarloLocalizer::InitializeGaussian(const Pose2& mean,
@@ -180,6 +220,8 @@ absl::Status MonteCarloLocalizer::InitializeGaussian(const Pose2& mean,
   }
   heading_rad_ = map::NormalizeAngle(mean.theta_rad);
   log_w_slow_ = log_w_fast_ = kNegativeInfinity;
+  consistency_.Reset();
+  travelled_m_ = std::numeric_limits<double>::infinity();
   return absl::OkStatus();
 }
 
@@ -221,6 +263,7 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Predict(const Pose2& odometr
     }
     heading_rad_ = map::NormalizeAngle(heading_rad_ + odometry_increment.theta_rad);
   }
+  travelled_m_ += std::hypot(dx, dy);
   MclUpdateStats stats;
   stats.effective_sample_size = EffectiveSampleSize(weight_);
   stats.num_particles = n;
@@ -228,18 +271,20 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Predict(const Pose2& odometr
   return stats;
 }
 
-void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms) {
+void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double weight) {
   const int n = num_particles();
   const double eta = options_.langevin_step_size;
-  // score = −∇‖z − ẑ‖² / (2σ²); η·score = gradient_scale · ∇‖z − ẑ‖².
-  const double gradient_scale = -eta / (2.0 * options_.sigma_obs * options_.sigma_obs);
   const double noise = std::sqrt(2.0 * eta) * options_.langevin_noise_std;
   for (int i = 0; i < n; ++i) {
     Eigen::Vector2d position(x_m_[i], y_m_[i]);
     for (int m = 0; m < options_.langevin_steps; ++m) {
-      Eigen::Vector2d gradient;
-      (void)model_->SquaredResidual(terms, position, &gradient);
-      position += gradient_scale * gradient;
+      const PositionResidual r = model_->Evaluate(terms, position, /*gradients=*/true);
+      double descriptor_slope = 0.0;
+      double corridor_slope = 0.0;
+      (void)likelihood_.Descriptor(r.residual_sq, &descriptor_slope);
+      (void)likelihood_.Corridor(r.lateral_sq_m2, &corridor_slope);
+      position += (eta * weight) * (descriptor_slope * r.residual_gradient +
+                                    corridor_slope * r.lateral_gradient);
       position.x() += noise * rng_.Normal();
       position.y() += noise * rng_.Normal();
     }
@@ -248,13 +293,14 @@ void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms) {
   }
 }
 
-double MonteCarloLocalizer::Weight(const ObservationTerms& terms) {
+double MonteCarloLocalizer::Weight(const ObservationTerms& terms, double weight) {
   const int n = num_particles();
-  const double inv_two_sigma_sq = 1.0 / (2.0 * options_.sigma_obs * options_.sigma_obs);
   double max_log_weight = kNegativeInfinity;
   for (int i = 0; i < n; ++i) {
-    log_weight_[i] -=
-        model_->SquaredResidual(terms, Eigen::Vector2d(x_m_[i], y_m_[i])) * inv_two_sigma_sq;
+    const PositionResidual r =
+        model_->Evaluate(terms, Eigen::Vector2d(x_m_[i], y_m_[i]), /*gradients=*/false);
+    log_weight_[i] +=
+        weight * (likelihood_.Descriptor(r.residual_sq) + likelihood_.Corridor(r.lateral_sq_m2));
     max_log_weight = std::max(max_log_weight, log_weight_[i]);
   }
   // log Σ w_prev·p = log Σ exp(log w_new) since log_weight_ was normalised;
@@ -327,7 +373,7 @@ int MonteCarloLocalizer::Resample() {
   if (inject_probability > 0.0) {
     for (int m = 0; m < new_count; ++m) {
       if (rng_.Uniform() < inject_probability) {
-        DrawUniformParticle(m);
+        DrawGlobalParticle(m);
         ++injected;
       }
     }
@@ -339,9 +385,13 @@ int MonteCarloLocalizer::Resample() {
 absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Correct(const Eigen::VectorXf& z_obs) {
   absl::StatusOr<ObservationTerms> terms = model_->PrepareObservation(z_obs);
   if (!terms.ok()) return terms.status();
-  if (options_.mode == MclMode::kDiffusion && options_.langevin_steps > 0) LangevinSteps(*terms);
+  const double weight = likelihood_.ObservationWeight(travelled_m_);
+  travelled_m_ = 0.0;
+  if (options_.mode == MclMode::kDiffusion && options_.langevin_steps > 0) {
+    LangevinSteps(*terms, weight);
+  }
   MclUpdateStats stats;
-  stats.log_mean_likelihood = Weight(*terms);
+  stats.log_mean_likelihood = Weight(*terms, weight);
   UpdateRecoveryAverages(stats.log_mean_likelihood);
   stats.effective_sample_size = EffectiveSampleSize(weight_);
   if (stats.effective_sample_size < options_.resample_threshold * num_particles() ||
@@ -350,7 +400,12 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Correct(const Eigen::VectorX
     stats.resampled = true;
   }
   stats.num_particles = num_particles();
+  // The consistency of this observation is judged at the estimate it leads to.
   stats.estimate = Estimate();
+  MclEstimate& estimate = stats.estimate;
+  ObserveAtEstimate(
+      model_->SquaredResidual(*terms, Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)),
+      model_->MeanSquaredResidual(*terms), options_.state, &consistency_, &estimate);
   return stats;
 }
 
@@ -366,32 +421,7 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry
 }
 
 MclEstimate MonteCarloLocalizer::Estimate() const {
-  const int n = num_particles();
-  MclEstimate estimate;
-  double mean_x = 0.0;
-  double mean_y = 0.0;
-  double sum_cos = 0.0;
-  double sum_sin = 0.0;
-  for (int i = 0; i < n; ++i) {
-    mean_x += weight_[i] * x_m_[i];
-    mean_y += weight_[i] * y_m_[i];
-    if (options_.estimate_heading) {
-      sum_cos += weight_[i] * std::cos(theta_rad_[i]);
-      sum_sin += weight_[i] * std::sin(theta_rad_[i]);
-    }
-  }
-  const double mean_theta = options_.estimate_heading ? std::atan2(sum_sin, sum_cos) : heading_rad_;
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (int i = 0; i < n; ++i) {
-    const Eigen::Vector3d d(
-        x_m_[i] - mean_x, y_m_[i] - mean_y,
-        options_.estimate_heading ? map::NormalizeAngle(theta_rad_[i] - mean_theta) : 0.0);
-    covariance.noalias() += weight_[i] * d * d.transpose();
-  }
-  estimate.pose = {mean_x, mean_y, mean_theta};
-  estimate.covariance = covariance;
-  estimate.converged = std::sqrt(covariance(0, 0) + covariance(1, 1)) <= options_.converged_std_m;
-  return estimate;
+  return EstimateFromPoints(Particles(), options_.estimate_heading, consistency_, options_.state);
 }
 
 std::vector<Particle> MonteCarloLocalizer::Particles() const {

@@ -14,21 +14,31 @@
 //   x ← x + R(φ)·((Δx, Δy) + n),   n ~ N(0, σ_m²·I₂),  σ_m = 0.10 m,
 //   φ = θ_i (estimated, then θ_i ← θ_i + Δθ + N(0, σ_θ²)) or ψ (shared).
 //
-// Observation (Correct), z_obs an adapted descriptor, ẑ from RouteObservationModel:
+// Observation (Correct), z_obs an adapted descriptor, ẑ from RouteObservationModel,
+// ℓ_d and ℓ_c of observation_likelihood.h (descriptor term, robust Student-t
+// over the calibrated scaled χ²; route corridor term):
 //
-//   log w_i ← log w_i − ‖z_obs − ẑ(x_i)‖² / (2σ_obs²),   σ_obs = 0.20,
+//   log w_i ← log w_i + ℓ_d(‖z_obs − ẑ(x_i)‖²) + ℓ_c(d⊥(x_i)),
 //
 // then normalisation, N_eff = 1/Σw_i², and low-variance systematic resampling
-// when N_eff < resample_threshold·N (weights become uniform).
+// when N_eff < resample_threshold·N (weights become uniform). MclOptions::Paper()
+// is the paper's Gaussian exp(−‖z_obs − ẑ‖² / (2σ_obs²)), σ_obs = 0.20, no
+// corridor.
 //
 // Diffusion MCL: before the weighting, M = 3 unadjusted Langevin steps on the
 // observation log-likelihood, each
 //
-//   x ← x + η·∇_x log p(z_obs | x) + sqrt(2η)·σ_diff·ξ,   ξ ~ N(0, I₂),
-//   ∇_x log p = (1/σ_obs²)(z_obs − ẑ(x))ᵀ ∇_x ẑ(x) = −∇_x‖z_obs − ẑ(x)‖² / (2σ_obs²),
+//   x ← x + η·∇_x (ℓ_d + ℓ_c) + sqrt(2η)·σ_diff·ξ,   ξ ~ N(0, I₂),
+//   ∇_x ℓ_d = ℓ_d'(e)·∇_x‖z_obs − ẑ(x)‖²,  ∇_x ℓ_c = ℓ_c'(d⊥²)·2(x − p(x)),
 //
 // η = 0.05, σ_diff = 0.01; the weights are then computed at the moved
 // particles, as in the paper (no proposal correction).
+//
+// Global initialisation (and injected particles) along the route by default:
+// an arc length uniform over the route, a lateral offset N(0, σ_c²) clipped
+// to the corridor, and the route's tangent heading in either direction plus
+// N(0, heading_init_noise_rad²); or uniform over the polyline's bounding box
+// (the paper's).
 //
 // Random-particle injection (Thrun, Burgard & Fox, Probabilistic Robotics,
 // Table 8.3, Augmented MCL; AMCL's recovery_alpha_slow/fast): with
@@ -38,12 +48,18 @@
 //
 // kept in log space, each resampled particle is replaced with probability
 // max(0, 1 − w_fast/w_slow) by one drawn uniformly over the map's extent
-// (both averages reset to 0 after an injection, as AMCL does).
+// (both averages reset to 0 after an injection, as AMCL does). On by default
+// (0.001, 0.1, AMCL's suggestion).
 //
 // KLD-adaptive count (Fox 2003, see resampling.h): at a resampling, a
 // systematic draw of max_particles is binned (bin_xy_m, bin_heading_rad);
 // its k occupied bins give n = clamp(KldSampleCount(k, ε, z), min, max) and
 // the particles are resampled systematically to n.
+//
+// Estimate: the modes of the particles, the heaviest mode's mean and
+// covariance, and an honest state (localization_state.h): localized only
+// when one mode holds the weight, is tight, and the observations agree with
+// the map's calibration.
 //
 // Seeded: the same options, model and calls give bit-identical results.
 // A filter is a value owning its particles and random stream; not
@@ -53,12 +69,15 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/common/types.h"
+#include "core/mcl/localization_state.h"
+#include "core/mcl/observation_likelihood.h"
 #include "core/mcl/random.h"
 #include "core/mcl/route_observation_model.h"
 
@@ -67,6 +86,11 @@ namespace flatvpr::mcl {
 enum class MclMode {
   kClassical,  // motion, weighting, resampling
   kDiffusion,  // plus langevin_steps Langevin steps before the weighting
+};
+
+enum class GlobalInitialization {
+  kAlongRoute,   // arc length, lateral offset and tangent heading (both ways)
+  kBoundingBox,  // uniform over the polyline's padded bounding box (the paper's)
 };
 
 struct MclOptions {
@@ -81,14 +105,18 @@ struct MclOptions {
   // odometry increment, metres (Σ = diag(0.10², 0.10²)).
   double motion_noise_std_m = 0.10;
   // Estimate a heading per particle (3-D state) instead of sharing the
-  // odometry-integrated heading ψ.
-  bool estimate_heading = false;
+  // odometry-integrated heading ψ (the paper's 2-D state).
+  bool estimate_heading = true;
   // σ_θ: heading noise per increment when estimate_heading, radians.
   double heading_noise_std_rad = 0.02;
 
-  // --- Observation. ---
-  // σ_obs of the likelihood exp(−‖z_obs − ẑ(x)‖² / (2σ_obs²)).
-  double sigma_obs = 0.20;
+  // --- Observation (observation_likelihood.h). ---
+  // σ_obs, k, ν, the corridor. Maps carry a calibration of σ_obs, k and σ_c
+  // (Calibrated(); the service applies it unless a request overrides it).
+  LikelihoodParameters likelihood;
+  // The calibration's residual_ratio_near, for the consistency check of the
+  // state (0: no check).
+  double residual_ratio_near = 0.0;
 
   // --- Diffusion MCL (mode kDiffusion). ---
   // M: Langevin steps per observation.
@@ -103,8 +131,11 @@ struct MclOptions {
   double resample_threshold = 0.5;
 
   // --- Global initialisation and injected particles. ---
-  // The polyline's bounding box grown by this much on every side, metres.
+  GlobalInitialization global_initialization = GlobalInitialization::kAlongRoute;
+  // kBoundingBox: the polyline's bounding box grown by this much on every side, metres.
   double extent_padding_m = 0.0;
+  // kAlongRoute: heading noise about the route's tangent, radians.
+  double heading_init_noise_rad = 0.2;
 
   // --- KLD-adaptive particle count (off: the count stays num_particles). ---
   bool kld_adaptive = false;
@@ -119,25 +150,22 @@ struct MclOptions {
   int max_particles = 5000;
 
   // --- Random-particle injection (off when both are 0; AMCL suggests 0.001, 0.1). ---
-  double alpha_slow = 0.0;
-  double alpha_fast = 0.0;
+  double alpha_slow = 0.001;
+  double alpha_fast = 0.1;
 
-  // --- Estimate. ---
-  // Converged when sqrt(trace of the position covariance) ≤ this, metres.
-  double converged_std_m = 5.0;
+  // --- Estimate and state (localization_state.h). ---
+  StateOptions state;
+
+  // The paper's configuration (Supplementary B): 2-D state with the shared
+  // heading, Gaussian likelihood σ_obs = 0.20, no corridor, uniform start
+  // over the bounding box, no injection.
+  static MclOptions Paper();
 
   // InvalidArgument naming the first field out of range.
   absl::Status Validate() const;
 };
 
-// Weighted mean pose and covariance of the particles. Without
-// estimate_heading, theta_rad is the shared heading ψ and the θ row and
-// column of the covariance are 0.
-struct MclEstimate {
-  Pose2 pose;
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // over (x_m, y_m, θ_rad)
-  bool converged = false;
-};
+using MclEstimate = LocalizationEstimate;
 
 // What one Predict or Correct did.
 struct [[nodiscard]] MclUpdateStats {
@@ -151,23 +179,18 @@ struct [[nodiscard]] MclUpdateStats {
   MclEstimate estimate;
 };
 
-// One particle, for snapshots (visualisation).
-struct Particle {
-  Pose2 pose;
-  double weight = 0.0;  // normalised
-};
-
 class MonteCarloLocalizer {
  public:
-  // A filter on `model` (not null), initialised by InitializeUniform(0).
+  // A filter on `model` (not null), initialised by InitializeGlobal(0).
   // InvalidArgument from options.Validate() or a null model.
   static absl::StatusOr<MonteCarloLocalizer> Create(
       std::shared_ptr<const RouteObservationModel> model, const MclOptions& options = {});
 
-  // Global initialisation: options.num_particles positions uniform over the
-  // map's padded extent, equal weights; headings uniform in (−π, π] when
-  // estimated, else ψ = heading_rad.
-  void InitializeUniform(double heading_rad = 0.0);
+  // Global initialisation (options.global_initialization), equal weights:
+  // along the route, or positions uniform over the map's padded extent with
+  // headings uniform in (−π, π] when estimated; without estimate_heading
+  // ψ = heading_rad.
+  void InitializeGlobal(double heading_rad = 0.0);
 
   // options.num_particles poses drawn from N(mean, covariance) over (x, y, θ)
   // (without estimate_heading only the 2×2 position block is used and
@@ -204,20 +227,25 @@ class MonteCarloLocalizer {
                       const MclOptions& options);
 
   // Steps of Correct.
-  void LangevinSteps(const ObservationTerms& terms);
-  double Weight(const ObservationTerms& terms);  // returns log_mean_likelihood
+  // `weight`: the observation's ObservationWeight.
+  void LangevinSteps(const ObservationTerms& terms, double weight);
+  double Weight(const ObservationTerms& terms, double weight);  // returns log_mean_likelihood
   void UpdateRecoveryAverages(double log_mean_likelihood);
   int Resample();  // returns the number of injected particles
 
   void Resize(int n);
-  void DrawUniformParticle(int i);
+  void DrawGlobalParticle(int i);
 
   std::shared_ptr<const RouteObservationModel> model_;
   MclOptions options_;
+  ObservationLikelihood likelihood_;
+  ConsistencyMonitor consistency_;
   Rng rng_;
   Eigen::Vector2d extent_min_m_;
   Eigen::Vector2d extent_max_m_;
   double heading_rad_ = 0.0;  // ψ, without estimate_heading
+  // Distance driven since the previous observation (∞ before the first).
+  double travelled_m_ = std::numeric_limits<double>::infinity();
 
   // Particles, structure of arrays; theta_rad_ is empty without estimate_heading.
   std::vector<double> x_m_;

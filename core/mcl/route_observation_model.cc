@@ -281,25 +281,51 @@ absl::StatusOr<ObservationTerms> RouteObservationModel::PrepareObservation(
 double RouteObservationModel::SquaredResidual(const ObservationTerms& terms,
                                               const Eigen::Vector2d& position_m,
                                               Eigen::Vector2d* gradient) const {
+  const PositionResidual residual = Evaluate(terms, position_m, gradient != nullptr);
+  if (gradient != nullptr) *gradient = residual.residual_gradient;
+  return residual.residual_sq;
+}
+
+PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
+                                                 const Eigen::Vector2d& position_m,
+                                                 bool gradients) const {
   int k = 0;
   double u = 0.0;
-  double distance_sq = 0.0;
-  ProjectInto(position_m.x(), position_m.y(), &k, &u, &distance_sq);
+  PositionResidual out;
+  ProjectInto(position_m.x(), position_m.y(), &k, &u, &out.lateral_sq_m2);
   const PolylineSegment& segment = segments_[k];
   const AnchorCoordinate anchor = AnchorAt(segment, segment.s0_m + u * segment.ds_m);
   const int j = anchor.segment;
   const double t = anchor.t;
-  const double residual_sq = std::max(0.0, terms.a[j] - 2.0 * t * terms.b[j] + t * t * terms.c[j]);
-  if (gradient != nullptr) {
+  out.residual_sq = std::max(0.0, terms.a[j] - 2.0 * t * terms.b[j] + t * t * terms.c[j]);
+  if (gradients) {
     if (u > 0.0 && u < 1.0) {
       const double scale =
           2.0 * (t * terms.c[j] - terms.b[j]) * anchor.dt_ds * segment.ds_m * segment.inv_length_sq;
-      *gradient = scale * Eigen::Vector2d(segment.ex, segment.ey);
-    } else {
-      gradient->setZero();
+      out.residual_gradient = scale * Eigen::Vector2d(segment.ex, segment.ey);
     }
+    out.lateral_gradient = 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
+                                                 position_m.y() - (segment.y0 + u * segment.ey));
   }
-  return residual_sq;
+  return out;
+}
+
+double RouteObservationModel::MeanSquaredResidual(const ObservationTerms& terms) const {
+  double sum = 0.0;
+  for (size_t j = 0; j + 1 < anchor_s_m_.size(); ++j) {
+    sum += (anchor_s_m_[j + 1] - anchor_s_m_[j]) * (terms.a[j] - terms.b[j] + terms.c[j] / 3.0);
+  }
+  return std::max(0.0, sum / (anchor_s_m_.back() - anchor_s_m_.front()));
+}
+
+double RouteObservationModel::SquaredResidualAtArcLength(const ObservationTerms& terms,
+                                                         double s_m) const {
+  const int last_segment = static_cast<int>(anchor_s_m_.size()) - 2;
+  const auto upper = std::upper_bound(anchor_s_m_.begin(), anchor_s_m_.end(), s_m);
+  const int j = std::clamp(static_cast<int>(upper - anchor_s_m_.begin()) - 1, 0, last_segment);
+  const double t =
+      std::clamp((s_m - anchor_s_m_[j]) / (anchor_s_m_[j + 1] - anchor_s_m_[j]), 0.0, 1.0);
+  return std::max(0.0, terms.a[j] - 2.0 * t * terms.b[j] + t * t * terms.c[j]);
 }
 
 }  // namespace flatvpr::mcl

@@ -66,6 +66,17 @@ struct RouteProjection {
   Eigen::Vector2d arc_length_gradient = Eigen::Vector2d::Zero();
 };
 
+// The two terms a particle's weight depends on (see monte_carlo_localizer.h):
+// the descriptor residual and the squared lateral distance to the route.
+struct PositionResidual {
+  double residual_sq = 0.0;  // ‖z_obs − ẑ(x)‖²
+  double lateral_sq_m2 = 0.0;  // d⊥², the squared distance to the polyline
+  // ∇_x ‖z_obs − ẑ(x)‖² (zero on a vertex) and ∇_x d⊥² = 2(x − p(x)), p the
+  // nearest point of the polyline; filled only when asked for.
+  Eigen::Vector2d residual_gradient = Eigen::Vector2d::Zero();
+  Eigen::Vector2d lateral_gradient = Eigen::Vector2d::Zero();
+};
+
 // Per-observation scalars of every anchor segment (see the header comment).
 // Built by RouteObservationModel::PrepareObservation; tied to that model.
 struct ObservationTerms {
@@ -103,6 +114,20 @@ class RouteObservationModel {
   // up to rounding. O(candidate segments of x's grid cell).
   double SquaredResidual(const ObservationTerms& terms, const Eigen::Vector2d& position_m,
                          Eigen::Vector2d* gradient = nullptr) const;
+
+  // Both terms at `position_m`, from one projection; the gradients only when
+  // `gradients`.
+  PositionResidual Evaluate(const ObservationTerms& terms, const Eigen::Vector2d& position_m,
+                            bool gradients) const;
+
+  // The mean of ‖z_obs − ẑ(s)‖² over the anchors' extent (closed form per
+  // anchor segment: a − b + c/3, weighted by the segment's length): how well
+  // the route explains the observation on average. O(N_a).
+  double MeanSquaredResidual(const ObservationTerms& terms) const;
+
+  // ‖z_obs − ẑ(s)‖² at arc length `s_m` of the route (clamped to the anchors'
+  // extent): the residual of a robot standing on the route. O(log N_a).
+  double SquaredResidualAtArcLength(const ObservationTerms& terms, double s_m) const;
 
  private:
   // One polyline segment, laid out for the projection loop.

@@ -118,12 +118,13 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
     ASSERT_EQ(static_cast<int>(answers.size()), 2 * kReplayFrames - 1);
     EXPECT_TRUE((*stream)->Finish().ok());
 
-    mcl::MclOptions options;
+    mcl::MclOptions options = mcl::MclOptions::Paper();
+    options.state.converged_std_m = 5.0;
     options.mode = core_mode;
     options.seed = 5;
     absl::StatusOr<mcl::MonteCarloLocalizer> local = mcl::MonteCarloLocalizer::Create(shared, options);
     ASSERT_TRUE(local.ok()) << local.status();
-    local->InitializeUniform(world_[1].poses[0].theta_rad);
+    local->InitializeGlobal(world_[1].poses[0].theta_rad);
     const Session& query = world_[1];
     size_t k = 0;
     for (int i = 0; i < kReplayFrames; ++i) {

@@ -14,6 +14,8 @@
 namespace flatvpr::mcl {
 namespace {
 
+using testing::Drive;
+using testing::MakeDrive;
 using testing::MakeThreeLegMap;
 
 constexpr int kDim = 32;
@@ -32,63 +34,22 @@ MonteCarloLocalizer MakeFilter(std::shared_ptr<const RouteObservationModel> mode
   return *std::move(filter);
 }
 
-// A drive along the map's route every `step_m`: true poses (heading along
-// the next step), exact odometry in the previous frame, and observations
-// ẑ(s) + N(0, noise²) per dimension.
-struct Drive {
-  std::vector<Pose2> poses;
-  std::vector<Pose2> odometry;  // odometry[k]: from poses[k − 1] to poses[k]; [0] identity
-  std::vector<Eigen::VectorXf> observations;
-};
-
-Drive MakeDrive(const map::SparseMap& map, double start_m, double end_m, double step_m,
-                double noise, uint32_t seed) {
-  Drive drive;
-  std::vector<double> s;
-  for (double value = start_m; value <= end_m + 1e-9; value += step_m) s.push_back(value);
-  for (size_t k = 0; k < s.size(); ++k) {
-    const Pose2 here = map.PoseAt(s[k]);
-    const Pose2 next = map.PoseAt(k + 1 < s.size() ? s[k + 1] : s[k] + step_m);
-    const Pose2 previous = k > 0 ? drive.poses.back() : here;
-    Pose2 pose = here;
-    if (k + 1 < s.size())
-      pose.theta_rad = std::atan2(next.y_m - here.y_m, next.x_m - here.x_m);
-    else
-      pose.theta_rad = previous.theta_rad;
-    drive.poses.push_back(pose);
-  }
-  for (size_t k = 0; k < drive.poses.size(); ++k) {
-    if (k == 0) {
-      drive.odometry.push_back({0, 0, 0});
-      continue;
-    }
-    const Pose2& a = drive.poses[k - 1];
-    const Pose2& b = drive.poses[k];
-    const double c = std::cos(a.theta_rad), sn = std::sin(a.theta_rad);
-    const double dx = b.x_m - a.x_m, dy = b.y_m - a.y_m;
-    drive.odometry.push_back(
-        {c * dx + sn * dy, -sn * dx + c * dy, map::NormalizeAngle(b.theta_rad - a.theta_rad)});
-  }
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> normal(0.0f, static_cast<float>(noise));
-  for (const double value : s) {
-    Eigen::VectorXf z = map.InterpolateAt(value);
-    for (int j = 0; j < z.size(); ++j) z[j] += normal(rng);
-    drive.observations.push_back(z);
-  }
-  return drive;
-}
 
 double PositionError(const MclEstimate& estimate, const Pose2& truth) {
   return std::hypot(estimate.pose.x_m - truth.x_m, estimate.pose.y_m - truth.y_m);
 }
 
-TEST(MclOptions, DefaultsAreThePapersAndValid) {
-  const MclOptions options;
+TEST(MclOptions, PaperIsThePapersConfigurationAndValid) {
+  const MclOptions options = MclOptions::Paper();
   EXPECT_TRUE(options.Validate().ok());
+  EXPECT_TRUE(MclOptions().Validate().ok());
   EXPECT_EQ(options.num_particles, 2000);
   EXPECT_EQ(options.motion_noise_std_m, 0.10);
-  EXPECT_EQ(options.sigma_obs, 0.20);
+  EXPECT_EQ(options.likelihood.sigma_obs, 0.20);
+  EXPECT_EQ(options.likelihood.student_t_nu, 0.0);  // Gaussian
+  EXPECT_EQ(options.likelihood.corridor_sigma_m, 0.0);
+  EXPECT_FALSE(options.estimate_heading);
+  EXPECT_EQ(options.global_initialization, GlobalInitialization::kBoundingBox);
   EXPECT_EQ(options.langevin_steps, 3);
   EXPECT_EQ(options.langevin_step_size, 0.05);
   EXPECT_EQ(options.langevin_noise_std, 0.01);
@@ -101,7 +62,9 @@ TEST(MclOptions, ValidateRejectsEachBadField) {
       {"num_particles", [](MclOptions& o) { o.num_particles = 0; }},
       {"motion_noise_std_m", [](MclOptions& o) { o.motion_noise_std_m = -0.1; }},
       {"heading_noise_std_rad", [](MclOptions& o) { o.heading_noise_std_rad = -1; }},
-      {"sigma_obs", [](MclOptions& o) { o.sigma_obs = 0.0; }},
+      {"sigma_obs", [](MclOptions& o) { o.likelihood.sigma_obs = 0.0; }},
+      {"corridor_sigma_m", [](MclOptions& o) { o.likelihood.corridor_sigma_m = -1.0; }},
+      {"heading_init_noise_rad", [](MclOptions& o) { o.heading_init_noise_rad = -1.0; }},
       {"langevin_steps", [](MclOptions& o) { o.langevin_steps = -1; }},
       {"langevin_step_size", [](MclOptions& o) { o.langevin_step_size = -0.05; }},
       {"langevin_noise_std", [](MclOptions& o) { o.langevin_noise_std = -0.01; }},
@@ -142,17 +105,17 @@ TEST(MclOptions, ValidateRejectsEachBadField) {
          o.alpha_slow = 0.001;
          o.alpha_fast = 2.0;
        }},
-      {"converged_std_m", [](MclOptions& o) { o.converged_std_m = 0.0; }},
+      {"converged_std_m", [](MclOptions& o) { o.state.converged_std_m = 0.0; }},
   };
   for (const auto& [field, breaks] : cases) {
-    MclOptions options;
+    MclOptions options = MclOptions::Paper();
     breaks(options);
     const absl::Status status = options.Validate();
     EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << field;
     EXPECT_NE(status.message().find(field), std::string::npos) << status.message();
   }
-  MclOptions options;
-  options.sigma_obs = nan;
+  MclOptions options = MclOptions::Paper();
+  options.likelihood.sigma_obs = nan;
   EXPECT_EQ(options.Validate().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(MonteCarloLocalizer::Create(MakeModel(), options).status().code(),
             absl::StatusCode::kInvalidArgument);
@@ -161,7 +124,7 @@ TEST(MclOptions, ValidateRejectsEachBadField) {
 }
 
 TEST(MonteCarloLocalizer, UniformInitialisationCoversTheRoutesBoundingBox) {
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.extent_padding_m = 10.0;
   const MonteCarloLocalizer filter = MakeFilter(MakeModel(), options);
   ASSERT_EQ(filter.num_particles(), 2000);
@@ -187,10 +150,10 @@ TEST(MonteCarloLocalizer, UniformInitialisationCoversTheRoutesBoundingBox) {
 }
 
 TEST(MonteCarloLocalizer, PredictWithoutNoiseMovesEveryParticleByTheRotatedIncrement) {
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.motion_noise_std_m = 0.0;
   MonteCarloLocalizer filter = MakeFilter(MakeModel(), options);
-  filter.InitializeUniform(M_PI / 2);
+  filter.InitializeGlobal(M_PI / 2);
   const std::vector<Particle> before = filter.Particles();
   ASSERT_TRUE(filter.Predict({2.0, 1.0, 0.5}).ok());
   const std::vector<Particle> after = filter.Particles();
@@ -203,7 +166,7 @@ TEST(MonteCarloLocalizer, PredictWithoutNoiseMovesEveryParticleByTheRotatedIncre
 }
 
 TEST(MonteCarloLocalizer, PredictWithEstimatedHeadingRotatesEachParticlesOwnIncrement) {
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.motion_noise_std_m = 0.0;
   options.heading_noise_std_rad = 0.0;
   options.estimate_heading = true;
@@ -223,7 +186,7 @@ TEST(MonteCarloLocalizer, MotionNoiseHasTheConfiguredCovariance) {
   // From a point prior, one zero increment spreads the particles by σ_m:
   // the sample covariance of 2000 particles is diag(0.01, 0.01) within 5
   // standard errors (0.01·sqrt(2/2000) each).
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   MonteCarloLocalizer filter = MakeFilter(MakeModel(), options);
   ASSERT_TRUE(filter.InitializeGaussian({100, 0, 0}, Eigen::Matrix3d::Zero()).ok());
   absl::StatusOr<MclUpdateStats> stats = filter.Predict({0, 0, 0});
@@ -237,7 +200,7 @@ TEST(MonteCarloLocalizer, MotionNoiseHasTheConfiguredCovariance) {
 }
 
 TEST(MonteCarloLocalizer, GaussianInitialisationDrawsTheGivenMeanAndCovariance) {
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.estimate_heading = true;
   MonteCarloLocalizer filter = MakeFilter(MakeModel(), options);
   Eigen::Matrix3d cov;
@@ -256,7 +219,7 @@ TEST(MonteCarloLocalizer, GaussianInitialisationDrawsTheGivenMeanAndCovariance) 
 }
 
 TEST(MonteCarloLocalizer, GaussianInitialisationRejectsABadCovariance) {
-  MonteCarloLocalizer filter = MakeFilter(MakeModel(), MclOptions{});
+  MonteCarloLocalizer filter = MakeFilter(MakeModel(), MclOptions::Paper());
   Eigen::Matrix3d cov = Eigen::Matrix3d::Identity();
   cov(0, 0) = -1.0;
   EXPECT_EQ(filter.InitializeGaussian({0, 0, 0}, cov).code(), absl::StatusCode::kInvalidArgument);
@@ -268,7 +231,7 @@ TEST(MonteCarloLocalizer, GaussianInitialisationRejectsABadCovariance) {
 }
 
 TEST(MonteCarloLocalizer, MalformedInputIsInvalidAndLeavesTheFilterUnchanged) {
-  MonteCarloLocalizer filter = MakeFilter(MakeModel(), MclOptions{});
+  MonteCarloLocalizer filter = MakeFilter(MakeModel(), MclOptions::Paper());
   const std::vector<Particle> before = filter.Particles();
   const auto unchanged = [&] {
     const std::vector<Particle> now = filter.Particles();
@@ -304,7 +267,7 @@ TEST(MonteCarloLocalizer, IsDeterministicForASeed) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel();
   const Drive drive = MakeDrive(model->map(), 0.0, 60.0, 2.0, 0.01, 3);
   for (const MclMode mode : {MclMode::kClassical, MclMode::kDiffusion}) {
-    MclOptions options;
+    MclOptions options = MclOptions::Paper();
     options.mode = mode;
     options.seed = 17;
     MonteCarloLocalizer a = MakeFilter(model, options);
@@ -333,7 +296,7 @@ TEST(MonteCarloLocalizer, IsDeterministicForASeed) {
 
 TEST(MonteCarloLocalizer, ResamplesWhenTheEffectiveSampleSizeDropsBelowHalf) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel();
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.mode = MclMode::kClassical;
   MonteCarloLocalizer filter = MakeFilter(model, options);
   // A uniform start and an observation of one place: most weight on a few
@@ -345,7 +308,7 @@ TEST(MonteCarloLocalizer, ResamplesWhenTheEffectiveSampleSizeDropsBelowHalf) {
   for (const Particle& p : filter.Particles()) ASSERT_EQ(p.weight, 1.0 / 2000);
   // With no information (the same likelihood everywhere: σ_obs huge) the
   // weights stay uniform: N_eff = N, no resampling.
-  options.sigma_obs = 1e6;
+  options.likelihood.sigma_obs = 1e6;
   MonteCarloLocalizer flat = MakeFilter(model, options);
   stats = flat.Correct(model->map().InterpolateAt(100.0));
   ASSERT_TRUE(stats.ok());
@@ -360,11 +323,11 @@ TEST(MonteCarloLocalizer, ResamplesWhenTheEffectiveSampleSizeDropsBelowHalf) {
 void ExpectGlobalLocalisation(MclMode mode) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(21);
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 2.0, 0.01, 22);
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.mode = mode;
   options.seed = 5;
   MonteCarloLocalizer filter = MakeFilter(model, options);
-  filter.InitializeUniform(drive.poses[0].theta_rad);
+  filter.InitializeGlobal(drive.poses[0].theta_rad);
   MclUpdateStats last;
   for (size_t k = 0; k < drive.poses.size(); ++k) {
     absl::StatusOr<MclUpdateStats> stats = filter.Update(drive.odometry[k], drive.observations[k]);
@@ -390,7 +353,7 @@ TEST(MonteCarloLocalizer, TracksPositionAndHeadingWhenTheHeadingIsEstimated) {
   // 0.1 rad = the prior's spread).
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(21);
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 2.0, 0.01, 23);
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.estimate_heading = true;
   options.seed = 6;
   MonteCarloLocalizer filter = MakeFilter(model, options);
@@ -415,7 +378,7 @@ TEST(MonteCarloLocalizer, TracksPositionAndHeadingWhenTheHeadingIsEstimated) {
 
 TEST(MonteCarloLocalizer, KldShrinksAConcentratedSetAndGrowsASpreadOne) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel();
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.kld_adaptive = true;
   options.resample_threshold = 1.0;  // resample at every observation
   MonteCarloLocalizer filter = MakeFilter(model, options);
@@ -429,7 +392,7 @@ TEST(MonteCarloLocalizer, KldShrinksAConcentratedSetAndGrowsASpreadOne) {
   // Spread uniformly over the 200 m × 150 m box and an uninformative
   // likelihood (σ_obs huge): nearly every particle has its own bin, k ≈ 2000
   // gives n ≈ 2·10⁴, clamped to the maximum.
-  options.sigma_obs = 1e6;
+  options.likelihood.sigma_obs = 1e6;
   MonteCarloLocalizer spread = MakeFilter(model, options);
   stats = spread.Correct(model->map().InterpolateAt(100.0));
   ASSERT_TRUE(stats.ok());
@@ -443,7 +406,7 @@ TEST(MonteCarloLocalizer, InjectsRandomParticlesAfterAKidnapping) {
   // w_fast ≈ 1 − 0.9³⁰ ≈ 0.958; w_fast then decays by 0.9 a frame and drops
   // below w_slow after ~33 frames, when injection starts.
   const std::shared_ptr<const RouteObservationModel> model = MakeModel();
-  MclOptions options;
+  MclOptions options = MclOptions::Paper();
   options.mode = MclMode::kClassical;
   options.alpha_slow = 0.001;
   options.alpha_fast = 0.1;

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Core>
 #include <cmath>
 #include <random>
 #include <utility>
@@ -46,6 +47,53 @@ inline map::SparseMap MakeThreeLegMap(int dim, uint32_t seed, double anchor_spac
   absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, route);
   EXPECT_TRUE(map.ok()) << map.status();
   return *std::move(map);
+}
+
+// A drive along the map's route every `step_m`: true poses (heading along
+// the next step), exact odometry in the previous frame, and observations
+// ẑ(s) + N(0, noise²) per dimension.
+struct Drive {
+  std::vector<Pose2> poses;
+  std::vector<Pose2> odometry;  // odometry[k]: from poses[k − 1] to poses[k]; [0] identity
+  std::vector<Eigen::VectorXf> observations;
+};
+
+inline Drive MakeDrive(const map::SparseMap& map, double start_m, double end_m, double step_m,
+                double noise, uint32_t seed) {
+  Drive drive;
+  std::vector<double> s;
+  for (double value = start_m; value <= end_m + 1e-9; value += step_m) s.push_back(value);
+  for (size_t k = 0; k < s.size(); ++k) {
+    const Pose2 here = map.PoseAt(s[k]);
+    const Pose2 next = map.PoseAt(k + 1 < s.size() ? s[k + 1] : s[k] + step_m);
+    const Pose2 previous = k > 0 ? drive.poses.back() : here;
+    Pose2 pose = here;
+    if (k + 1 < s.size())
+      pose.theta_rad = std::atan2(next.y_m - here.y_m, next.x_m - here.x_m);
+    else
+      pose.theta_rad = previous.theta_rad;
+    drive.poses.push_back(pose);
+  }
+  for (size_t k = 0; k < drive.poses.size(); ++k) {
+    if (k == 0) {
+      drive.odometry.push_back({0, 0, 0});
+      continue;
+    }
+    const Pose2& a = drive.poses[k - 1];
+    const Pose2& b = drive.poses[k];
+    const double c = std::cos(a.theta_rad), sn = std::sin(a.theta_rad);
+    const double dx = b.x_m - a.x_m, dy = b.y_m - a.y_m;
+    drive.odometry.push_back(
+        {c * dx + sn * dy, -sn * dx + c * dy, map::NormalizeAngle(b.theta_rad - a.theta_rad)});
+  }
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal(0.0f, static_cast<float>(noise));
+  for (const double value : s) {
+    Eigen::VectorXf z = map.InterpolateAt(value);
+    for (int j = 0; j < z.size(); ++j) z[j] += normal(rng);
+    drive.observations.push_back(z);
+  }
+  return drive;
 }
 
 }  // namespace flatvpr::mcl::testing

@@ -6,9 +6,11 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <memory>
 #include <numbers>
+#include <optional>
 #include <ostream>
 #include <sstream>
 #include <string>
@@ -28,7 +30,11 @@
 #include "core/map/anchors.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
+#include "core/io/world_folder.h"
+#include "core/map/anchor_selection.h"
 #include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/observation_likelihood.h"
+#include "core/mcl/route_grid_filter.h"
 #include "core/mcl/random.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/sim/world.h"
@@ -332,18 +338,52 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
   return adapter;
 }
 
-absl::StatusOr<MclRun> RunFilter(std::shared_ptr<const mcl::RouteObservationModel> model,
-                                 const Traversal& query, const DescriptorMatrix& adapted,
-                                 mcl::MclMode mode, const MclExperimentOptions& options,
-                                 uint64_t seed) {
-  mcl::MclOptions mcl_options;
-  mcl_options.mode = mode;
-  mcl_options.num_particles = options.num_particles;
-  mcl_options.seed = seed;
-  mcl_options.estimate_heading = options.estimate_heading;
-  FLATVPR_ASSIGN_OR_RETURN(mcl::MonteCarloLocalizer filter,
-                           mcl::MonteCarloLocalizer::Create(std::move(model), mcl_options));
-  filter.InitializeUniform(query.poses.front().theta_rad);
+// The map a configuration localizes on: its observation model and calibration.
+struct MapModel {
+  std::shared_ptr<const mcl::RouteObservationModel> model;
+  mcl::ObservationCalibration calibration;
+};
+
+// One run of `mode` ("classical", "diffusion", "route-grid") from a global start.
+absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
+                                 const DescriptorMatrix& adapted, const std::string& mode,
+                                 const MclExperimentOptions& options, uint64_t seed) {
+  // Step f: Correct at 0, Update (odometry f, frame f) after; returns the estimate.
+  std::function<absl::StatusOr<mcl::LocalizationEstimate>(int)> step;
+  std::optional<mcl::MonteCarloLocalizer> mcl_filter;
+  std::optional<mcl::RouteGridFilter> grid_filter;
+  if (mode == "route-grid") {
+    mcl::RouteGridOptions grid;
+    grid.likelihood = mcl::Calibrated(grid.likelihood, map.calibration);
+    grid.residual_ratio_near = map.calibration.residual_ratio_near;
+    FLATVPR_ASSIGN_OR_RETURN(grid_filter, mcl::RouteGridFilter::Create(map.model, grid));
+    step = [&](int f) -> absl::StatusOr<mcl::LocalizationEstimate> {
+      const Eigen::VectorXf z = adapted.row(f).transpose();
+      FLATVPR_ASSIGN_OR_RETURN(mcl::RouteGridUpdateStats stats,
+                               f == 0 ? grid_filter->Correct(z)
+                                      : grid_filter->Update(query.odometry[f], z));
+      return stats.estimate;
+    };
+  } else {
+    mcl::MclOptions mcl_options = options.paper ? mcl::MclOptions::Paper() : mcl::MclOptions();
+    mcl_options.mode = mode == "classical" ? mcl::MclMode::kClassical : mcl::MclMode::kDiffusion;
+    mcl_options.num_particles = options.num_particles;
+    mcl_options.seed = seed;
+    if (!options.paper) {
+      mcl_options.likelihood = mcl::Calibrated(mcl_options.likelihood, map.calibration);
+      mcl_options.residual_ratio_near = map.calibration.residual_ratio_near;
+    }
+    FLATVPR_ASSIGN_OR_RETURN(mcl_filter, mcl::MonteCarloLocalizer::Create(map.model, mcl_options));
+    // Without a heading state the shared heading starts at the true one.
+    mcl_filter->InitializeGlobal(query.poses.front().theta_rad);
+    step = [&](int f) -> absl::StatusOr<mcl::LocalizationEstimate> {
+      const Eigen::VectorXf z = adapted.row(f).transpose();
+      FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
+                               f == 0 ? mcl_filter->Correct(z)
+                                      : mcl_filter->Update(query.odometry[f], z));
+      return stats.estimate;
+    };
+  }
   const int frames = static_cast<int>(query.poses.size());
   const int steps = options.max_steps > 0 ? std::min(frames, options.max_steps) : frames;
   MclRun run;
@@ -351,24 +391,41 @@ absl::StatusOr<MclRun> RunFilter(std::shared_ptr<const mcl::RouteObservationMode
   run.error_m.reserve(steps);
   const auto start = std::chrono::steady_clock::now();
   for (int f = 0; f < steps; ++f) {
-    const Eigen::VectorXf z = adapted.row(f).transpose();
-    absl::StatusOr<mcl::MclUpdateStats> stats =
-        f == 0 ? filter.Correct(z) : filter.Update(query.odometry[f], z);
-    if (!stats.ok()) return stats.status();
-    const Pose2& estimate = stats->estimate.pose;
-    run.error_m.push_back(
-        std::hypot(estimate.x_m - query.poses[f].x_m, estimate.y_m - query.poses[f].y_m));
+    FLATVPR_ASSIGN_OR_RETURN(const mcl::LocalizationEstimate estimate, step(f));
+    const double error = std::hypot(estimate.pose.x_m - query.poses[f].x_m,
+                                    estimate.pose.y_m - query.poses[f].y_m);
+    run.error_m.push_back(error);
+    run.converged.push_back(estimate.converged);
+    if (f + 1 == steps) {
+      run.final_state = absl::StrFormat(
+          "%s: %d modes, top %.2f of the weight, std %.1f m; rho %.3f %s",
+          mcl::LocalizationStateName(estimate.state), estimate.num_modes,
+          estimate.modes.empty() ? 0.0 : estimate.modes.front().weight,
+          estimate.modes.empty() ? 0.0 : estimate.modes.front().position_std_m(),
+          estimate.mean_residual_ratio, estimate.observations_consistent ? "consistent" : "inconsistent");
+    }
+    if (estimate.converged) {
+      ++run.converged_steps;
+      if (error > options.radius_m) ++run.false_converged_steps;
+    }
   }
   run.update_ms = 1e3 *
                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() /
                   std::max(1, steps);
   run.final_error_m = run.error_m.back();
+  run.final_converged = run.converged.back();
   run.converge_step = ConvergeStep(run.error_m, options.radius_m);
   for (size_t k = 0; k < run.error_m.size(); ++k) {
     if (run.error_m[k] <= options.radius_m) {
       run.first_hit_step = static_cast<int>(k);
       break;
     }
+  }
+  if (run.converge_step >= 0) {
+    int within = 0;
+    for (size_t k = run.converge_step; k < run.error_m.size(); ++k) within += run.error_m[k] <= 5.0;
+    run.within_5m_after_converge =
+        static_cast<double>(within) / static_cast<double>(run.error_m.size() - run.converge_step);
   }
   return run;
 }
@@ -395,6 +452,14 @@ void Summarize(double radius_m, MclModeResult* m) {
   m->median_first_hit_step = Median(hits);
   m->median_error_step100_m = Median(at100);
   m->median_error_step300_m = Median(at300);
+  std::vector<double> within;
+  for (const MclRun& r : m->runs) {
+    m->converged_steps += r.converged_steps;
+    m->false_converged_steps += r.false_converged_steps;
+    m->total_steps += static_cast<int>(r.error_m.size());
+    if (r.converge_step >= 0) within.push_back(r.within_5m_after_converge);
+  }
+  m->within_5m_after_converge = Mean(within);
 }
 
 // One configuration: the map of `map_traversal` adapted by `adapter`, every
@@ -403,37 +468,51 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
     MclConfiguration config, const Traversal& map_traversal, const std::vector<Traversal>& queries,
     const learn::Adapter& adapter, const MclExperimentOptions& options, const MclProgress& say) {
   const DescriptorMatrix map_adapted = adapter.Forward(map_traversal.descriptors);
-  FLATVPR_ASSIGN_OR_RETURN(
-      const std::vector<int> anchors,
-      map::SelectUniformAnchors(map::ArcLengths(map_traversal.poses), options.anchor_spacing_m));
+  const std::vector<double> map_arc_length_m = map::ArcLengths(map_traversal.poses);
+  FLATVPR_ASSIGN_OR_RETURN(const std::vector<int> anchors,
+                           map::SelectUniformAnchors(map_arc_length_m, options.anchor_spacing_m));
+  // The service's default map: fitted anchors, float16.
   FLATVPR_ASSIGN_OR_RETURN(
       map::SparseMap sparse_map,
-      map::BuildSparseMap(map_traversal.poses, map_adapted, anchors, options.polyline_tolerance_m));
+      map::BuildAnchorMap(map_traversal.poses, map_adapted, map_arc_length_m, anchors,
+                          options.polyline_tolerance_m, /*fitted=*/true, FloatStorage::kFloat16));
   config.map_session = map_traversal.name;
   config.map_anchors = sparse_map.num_anchors();
-  config.map_length_m = map::ArcLengths(map_traversal.poses).back();
+  config.map_length_m = map_arc_length_m.back();
   FLATVPR_ASSIGN_OR_RETURN(mcl::RouteObservationModel model,
                            mcl::RouteObservationModel::Create(std::move(sparse_map)));
-  auto shared_model = std::make_shared<const mcl::RouteObservationModel>(std::move(model));
+  MapModel map;
+  map.model = std::make_shared<const mcl::RouteObservationModel>(std::move(model));
+  FLATVPR_ASSIGN_OR_RETURN(
+      map.calibration,
+      mcl::CalibrateObservations(*map.model, {{&map_traversal.poses, &map_adapted}}));
+  config.calibration = absl::StrFormat(
+      "σ_obs %.4f, k %.1f, σ_c %.2f m, L_c %.0f m, e near %.4f, ρ near %.3f (%d frames of %s)",
+      map.calibration.sigma_obs, map.calibration.dof, map.calibration.corridor_sigma_m,
+      map.calibration.correlation_length_m, map.calibration.residual_sq_near,
+      map.calibration.residual_ratio_near,
+      map.calibration.num_frames, map_traversal.name);
+  say(absl::StrFormat("  %s calibration: %s", config.name, config.calibration));
 
   std::vector<DescriptorMatrix> adapted;
   for (const Traversal& q : queries) adapted.push_back(adapter.Forward(q.descriptors));
-  for (const mcl::MclMode mode : {mcl::MclMode::kClassical, mcl::MclMode::kDiffusion}) {
+  for (const std::string& mode : options.modes) {
     MclModeResult result;
-    result.mode = mode == mcl::MclMode::kClassical ? "classical" : "diffusion";
+    result.mode = mode;
     for (size_t q = 0; q < queries.size(); ++q) {
-      FLATVPR_ASSIGN_OR_RETURN(MclRun run, RunFilter(shared_model, queries[q], adapted[q], mode,
+      FLATVPR_ASSIGN_OR_RETURN(MclRun run, RunFilter(map, queries[q], adapted[q], mode,
                                                      options, options.seed + q));
       std::string checkpoints;
-      for (const int k : {0, 10, 50, 100, 300, 1000}) {
+      for (const int k : {0, 10, 50, 100, 150, 200, 250, 300, 350, 400, 450, 500, 550, 1000}) {
         if (k < static_cast<int>(run.error_m.size()))
           absl::StrAppendFormat(&checkpoints, " e%d=%.0f", k, run.error_m[k]);
       }
       say(
-          absl::StrFormat("  %-24s %-9s %-18s steps %5d  converged at %5d  final %7.1f m "
-                          "%.3f ms/update;%s",
+          absl::StrFormat("  %-24s %-10s %-18s steps %5d  converged at %5d  final %7.1f m "
+                          "(%s) false-converged %d  %.3f ms/update;%s",
                           config.name, result.mode, run.query_session, run.error_m.size(),
-                          run.converge_step, run.final_error_m, run.update_ms, checkpoints));
+                          run.converge_step, run.final_error_m, run.final_state,
+                          run.false_converged_steps, run.update_ms, checkpoints));
       result.runs.push_back(std::move(run));
     }
     Summarize(options.radius_m, &result);
@@ -444,13 +523,31 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
 }
 
 // The adapters of a dataset: identity, then the trained one (when epochs > 0).
+struct MapAdapters {
+  std::vector<std::pair<std::string, learn::Adapter>> adapters;
+};
+
+absl::StatusOr<MapAdapters> AdaptersFor(const Traversal& map_traversal,
+                                        const MclExperimentOptions& options,
+                                        const MclProgress& say, std::vector<std::string>* notes) {
+  MapAdapters out;
+  out.adapters.emplace_back(
+      "identity", learn::Adapter::Identity(static_cast<int>(map_traversal.descriptors.cols())));
+  if (options.adapter_epochs > 0) {
+    FLATVPR_ASSIGN_OR_RETURN(learn::Adapter trained,
+                             TrainMapAdapter(map_traversal, options, say, notes));
+    out.adapters.emplace_back("trained", std::move(trained));
+  }
+  return out;
+}
+
 absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
                         const std::string& name_prefix, const Traversal& map_traversal,
                         const std::vector<Traversal>& queries,
-                        const std::vector<std::pair<std::string, const learn::Adapter*>>& adapters,
+                        const MapAdapters& adapters,
                         const MclExperimentOptions& options, const MclProgress& say,
                         MclExperimentResult* result) {
-  for (const auto& [adapter_name, adapter] : adapters) {
+  for (const auto& [adapter_name, adapter] : adapters.adapters) {
     MclConfiguration config;
     config.name = absl::StrCat(name_prefix, "_", adapter_name);
     config.dataset = dataset;
@@ -460,7 +557,7 @@ absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
     config.odometry = odometry;
     FLATVPR_ASSIGN_OR_RETURN(
         MclConfiguration done,
-        RunConfiguration(std::move(config), map_traversal, queries, *adapter, options, say));
+        RunConfiguration(std::move(config), map_traversal, queries, adapter, options, say));
     result->configurations.push_back(std::move(done));
   }
   return absl::OkStatus();
@@ -482,14 +579,8 @@ absl::Status RunSynthetic(const MclExperimentOptions& options, const MclProgress
   const Traversal map_traversal = std::move(traversals.front());
   const std::vector<Traversal> queries(std::make_move_iterator(traversals.begin() + 1),
                                        std::make_move_iterator(traversals.end()));
-  const learn::Adapter identity =
-      learn::Adapter::Identity(static_cast<int>(map_traversal.descriptors.cols()));
-  std::vector<std::pair<std::string, const learn::Adapter*>> adapters = {{"identity", &identity}};
-  learn::Adapter trained = identity;
-  if (options.adapter_epochs > 0) {
-    FLATVPR_ASSIGN_OR_RETURN(trained, TrainMapAdapter(map_traversal, options, say, &result->notes));
-    adapters.emplace_back("trained", &trained);
-  }
+  FLATVPR_ASSIGN_OR_RETURN(const MapAdapters adapters,
+                           AdaptersFor(map_traversal, options, say, &result->notes));
   return RunDataset("synthetic (docs/WORLD.md, 5 km)", "Session::odometry (2 %, 0.5°/√m)",
                     "synthetic", map_traversal, queries, adapters, options, say, result);
 }
@@ -548,14 +639,8 @@ absl::Status RunNclt(const MclExperimentOptions& options, const MclProgress& say
 
   const Traversal map_traversal{
       sessions.front().name, sessions.front().poses, rendered.descriptors.front(), {}};
-  const learn::Adapter identity =
-      learn::Adapter::Identity(static_cast<int>(map_traversal.descriptors.cols()));
-  std::vector<std::pair<std::string, const learn::Adapter*>> adapters = {{"identity", &identity}};
-  learn::Adapter trained = identity;
-  if (options.adapter_epochs > 0) {
-    FLATVPR_ASSIGN_OR_RETURN(trained, TrainMapAdapter(map_traversal, options, say, &result->notes));
-    adapters.emplace_back("trained", &trained);
-  }
+  FLATVPR_ASSIGN_OR_RETURN(const MapAdapters adapters,
+                           AdaptersFor(map_traversal, options, say, &result->notes));
   for (const NcltOdometrySource source : options.nclt_odometry) {
     std::vector<Traversal> queries;
     for (size_t k = 1; k < sessions.size(); ++k) {
@@ -575,6 +660,47 @@ absl::Status RunNclt(const MclExperimentOptions& options, const MclProgress& say
   return absl::OkStatus();
 }
 
+absl::Status RunWorldFolder(const MclExperimentOptions& options, const MclProgress& say,
+                            MclExperimentResult* result) {
+  FLATVPR_ASSIGN_OR_RETURN(std::vector<Session> sessions, io::ReadWorldFolder(options.data_dir));
+  size_t map_index = 0;
+  if (!options.data_map.empty()) {
+    const auto it = std::find_if(sessions.begin(), sessions.end(),
+                                 [&](const Session& s) { return s.name == options.data_map; });
+    if (it == sessions.end()) {
+      return absl::NotFoundError(
+          absl::StrCat("no session ", options.data_map, " in ", options.data_dir));
+    }
+    map_index = static_cast<size_t>(it - sessions.begin());
+  }
+  if (sessions.size() < 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(options.data_dir, " needs a map session and at least one query session"));
+  }
+  say(absl::StrFormat("world %s: %d sessions, map %s", options.data_dir, sessions.size(),
+                      sessions[map_index].name));
+  std::vector<Traversal> queries;
+  bool noisy_odometry = false;
+  for (size_t k = 0; k < sessions.size(); ++k) {
+    if (k == map_index) continue;
+    Session& s = sessions[k];
+    std::vector<Pose2> odometry = std::move(s.odometry);
+    if (odometry.empty()) {
+      odometry = NoisyGroundTruthOdometry(s.poses, options.seed * 1000 + k);
+      noisy_odometry = true;
+    }
+    queries.push_back({s.name, std::move(s.poses), std::move(s.descriptors), std::move(odometry)});
+  }
+  Session& m = sessions[map_index];
+  const Traversal map_traversal{m.name, std::move(m.poses), std::move(m.descriptors), {}};
+  FLATVPR_ASSIGN_OR_RETURN(const MapAdapters adapters,
+                           AdaptersFor(map_traversal, options, say, &result->notes));
+  return RunDataset(absl::StrCat("world folder ", options.data_dir),
+                    noisy_odometry ? "odometry.csv, or ground-truth increments + noise where absent"
+                                   : "the sessions' odometry.csv",
+                    "data", map_traversal, queries, adapters, options, say, result);
+}
+
 }  // namespace
 
 absl::Status MclExperimentOptions::Validate() const {
@@ -588,7 +714,13 @@ absl::Status MclExperimentOptions::Validate() const {
   if (!(anchor_spacing_m > 0.0)) return fail("anchor_spacing_m must be > 0");
   if (!(polyline_tolerance_m >= 0.0)) return fail("polyline_tolerance_m must be >= 0");
   if (!(synthetic_length_m >= 50.0)) return fail("synthetic_length_m must be >= 50");
-  if (!run_synthetic && !run_nclt) return fail("nothing to run");
+  if (!run_synthetic && !run_nclt && data_dir.empty()) return fail("nothing to run");
+  if (modes.empty()) return fail("no mode to run");
+  for (const std::string& mode : modes) {
+    if (mode != "classical" && mode != "diffusion" && mode != "route-grid") {
+      return fail(absl::StrCat("unknown mode ", mode, " (classical, diffusion, route-grid)"));
+    }
+  }
   return absl::OkStatus();
 }
 
@@ -596,20 +728,22 @@ void PrintMclTables(const MclExperimentResult& result, double radius_m, std::ost
   out << absl::StrFormat(
       "| configuration | mode | seasons | converged (≤ %.0f m, staying) | steps to converge "
       "mean / median | success rate (final ≤ %.0f m) | final error mean ± std (m) | final error "
-      "median (m) | ms / update |\n",
+      "median (m) | steps ≤ 5 m after converging | false \"converged\" steps | ms / update |\n",
       radius_m, radius_m);
-  out << "|---|---|---|---|---|---|---|---|---|\n";
+  out << "|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const MclConfiguration& c : result.configurations) {
     for (const MclModeResult& m : c.modes) {
       std::vector<double> ms;
       for (const MclRun& r : m.runs) ms.push_back(r.update_ms);
       out << absl::StrFormat(
-          "| %s | %s | %d | %d / %d | %s | %.0f %% | %.1f ± %.1f | %.1f | %.3f |\n", c.name, m.mode,
-          m.runs.size(), m.num_converged, m.runs.size(),
+          "| %s | %s | %d | %d / %d | %s | %.0f %% | %.1f ± %.1f | %.1f | %.0f %% | %d of %d | "
+          "%.3f |\n",
+          c.name, m.mode, m.runs.size(), m.num_converged, m.runs.size(),
           m.num_converged > 0
               ? absl::StrFormat("%.0f / %.0f", m.mean_converge_step, m.median_converge_step)
               : std::string("—"),
           100.0 * m.success_rate, m.final_error_mean_m, m.final_error_std_m, m.final_error_median_m,
+          100.0 * m.within_5m_after_converge, m.false_converged_steps, m.converged_steps,
           Mean(ms));
     }
   }
@@ -628,10 +762,14 @@ void PrintMclTables(const MclExperimentResult& result, double radius_m, std::ost
   }
   out << "\nPer season (steps to converge, final error in m; — = not converged):\n\n";
   for (const MclConfiguration& c : result.configurations) {
-    out << absl::StrFormat("%s (map %s, %d anchors over %.0f m; %s adapter; %s):\n\n", c.name,
-                           c.map_session, c.map_anchors, c.map_length_m, c.adapter, c.odometry);
-    out << "| query season | classical converge | classical final | diffusion converge | "
-           "diffusion final |\n|---|---|---|---|---|\n";
+    out << absl::StrFormat("%s (map %s, %d anchors over %.0f m; %s adapter; %s; calibration %s):\n\n",
+                           c.name, c.map_session, c.map_anchors, c.map_length_m, c.adapter,
+                           c.odometry, c.calibration);
+    out << "| query season |";
+    for (const MclModeResult& m : c.modes) out << " " << m.mode << " converge | " << m.mode << " final |";
+    out << "\n|---|";
+    for (size_t k = 0; k < c.modes.size(); ++k) out << "---|---|";
+    out << "\n";
     const size_t n = c.modes.empty() ? 0 : c.modes[0].runs.size();
     for (size_t q = 0; q < n; ++q) {
       out << "| " << c.modes[0].runs[q].query_session << " |";
@@ -666,16 +804,24 @@ absl::StatusOr<MclExperimentResult> RunMclExperiment(const MclExperimentOptions&
   MclExperimentResult result;
   if (options.run_synthetic) FLATVPR_RETURN_IF_ERROR(RunSynthetic(options, say, &result));
   if (options.run_nclt) FLATVPR_RETURN_IF_ERROR(RunNclt(options, say, &result));
+  if (!options.data_dir.empty()) FLATVPR_RETURN_IF_ERROR(RunWorldFolder(options, say, &result));
   result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
   std::ostringstream text;
   text << absl::StrFormat(
-      "MCL global localization: N = %d, MclOptions defaults (σ_m = 0.10 m, σ_obs = 0.20, "
-      "diffusion M = 3, η = 0.05, σ_diff = 0.01), uniform start over the map's extent, heading "
-      "from the odometry starting at the true initial heading; Δ = %.0f m anchors; at most %d "
-      "steps per run; filter seed %d + query index; radius %.0f m.\n\n",
-      options.num_particles, options.anchor_spacing_m, options.max_steps,
-      static_cast<int>(options.seed), options.radius_m);
+      "Global localization: N = %d particles; %s; route-grid: RouteGridOptions defaults (1 m "
+      "cells x 2 directions) with the map's calibration; maps: Δ = %.0f m fitted float16 "
+      "anchors; at most %d steps per run; filter seed %d + query index; radius %.0f m; "
+      "\"converged\" is the filter's own state (localized).\n\n",
+      options.num_particles,
+      options.paper ? "MCL: MclOptions::Paper() (2-D state, heading from the odometry starting "
+                      "at the true initial heading, σ_obs = 0.20 Gaussian, uniform start over "
+                      "the bounding box, no corridor, no injection)"
+                    : "MCL: MclOptions defaults (3-D state, start along the route, Student-t "
+                      "ν = 5 likelihood and corridor from the map's calibration, injection "
+                      "0.001/0.1, diffusion M = 3, η = 0.05, σ_diff = 0.01)",
+      options.anchor_spacing_m, options.max_steps, static_cast<int>(options.seed),
+      options.radius_m);
   PrintMclTables(result, options.radius_m, text);
   for (const std::string& note : result.notes) text << "- " << note << "\n";
   for (const MclConfiguration& c : result.configurations) {
@@ -730,8 +876,16 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_option("--nclt-odometry", *odometry, "wheels | gt-noise | both")
       ->check(CLI::IsMember({"wheels", "gt-noise", "both"}))
       ->capture_default_str();
-  cmd->add_flag("--estimate-heading", options->estimate_heading,
-                "estimate a heading per particle (3-D state, beyond the paper)");
+  cmd->add_flag("--paper", options->paper,
+                "MCL in the paper's configuration (2-D state, σ_obs = 0.20, uniform start, no "
+                "corridor, no injection) instead of the calibrated route-aware defaults");
+  cmd->add_option("--modes", options->modes, "filters: classical, diffusion, route-grid")
+      ->capture_default_str();
+  cmd->add_option("--data", options->data_dir,
+                  "also run on this world folder (README format); with --skip-synthetic "
+                  "--skip-nclt only on it")
+      ->check(CLI::ExistingDirectory);
+  cmd->add_option("--map", options->data_map, "map session's name in --data (default: the first)");
   cmd->add_flag("--skip-synthetic", *skip_synthetic, "do not run the synthetic world");
   cmd->add_flag("--skip-nclt", *skip_nclt, "do not run NCLT");
   cmd->callback([=]() {

@@ -55,9 +55,12 @@ struct MclExperimentOptions {
   // Correctness radius of "converged" and "success", metres.
   double radius_m = 20.0;
   int num_particles = 2000;
-  // MclOptions::estimate_heading (a 3-D state, beyond the paper); off: the
-  // paper's 2-D state with the odometry-integrated heading.
-  bool estimate_heading = false;
+  // MclOptions::Paper() (2-D state with the odometry-integrated heading,
+  // σ_obs = 0.20 Gaussian, no corridor, uniform start over the bounding box,
+  // no injection) instead of the defaults with the map's calibration.
+  bool paper = false;
+  // Filters run: "classical", "diffusion", "route-grid".
+  std::vector<std::string> modes = {"classical", "diffusion", "route-grid"};
   // Run r (query index r) uses filter seed seed + r in both modes; the
   // adapter's initialisation and training use `seed` too.
   uint64_t seed = 1;
@@ -72,6 +75,11 @@ struct MclExperimentOptions {
   double synthetic_length_m = 5000.0;  // docs/WORLD.md default
 
   bool run_nclt = true;
+  // A world folder (README format): map = data_map (default: the first
+  // session), queries = the others; odometry from the sessions' odometry.csv,
+  // else ground-truth increments plus the synthetic world's noise.
+  std::string data_dir;
+  std::string data_map;
   std::string nclt_dir = "../shared/data/nclt_1hz";
   std::string nclt_map_session = "2012-11-04";
   std::vector<NcltOdometrySource> nclt_odometry = {NcltOdometrySource::kWheels,
@@ -91,11 +99,18 @@ struct MclRun {
   int first_hit_step = -1;      // first step with error ≤ radius, -1: never
   double final_error_m = 0.0;
   double update_ms = 0.0;  // mean wall time of one update
+  std::vector<bool> converged;    // the filter's own flag, per step
+  int converged_steps = 0;        // steps it said converged
+  int false_converged_steps = 0;  // ... while the error exceeded the radius
+  bool final_converged = false;
+  std::string final_state;  // the filter's final state, modes and consistency, as text
+  // Fraction of the steps from converge_step on with error ≤ 5 m.
+  double within_5m_after_converge = 0.0;
 };
 
 // One configuration (dataset × adapter × odometry) in one mode.
 struct MclModeResult {
-  std::string mode;  // "classical" | "diffusion"
+  std::string mode;  // "classical" | "diffusion" | "route-grid"
   std::vector<MclRun> runs;
   int num_converged = 0;
   double mean_converge_step = 0.0;  // over converged runs
@@ -109,6 +124,10 @@ struct MclModeResult {
   // Median across seasons of the error at steps 100 and 300 (runs that long).
   double median_error_step100_m = 0.0;
   double median_error_step300_m = 0.0;
+  int converged_steps = 0;
+  int false_converged_steps = 0;
+  int total_steps = 0;
+  double within_5m_after_converge = 0.0;  // mean over converged runs
 };
 
 struct MclConfiguration {
@@ -118,6 +137,7 @@ struct MclConfiguration {
   std::string odometry;  // description
   std::string map_session;
   int map_anchors = 0;
+  std::string calibration;  // the map's observation calibration, as text
   double map_length_m = 0.0;
   std::vector<MclModeResult> modes;  // classical, diffusion
   std::vector<std::string> plots;    // SVG paths written

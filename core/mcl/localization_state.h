@@ -1,0 +1,122 @@
+// What a localizer may honestly say about itself (issue 15): the modes of its
+// belief, whether the observations agree with the map, and from both a state.
+//
+// Modes. Weighted poses (particles, or the cells of a grid filter) are binned
+// on a square grid of mode_cell_m; occupied cells that touch (8-neighbours)
+// form one mode. A mode reports its weight, its weighted mean pose (circular
+// mean heading) and covariance.
+//
+// Consistency. For each observation, ρ = e(estimate) / mean of e along the
+// route (how much better the estimate explains it than the route does on
+// average; 1 for a place no better than any other) is averaged
+// (exponentially, over ~window observations) and compared with the map's
+// calibration ρ_near (observation_likelihood.h): consistent while
+//   ρ̄ ≤ ½ (ρ_near + 1),
+// the midpoint between a frame at its own place and no match at all.
+// Without a calibration (ρ_near = 0) every observation counts as consistent.
+//
+// State.
+//   kLocalized  the heaviest mode holds ≥ min_mode_weight of the weight, its
+//               position std (sqrt of the trace) is ≤ converged_std_m, and
+//               the observations are consistent;
+//   kAmbiguous  otherwise, when two or more modes hold ≥ 5 % each;
+//   kLost       otherwise (a spread or a single inconsistent belief).
+#ifndef FLATVPR_CORE_MCL_LOCALIZATION_STATE_H_
+#define FLATVPR_CORE_MCL_LOCALIZATION_STATE_H_
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "core/common/types.h"
+
+namespace flatvpr::mcl {
+
+// One weighted pose (a particle; a grid cell).
+struct Particle {
+  Pose2 pose;
+  double weight = 0.0;  // normalised
+};
+
+struct PoseMode {
+  Pose2 pose;  // weighted mean (circular for the heading)
+  double weight = 0.0;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // over (x_m, y_m, θ_rad)
+  double position_std_m() const;
+};
+
+enum class LocalizationState { kLocalized, kAmbiguous, kLost };
+
+// "localized", "ambiguous", "lost".
+const char* LocalizationStateName(LocalizationState state);
+
+struct StateOptions {
+  double converged_std_m = 20.0;
+  double min_mode_weight = 0.9;
+  double mode_cell_m = 20.0;
+  int max_modes = 5;  // modes reported
+  // Observations the consistency average spans (its time constant).
+  int consistency_window = 10;
+
+  // InvalidArgument naming the first field out of range.
+  absl::Status Validate() const;
+};
+
+// The modes of `points`, heaviest first (all of them; weights need not sum
+// to 1). `has_heading`: headings enter the means and covariances (else their
+// θ terms are 0 and the heading is the first point's).
+std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode_cell_m,
+                                bool has_heading);
+
+class ConsistencyMonitor {
+ public:
+  ConsistencyMonitor() = default;
+  ConsistencyMonitor(double residual_ratio_near, int window);
+  void Observe(double residual_sq_at_estimate, double mean_residual_sq_along_route);
+  void Reset() { average_ = 0.0, observed_ = 0; }
+  bool consistent() const;
+  double average() const { return average_; }
+
+ private:
+  double threshold_ = 0.0;  // 0: no calibration
+  double rate_ = 0.1;
+  double average_ = 0.0;
+  int observed_ = 0;
+};
+
+// A localizer's belief: the heaviest mode's mean and covariance (over
+// (x_m, y_m, θ_rad); for MCL without estimate_heading θ is the shared ψ and
+// its row and column are 0), the heaviest modes, and the state.
+struct LocalizationEstimate {
+  Pose2 pose;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  LocalizationState state = LocalizationState::kLost;
+  bool converged = false;       // state == kLocalized
+  std::vector<PoseMode> modes;  // heaviest first, at most StateOptions::max_modes
+  int num_modes = 0;            // before truncation
+  double cloud_std_m = 0.0;     // position std of the whole belief
+  bool observations_consistent = true;
+  double mean_residual_ratio = 0.0;  // the consistency average ρ̄
+};
+
+// The estimate of weighted poses `points` (weights summing to 1):
+// FindModes, the heaviest mode, AssessState.
+LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, bool has_heading,
+                                        const ConsistencyMonitor& consistency,
+                                        const StateOptions& options);
+
+// Judges one observation at the estimate it led to: `residual_sq_at_estimate`
+// and the route's mean residual go into *consistency, and *estimate's
+// consistency, state and converged flag are brought up to date.
+void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_along_route,
+                       const StateOptions& options, ConsistencyMonitor* consistency,
+                       LocalizationEstimate* estimate);
+
+// The state of a belief whose weights sum to 1, from its heaviest modes
+// (FindModes, possibly truncated).
+LocalizationState AssessState(const std::vector<PoseMode>& modes, bool consistent,
+                              const StateOptions& options);
+
+}  // namespace flatvpr::mcl
+
+#endif  // FLATVPR_CORE_MCL_LOCALIZATION_STATE_H_

@@ -1,0 +1,192 @@
+#include "core/mcl/observation_likelihood.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+
+namespace flatvpr::mcl {
+namespace {
+
+absl::Status OutOfRange(const char* field, double value, const char* range) {
+  return absl::InvalidArgumentError(
+      absl::StrCat("likelihood parameters: ", field, " must be finite and ", range, ", got ", value));
+}
+
+}  // namespace
+
+absl::Status LikelihoodParameters::Validate() const {
+  if (!(std::isfinite(sigma_obs) && sigma_obs > 0.0)) {
+    return OutOfRange("sigma_obs", sigma_obs, "> 0");
+  }
+  if (!(std::isfinite(dof) && dof >= 0.0)) return OutOfRange("dof", dof, ">= 0");
+  if (!(std::isfinite(student_t_nu) && student_t_nu >= 0.0)) {
+    return OutOfRange("student_t_nu", student_t_nu, ">= 0");
+  }
+  if (!(std::isfinite(corridor_sigma_m) && corridor_sigma_m >= 0.0)) {
+    return OutOfRange("corridor_sigma_m", corridor_sigma_m, ">= 0");
+  }
+  if (!(std::isfinite(corridor_half_width_m) && corridor_half_width_m > 0.0)) {
+    return OutOfRange("corridor_half_width_m", corridor_half_width_m, "> 0");
+  }
+  if (!(std::isfinite(correlation_length_m) && correlation_length_m >= 0.0)) {
+    return OutOfRange("correlation_length_m", correlation_length_m, ">= 0");
+  }
+  return absl::OkStatus();
+}
+
+ObservationLikelihood::ObservationLikelihood(const LikelihoodParameters& parameters,
+                                             int descriptor_dim)
+    : parameters_(parameters) {
+  dof_ = parameters.dof > 0.0 ? parameters.dof : static_cast<double>(descriptor_dim);
+  const double sigma_sq = parameters.sigma_obs * parameters.sigma_obs;
+  inv_two_sigma_sq_ = 1.0 / (2.0 * sigma_sq);
+  if (parameters.student_t_nu > 0.0) {
+    t_scale_ = 0.5 * (parameters.student_t_nu + dof_);
+    inv_nu_sigma_sq_ = 1.0 / (parameters.student_t_nu * sigma_sq);
+  }
+  if (parameters.corridor_sigma_m > 0.0) {
+    inv_two_corridor_sq_ =
+        1.0 / (2.0 * parameters.corridor_sigma_m * parameters.corridor_sigma_m);
+  }
+  half_width_sq_ = parameters.corridor_half_width_m * parameters.corridor_half_width_m;
+}
+
+double ObservationLikelihood::Descriptor(double residual_sq, double* slope) const {
+  if (t_scale_ == 0.0) {
+    if (slope != nullptr) *slope = -inv_two_sigma_sq_;
+    return -residual_sq * inv_two_sigma_sq_;
+  }
+  const double x = residual_sq * inv_nu_sigma_sq_;
+  if (slope != nullptr) *slope = -t_scale_ * inv_nu_sigma_sq_ / (1.0 + x);
+  return -t_scale_ * std::log1p(x);
+}
+
+double ObservationLikelihood::ObservationWeight(double travelled_m) const {
+  const double length = parameters_.correlation_length_m;
+  if (!(length > 0.0)) return 1.0;
+  return std::clamp(travelled_m / length, 0.0, 1.0);
+}
+
+double ObservationLikelihood::Corridor(double lateral_sq_m2, double* slope) const {
+  if (slope != nullptr) *slope = -inv_two_corridor_sq_;
+  if (inv_two_corridor_sq_ == 0.0) return 0.0;
+  const double penalty = lateral_sq_m2 > half_width_sq_ ? kOffMapLogPenalty : 0.0;
+  return -lateral_sq_m2 * inv_two_corridor_sq_ - penalty;
+}
+
+absl::StatusOr<ObservationCalibration> CalibrateObservations(
+    const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
+    const CalibrationOptions& options) {
+  if (traversals.empty()) return absl::InvalidArgumentError("calibration needs a traversal");
+  if (!(options.corridor_floor_m >= 0.0) || options.max_frames_per_traversal < 1) {
+    return absl::InvalidArgumentError(
+        "calibration options: need corridor_floor_m >= 0, max_frames_per_traversal >= 1");
+  }
+  if (!(options.max_correlation_length_m > 0.0)) {
+    return absl::InvalidArgumentError("calibration options: max_correlation_length_m must be > 0");
+  }
+  double sum_e = 0.0, sum_e_sq = 0.0, sum_ratio = 0.0, sum_lateral_sq = 0.0;
+  int count = 0;
+  // Autocorrelation of the residual vectors by lag in frames, summed over
+  // the traversals, and the distance those lags span.
+  std::vector<double> lag_dot;
+  double residual_energy = 0.0;
+  double spacing_sum_m = 0.0;
+  int spacing_count = 0;
+  for (size_t t = 0; t < traversals.size(); ++t) {
+    const CalibrationTraversal& traversal = traversals[t];
+    if (traversal.poses == nullptr || traversal.descriptors == nullptr ||
+        static_cast<Eigen::Index>(traversal.poses->size()) != traversal.descriptors->rows()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("calibration traversal ", t, " is null or has mismatched sizes"));
+    }
+    if (traversal.descriptors->cols() != model.descriptor_dim()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("calibration traversal ", t, " has dimension ",
+                       traversal.descriptors->cols(), ", the map ", model.descriptor_dim()));
+    }
+    const int frames = static_cast<int>(traversal.poses->size());
+    const int used = std::min(frames, options.max_frames_per_traversal);
+    std::vector<double> frame_s(used);
+    for (int k = 0; k < used; ++k) {
+      const int i = static_cast<int>(static_cast<int64_t>(k) * frames / used);
+      const Pose2& pose = (*traversal.poses)[i];
+      const Eigen::Vector2d position(pose.x_m, pose.y_m);
+      absl::StatusOr<ObservationTerms> terms =
+          model.PrepareObservation(traversal.descriptors->row(i).transpose());
+      if (!terms.ok()) return terms.status();
+      const RouteProjection projection = model.Project(position);
+      frame_s[k] = projection.arc_length_m;
+      const double e = model.SquaredResidualAtArcLength(*terms, projection.arc_length_m);
+      const double route_mean = model.MeanSquaredResidual(*terms);
+      sum_e += e;
+      sum_e_sq += e * e;
+      sum_ratio += route_mean > 0.0 ? e / route_mean : 1.0;
+      sum_lateral_sq += projection.distance_m * projection.distance_m;
+      ++count;
+    }
+    if (used < 2) continue;
+    DescriptorMatrix residual(used, model.descriptor_dim());
+    const DescriptorMatrix predicted = model.map().ReconstructAt(frame_s);
+    for (int k = 0; k < used; ++k) {
+      const int i = static_cast<int>(static_cast<int64_t>(k) * frames / used);
+      residual.row(k) = traversal.descriptors->row(i) - predicted.row(k);
+    }
+    const double spacing = std::abs(frame_s.back() - frame_s.front()) / (used - 1);
+    spacing_sum_m += spacing * (used - 1);
+    spacing_count += used - 1;
+    const int max_lag = std::min(
+        used - 1, static_cast<int>(std::ceil(options.max_correlation_length_m /
+                                             std::max(spacing, 1e-6))));
+    if (static_cast<int>(lag_dot.size()) < max_lag + 1) lag_dot.resize(max_lag + 1, 0.0);
+    residual_energy += residual.cast<double>().squaredNorm() / used;
+    for (int lag = 1; lag <= max_lag; ++lag) {
+      const double dot =
+          (residual.topRows(used - lag).cast<double>().array() *
+           residual.bottomRows(used - lag).cast<double>().array())
+              .sum();
+      lag_dot[lag] += dot / (used - lag);
+    }
+  }
+  if (count < 8) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("calibration needs at least 8 frames, got ", count));
+  }
+  const double mean = sum_e / count;
+  const double variance = std::max(0.0, sum_e_sq / count - mean * mean);
+  if (!(mean > 0.0) || !(variance > 0.0)) {
+    return absl::FailedPreconditionError(
+        "calibration: the residuals at the frames' places do not vary (mean or variance 0)");
+  }
+  ObservationCalibration calibration;
+  calibration.dof = 2.0 * mean * mean / variance;
+  calibration.sigma_obs = std::sqrt(variance / (2.0 * mean));
+  calibration.corridor_sigma_m =
+      std::max(options.corridor_floor_m, std::sqrt(sum_lateral_sq / count));
+  calibration.residual_sq_near = mean;
+  calibration.residual_ratio_near = sum_ratio / count;
+  // L_c: the first lag whose autocorrelation is below 1/e.
+  const double mean_spacing_m = spacing_count > 0 ? spacing_sum_m / spacing_count : 0.0;
+  calibration.correlation_length_m = options.max_correlation_length_m;
+  for (size_t lag = 1; lag < lag_dot.size(); ++lag) {
+    if (residual_energy > 0.0 && lag_dot[lag] / residual_energy < std::exp(-1.0)) {
+      calibration.correlation_length_m =
+          std::min(options.max_correlation_length_m, static_cast<double>(lag) * mean_spacing_m);
+      break;
+    }
+  }
+  calibration.num_frames = count;
+  return calibration;
+}
+
+LikelihoodParameters Calibrated(LikelihoodParameters parameters,
+                                const ObservationCalibration& calibration) {
+  parameters.sigma_obs = calibration.sigma_obs;
+  parameters.dof = calibration.dof;
+  parameters.corridor_sigma_m = calibration.corridor_sigma_m;
+  parameters.correlation_length_m = calibration.correlation_length_m;
+  return parameters;
+}
+
+}  // namespace flatvpr::mcl

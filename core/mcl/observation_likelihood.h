@@ -1,0 +1,152 @@
+// The observation likelihood of localization on a route map (issue 15), shared
+// by MonteCarloLocalizer and RouteGridFilter, and its calibration from data.
+//
+// A robot at x observes an adapted descriptor q. Two terms, in log space:
+//
+//   descriptor  e = ‖q − ẑ(x)‖² (route_observation_model.h). Modelled as a
+//               scaled χ² with k degrees of freedom, e = σ²·χ²_k: the residual
+//               lives in k effective dimensions with variance σ² in each
+//               (k = D for independent per-value noise; far fewer for the
+//               correlated residuals of real descriptors). Robust form, a
+//               Student-t with ν degrees of freedom in those k dimensions:
+//
+//                 ℓ_d(e) = −((ν + k)/2) · log(1 + e / (ν σ²)),
+//
+//               whose ν → ∞ limit (ν = 0 here) is the Gaussian −e / (2σ²).
+//               One frame whose e is large everywhere (an occlusion) moves
+//               the log weights by ~((ν + k)/2)·Δe/e, not Δe/(2σ²).
+//   corridor    d⊥ = distance from x to the route polyline:
+//                 ℓ_c(d⊥) = −d⊥² / (2σ_c²) − (d⊥ > w ? kOffMapLogPenalty : 0),
+//               σ_c the route corridor's spread, w its half-width: a particle
+//               beyond w is off the map (AMCL's likelihood field treats unknown
+//               space so). σ_c = 0 turns the corridor off.
+//
+// Calibration (CalibrateObservations), per map at build time, from the
+// adapted frames of traversals of the route (the source session; several
+// traversals when a build has them): each frame's e at its own place (its
+// projection onto the polyline), and its ratio to the mean of e over the
+// whole route (RouteObservationModel::MeanSquaredResidual) — how much better
+// the true place explains a frame than the route does on average, a number
+// that does not grow with the appearance change between seasons the way e
+// itself does. Moments of e at the true place give the scaled χ²:
+//
+//   k = 2·mean(e)² / var(e),   σ² = var(e) / (2·mean(e))
+//
+// (exact for e = σ²·χ²_k: mean kσ², variance 2kσ⁴), and σ_c = the RMS of
+// the frames' d⊥, at least corridor_floor_m.
+//
+// Correlated observations. Frames a metre apart see nearly the same residual
+// (a season's appearance change persists along the route), so treating each
+// as independent evidence makes a filter over-confident: it locks onto a
+// wrong place that matches better over a stretch. Each observation's ℓ_d and
+// ℓ_c are therefore weighted by min(1, Δs / L_c), Δs the distance driven
+// since the previous observation and L_c the residual's correlation length
+// along the route: the lag at which the normalised autocorrelation of the
+// residual vectors q_i − ẑ(s_i) along a traversal falls below 1/e
+// (CalibrateObservations). A robot that re-observes without moving gains no
+// new evidence; the first observation counts fully. L_c = 0 counts every
+// observation fully.
+#ifndef FLATVPR_CORE_MCL_OBSERVATION_LIKELIHOOD_H_
+#define FLATVPR_CORE_MCL_OBSERVATION_LIKELIHOOD_H_
+
+#include <cstdint>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/mcl/route_observation_model.h"
+
+namespace flatvpr::mcl {
+
+// Log-likelihood subtracted from a particle beyond the corridor half-width.
+inline constexpr double kOffMapLogPenalty = 50.0;
+
+struct LikelihoodParameters {
+  double sigma_obs = 0.20;  // σ
+  // k; 0 means the descriptor dimension D.
+  double dof = 0.0;
+  // ν of the Student-t; 0 is the Gaussian −e / (2σ²).
+  double student_t_nu = 5.0;
+  // σ_c, metres; 0 turns the corridor term off.
+  double corridor_sigma_m = 2.0;
+  // w, metres (with a corridor).
+  double corridor_half_width_m = 25.0;
+  // L_c, metres; 0: every observation counts fully.
+  double correlation_length_m = 0.0;
+
+  // InvalidArgument naming the first field out of range.
+  absl::Status Validate() const;
+};
+
+// ℓ_d and ℓ_c of one map (descriptor dimension D for dof = 0), with the
+// derivatives the Langevin score needs.
+class ObservationLikelihood {
+ public:
+  ObservationLikelihood(const LikelihoodParameters& parameters, int descriptor_dim);
+
+  // ℓ_d(e), and dℓ_d/de into *slope when not null.
+  double Descriptor(double residual_sq, double* slope = nullptr) const;
+  // ℓ_c(d⊥) from d⊥², and dℓ_c/d(d⊥²) into *slope when not null (0 without
+  // a corridor).
+  double Corridor(double lateral_sq_m2, double* slope = nullptr) const;
+
+  // The weight of an observation made `travelled_m` after the previous one
+  // (infinity for the first): min(1, travelled / L_c), 1 without L_c.
+  double ObservationWeight(double travelled_m) const;
+
+  bool has_corridor() const { return inv_two_corridor_sq_ > 0.0; }
+  double dof() const { return dof_; }
+  const LikelihoodParameters& parameters() const { return parameters_; }
+
+ private:
+  LikelihoodParameters parameters_;
+  double dof_ = 0.0;
+  double inv_two_sigma_sq_ = 0.0;   // 1/(2σ²), the Gaussian case
+  double t_scale_ = 0.0;            // (ν + k)/2
+  double inv_nu_sigma_sq_ = 0.0;    // 1/(νσ²)
+  double inv_two_corridor_sq_ = 0.0;  // 1/(2σ_c²), 0 without a corridor
+  double half_width_sq_ = 0.0;
+};
+
+// What a map's data says about its observations (see the header comment).
+struct ObservationCalibration {
+  double sigma_obs = 0.0;         // σ
+  double dof = 0.0;               // k
+  double corridor_sigma_m = 0.0;  // σ_c (with the floor)
+  double residual_sq_near = 0.0;  // mean e at the frames' own places
+  // Mean of e at the frame's place over e's mean along the route.
+  double residual_ratio_near = 0.0;
+  double correlation_length_m = 0.0;  // L_c
+  int num_frames = 0;
+};
+
+// One traversal of the route: poses and adapted descriptors, one row each.
+struct CalibrationTraversal {
+  const std::vector<Pose2>* poses = nullptr;
+  const DescriptorMatrix* descriptors = nullptr;
+};
+
+struct CalibrationOptions {
+  double corridor_floor_m = 2.0;
+  // Frames used per traversal at most (evenly spaced).
+  int max_frames_per_traversal = 4000;
+  // L_c is searched up to this lag, metres (and reported as it when the
+  // autocorrelation stays above 1/e).
+  double max_correlation_length_m = 200.0;
+};
+
+// InvalidArgument for no traversal, a null or mismatched one, a dimension
+// that is not the model's, or fewer than 8 frames in all; FailedPrecondition
+// when the residuals do not vary.
+absl::StatusOr<ObservationCalibration> CalibrateObservations(
+    const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
+    const CalibrationOptions& options = {});
+
+// `parameters` with σ, k, σ_c and L_c of `calibration` (ν and w unchanged).
+LikelihoodParameters Calibrated(LikelihoodParameters parameters,
+                                const ObservationCalibration& calibration);
+
+}  // namespace flatvpr::mcl
+
+#endif  // FLATVPR_CORE_MCL_OBSERVATION_LIKELIHOOD_H_

@@ -1,0 +1,303 @@
+#include "core/mcl/route_grid_filter.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "core/map/route.h"
+
+namespace flatvpr::mcl {
+namespace {
+
+constexpr double kEstimateMinWeight = 1e-7;
+
+bool Finite(const Pose2& pose) {
+  return std::isfinite(pose.x_m) && std::isfinite(pose.y_m) && std::isfinite(pose.theta_rad);
+}
+
+absl::Status OutOfRange(const char* field, double value, const char* range) {
+  return absl::InvalidArgumentError(
+      absl::StrCat("route grid options: ", field, " must be finite and ", range, ", got ", value));
+}
+
+}  // namespace
+
+absl::Status RouteGridOptions::Validate() const {
+  if (!(std::isfinite(cell_m) && cell_m > 0.0)) return OutOfRange("cell_m", cell_m, "> 0");
+  if (!(std::isfinite(motion_noise_std_m) && motion_noise_std_m >= 0.0)) {
+    return OutOfRange("motion_noise_std_m", motion_noise_std_m, ">= 0");
+  }
+  if (!(std::isfinite(motion_noise_fraction) && motion_noise_fraction >= 0.0)) {
+    return OutOfRange("motion_noise_fraction", motion_noise_fraction, ">= 0");
+  }
+  if (!(reverse_probability >= 0.0 && reverse_probability <= 0.5)) {
+    return OutOfRange("reverse_probability", reverse_probability, "in [0, 0.5]");
+  }
+  if (!(recovery_floor >= 0.0 && recovery_floor < 1.0)) {
+    return OutOfRange("recovery_floor", recovery_floor, "in [0, 1)");
+  }
+  if (!(residual_ratio_near >= 0.0 && residual_ratio_near <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "route grid options: residual_ratio_near must be in [0, 1], got ", residual_ratio_near));
+  }
+  if (max_cells < 2) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("route grid options: max_cells must be >= 2, got ", max_cells));
+  }
+  if (absl::Status status = likelihood.Validate(); !status.ok()) return status;
+  return state.Validate();
+}
+
+absl::StatusOr<RouteGridFilter> RouteGridFilter::Create(
+    std::shared_ptr<const RouteObservationModel> model, const RouteGridOptions& options) {
+  if (model == nullptr) return absl::InvalidArgumentError("route grid: the observation model is null");
+  if (absl::Status status = options.Validate(); !status.ok()) return status;
+  const double length_m = model->map().polyline().total_length_m();
+  const double cells = std::floor(length_m / options.cell_m) + 1.0;
+  if (!(cells <= options.max_cells)) {
+    return absl::InvalidArgumentError(absl::StrCat("route grid: a ", length_m, " m route at ",
+                                                   options.cell_m, " m cells needs ", cells,
+                                                   " cells, more than max_cells ",
+                                                   options.max_cells));
+  }
+  return RouteGridFilter(std::move(model), options, std::max(2, static_cast<int>(cells)));
+}
+
+RouteGridFilter::RouteGridFilter(std::shared_ptr<const RouteObservationModel> model,
+                                 const RouteGridOptions& options, int num_cells)
+    : model_(std::move(model)),
+      options_(options),
+      likelihood_(options.likelihood, model_->descriptor_dim()),
+      consistency_(options.residual_ratio_near, options.state.consistency_window),
+      start_m_(model_->map().polyline().start_arc_length_m()),
+      end_m_(model_->map().polyline().end_arc_length_m()),
+      num_cells_(num_cells) {
+  for (const map::Anchor& anchor : model_->map().anchors()) anchor_s_m_.push_back(anchor.arc_length_m);
+  InitializeGlobal();
+}
+
+void RouteGridFilter::InitializeGlobal() {
+  const double uniform = 1.0 / (2.0 * num_cells_);
+  for (int r = 0; r < 2; ++r) {
+    p_[r].assign(num_cells_, uniform);
+    offset_[r] = 0.0;
+  }
+  consistency_.Reset();
+  travelled_m_ = std::numeric_limits<double>::infinity();
+}
+
+absl::Status RouteGridFilter::InitializeGaussian(const Pose2& mean,
+                                                 const Eigen::Matrix3d& covariance) {
+  if (!Finite(mean) || !covariance.allFinite()) {
+    return absl::InvalidArgumentError("route grid: the prior mean or covariance is not finite");
+  }
+  if (covariance(0, 0) < 0.0 || covariance(1, 1) < 0.0 || covariance(2, 2) < 0.0) {
+    return absl::InvalidArgumentError("route grid: the prior covariance has a negative variance");
+  }
+  const RouteProjection projection = model_->Project(Eigen::Vector2d(mean.x_m, mean.y_m));
+  const double std_m = std::max(options_.cell_m, std::sqrt(covariance(0, 0) + covariance(1, 1)));
+  const double tangent = model_->map().polyline().PoseAtArcLength(projection.arc_length_m).theta_rad;
+  const double agreement = std::cos(map::NormalizeAngle(mean.theta_rad - tangent));
+  const double theta_var = covariance(2, 2);
+  const double kappa = theta_var >= std::numbers::pi * std::numbers::pi ? 0.0
+                       : theta_var > 0.0                                 ? std::min(1e3, 1.0 / theta_var)
+                                                                         : 1e3;
+  // Weights of (forward, backward) ∝ exp(±κ·cos Δ), shifted for range.
+  const double direction_weight[2] = {1.0, std::exp(-2.0 * kappa * agreement)};
+  const double scale = 1.0 / (direction_weight[0] + direction_weight[1]);
+  for (int r = 0; r < 2; ++r) {
+    offset_[r] = 0.0;
+    p_[r].resize(num_cells_);
+    for (int i = 0; i < num_cells_; ++i) {
+      const double z = (arc_length_m(i, r == 0 ? 1 : -1) - projection.arc_length_m) / std_m;
+      p_[r][i] = direction_weight[r] * scale * std::exp(-0.5 * z * z);
+    }
+  }
+  Normalize();
+  consistency_.Reset();
+  travelled_m_ = std::numeric_limits<double>::infinity();
+  return absl::OkStatus();
+}
+
+double RouteGridFilter::arc_length_m(int cell, int direction) const {
+  const double offset = offset_[direction > 0 ? 0 : 1];
+  return std::min(end_m_, start_m_ + (cell + offset) * options_.cell_m);
+}
+
+double RouteGridFilter::probability(int cell, int direction) const {
+  return p_[direction > 0 ? 0 : 1][cell];
+}
+
+double RouteGridFilter::Shift(int r, double cells) {
+  const double total = offset_[r] + cells;
+  const double whole = std::floor(total);
+  offset_[r] = total - whole;
+  std::vector<double>& p = p_[r];
+  if (whole == 0.0) return 0.0;
+  double dropped = 0.0;
+  if (std::abs(whole) >= num_cells_) {
+    for (const double v : p) dropped += v;
+    std::fill(p.begin(), p.end(), 0.0);
+    return dropped;
+  }
+  const int k = static_cast<int>(whole);
+  if (k > 0) {
+    for (int i = num_cells_ - k; i < num_cells_; ++i) dropped += p[i];
+    std::move_backward(p.begin(), p.end() - k, p.end());
+    std::fill(p.begin(), p.begin() + k, 0.0);
+  } else {
+    for (int i = 0; i < -k; ++i) dropped += p[i];
+    std::move(p.begin() - k, p.end(), p.begin());
+    std::fill(p.end() + k, p.end(), 0.0);
+  }
+  return dropped;
+}
+
+void RouteGridFilter::Blur(int r, double variance_cells) {
+  if (!(variance_cells > 0.0)) return;
+  const int passes = static_cast<int>(std::ceil(variance_cells / 0.5));
+  const double a = variance_cells / (2.0 * passes);
+  std::vector<double>& p = p_[r];
+  scratch_.resize(num_cells_);
+  for (int pass = 0; pass < passes; ++pass) {
+    for (int i = 0; i < num_cells_; ++i) {
+      const double left = i > 0 ? p[i - 1] : 0.0;
+      const double right = i + 1 < num_cells_ ? p[i + 1] : 0.0;
+      scratch_[i] = a * (left + right) + (1.0 - 2.0 * a) * p[i];
+    }
+    p.swap(scratch_);
+  }
+}
+
+void RouteGridFilter::Normalize() {
+  double total = 0.0;
+  for (int r = 0; r < 2; ++r) {
+    for (const double v : p_[r]) total += v;
+  }
+  if (!(total > 0.0) || !std::isfinite(total)) {
+    InitializeGlobal();
+    return;
+  }
+  const double inv = 1.0 / total;
+  for (int r = 0; r < 2; ++r) {
+    for (double& v : p_[r]) v *= inv;
+  }
+}
+
+absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Predict(const Pose2& odometry_increment) {
+  if (!Finite(odometry_increment)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("route grid: odometry increment is not finite: (", odometry_increment.x_m,
+                     ", ", odometry_increment.y_m, ", ", odometry_increment.theta_rad, ")"));
+  }
+  RouteGridUpdateStats stats;
+  const double distance = odometry_increment.x_m;
+  travelled_m_ += std::hypot(odometry_increment.x_m, odometry_increment.y_m);
+  const double sigma =
+      std::hypot(options_.motion_noise_std_m, options_.motion_noise_fraction * distance);
+  const double variance_cells = (sigma / options_.cell_m) * (sigma / options_.cell_m);
+  for (int r = 0; r < 2; ++r) {
+    const double direction = r == 0 ? 1.0 : -1.0;
+    stats.dropped_mass += Shift(r, direction * distance / options_.cell_m);
+    Blur(r, variance_cells);
+  }
+  // Turns: exchange reverse_probability of each direction's mass (by cell
+  // index; the two grids' offsets differ by less than a cell).
+  const double q = options_.reverse_probability;
+  if (q > 0.0) {
+    for (int i = 0; i < num_cells_; ++i) {
+      const double forward = p_[0][i];
+      const double backward = p_[1][i];
+      p_[0][i] = (1.0 - q) * forward + q * backward;
+      p_[1][i] = (1.0 - q) * backward + q * forward;
+    }
+  }
+  Normalize();
+  const double floor = options_.recovery_floor;
+  if (floor > 0.0) {
+    const double uniform = floor / (2.0 * num_cells_);
+    for (int r = 0; r < 2; ++r) {
+      for (double& v : p_[r]) v = (1.0 - floor) * v + uniform;
+    }
+  }
+  stats.estimate = Estimate();
+  return stats;
+}
+
+absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::VectorXf& z_obs) {
+  absl::StatusOr<ObservationTerms> terms = model_->PrepareObservation(z_obs);
+  if (!terms.ok()) return terms.status();
+  const double weight = likelihood_.ObservationWeight(travelled_m_);
+  travelled_m_ = 0.0;
+  const int last_segment = static_cast<int>(anchor_s_m_.size()) - 2;
+  scratch_.resize(2 * static_cast<size_t>(num_cells_));
+  double max_log = -std::numeric_limits<double>::infinity();
+  for (int r = 0; r < 2; ++r) {
+    double* log_likelihood = scratch_.data() + static_cast<size_t>(r) * num_cells_;
+    int j = 0;  // anchor segment, moving with s (the cells are in increasing s)
+    for (int i = 0; i < num_cells_; ++i) {
+      const double s = arc_length_m(i, r == 0 ? 1 : -1);
+      while (j < last_segment && s >= anchor_s_m_[j + 1]) ++j;
+      const double t =
+          std::clamp((s - anchor_s_m_[j]) / (anchor_s_m_[j + 1] - anchor_s_m_[j]), 0.0, 1.0);
+      const double e =
+          std::max(0.0, terms->a[j] - 2.0 * t * terms->b[j] + t * t * terms->c[j]);
+      log_likelihood[i] = weight * likelihood_.Descriptor(e);
+      max_log = std::max(max_log, log_likelihood[i]);
+    }
+  }
+  double sum = 0.0;
+  for (int r = 0; r < 2; ++r) {
+    const double* log_likelihood = scratch_.data() + static_cast<size_t>(r) * num_cells_;
+    for (int i = 0; i < num_cells_; ++i) {
+      p_[r][i] *= std::exp(log_likelihood[i] - max_log);
+      sum += p_[r][i];
+    }
+  }
+  RouteGridUpdateStats stats;
+  stats.log_mean_likelihood = max_log + std::log(sum);
+  Normalize();
+  stats.estimate = Estimate();
+  LocalizationEstimate& estimate = stats.estimate;
+  ObserveAtEstimate(
+      model_->SquaredResidual(*terms, Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)),
+      model_->MeanSquaredResidual(*terms), options_.state, &consistency_, &estimate);
+  return stats;
+}
+
+absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Update(const Pose2& odometry_increment,
+                                                             const Eigen::VectorXf& z_obs) {
+  if (!Finite(odometry_increment)) return Predict(odometry_increment);
+  if (z_obs.size() != model_->descriptor_dim() || !z_obs.allFinite()) {
+    return model_->PrepareObservation(z_obs).status();
+  }
+  absl::StatusOr<RouteGridUpdateStats> predicted = Predict(odometry_increment);
+  if (!predicted.ok()) return predicted.status();
+  absl::StatusOr<RouteGridUpdateStats> corrected = Correct(z_obs);
+  if (corrected.ok()) corrected->dropped_mass = predicted->dropped_mass;
+  return corrected;
+}
+
+std::vector<Particle> RouteGridFilter::Cells(double min_weight) const {
+  const map::Route& route = model_->map().polyline();
+  std::vector<Particle> cells;
+  for (int r = 0; r < 2; ++r) {
+    for (int i = 0; i < num_cells_; ++i) {
+      if (p_[r][i] < min_weight || p_[r][i] == 0.0) continue;
+      Pose2 pose = route.PoseAtArcLength(arc_length_m(i, r == 0 ? 1 : -1));
+      if (r == 1) pose.theta_rad = map::NormalizeAngle(pose.theta_rad + std::numbers::pi);
+      cells.push_back({pose, p_[r][i]});
+    }
+  }
+  return cells;
+}
+
+LocalizationEstimate RouteGridFilter::Estimate() const {
+  return EstimateFromPoints(Cells(kEstimateMinWeight), /*has_heading=*/true, consistency_,
+                            options_.state);
+}
+
+}  // namespace flatvpr::mcl

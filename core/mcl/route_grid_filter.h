@@ -1,0 +1,146 @@
+// A route-constrained Bayes filter (issue 15): a histogram over the robot's
+// arc length s along the map's route, at cell_m resolution, times the two
+// directions it may drive in — the map-matching HMM of vehicle localization
+// on road networks (Newson & Krumm 2009), exact where MCL samples, O(route
+// length / cell_m) per update.
+//
+// State: p(i, r), cell i ∈ [0, N) at s_i^r = s_start + (i + δ_r)·cell_m and
+// direction r ∈ {forward (+1, along increasing s), backward (−1)}; δ_r ∈ [0, 1)
+// is the sub-cell offset each direction's grid has accumulated (every cell
+// of a direction moves by the same odometry, so the fraction is kept exactly
+// rather than smeared by interpolation).
+//
+// Motion (Predict), odometry (Δx, Δy, Δθ) in the robot frame, forward Δx:
+//   s ← s + r·Δx: the integer part of r·Δx/cell_m shifts the cells (mass
+//   leaving the route is dropped: the robot drove off the map), the fraction
+//   moves δ_r; then the noise N(0, σ_m² + (f·Δx)²) as repeated 3-tap
+//   binomial passes (each of variance ≤ ½ cell²; the variance is exact);
+//   then a fraction reverse_probability of each direction's mass moves to
+//   the other (the robot turned), and recovery_floor of the whole mass is
+//   spread uniformly (a kidnapped robot's prior, AMCL's injection for grids).
+//
+// Observation (Correct): p(i, r) ← p(i, r)·exp(ω·ℓ_d(‖q − ẑ(s_i^r)‖²)), ℓ_d
+// and the observation weight ω of observation_likelihood.h (the robot is on
+// the route: no corridor term), then normalisation.
+//
+// Estimate: the cells as weighted poses (on the polyline, heading its tangent
+// for r = +1 and reversed for −1; cells below 1e-7 of the mass left out) through
+// EstimateFromPoints, with the consistency check of localization_state.h.
+//
+// Deterministic; a value owning its grid; not thread-safe; filters sharing a
+// model may run on different threads.
+#ifndef FLATVPR_CORE_MCL_ROUTE_GRID_FILTER_H_
+#define FLATVPR_CORE_MCL_ROUTE_GRID_FILTER_H_
+
+#include <Eigen/Core>
+#include <limits>
+#include <memory>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/types.h"
+#include "core/mcl/localization_state.h"
+#include "core/mcl/observation_likelihood.h"
+#include "core/mcl/route_observation_model.h"
+
+namespace flatvpr::mcl {
+
+struct RouteGridOptions {
+  double cell_m = 1.0;
+  // Motion noise per update: σ_m plus a fraction f of the distance driven
+  // (the travelled distance and the map's arc length differ by lateral
+  // offsets and the polyline's simplification).
+  double motion_noise_std_m = 0.10;
+  double motion_noise_fraction = 0.05;
+  // Per update, the fraction of mass that switches direction.
+  double reverse_probability = 1e-3;
+  // Per update, the fraction of mass spread uniformly.
+  double recovery_floor = 1e-4;
+  // ℓ_d (the corridor fields are unused).
+  LikelihoodParameters likelihood;
+  // The calibration's residual_ratio_near, for the consistency check of the
+  // state (0: no check).
+  double residual_ratio_near = 0.0;
+  StateOptions state;
+  // Cells at most (the route length over cell_m).
+  int max_cells = 1 << 22;
+
+  // InvalidArgument naming the first field out of range.
+  absl::Status Validate() const;
+};
+
+// What one Predict or Correct did.
+struct [[nodiscard]] RouteGridUpdateStats {
+  // log Σ p(i, r)·exp(ℓ_d) (Correct only).
+  double log_mean_likelihood = 0.0;
+  double dropped_mass = 0.0;  // Predict: mass that left the route
+  LocalizationEstimate estimate;
+};
+
+class RouteGridFilter {
+ public:
+  // A filter on `model` (not null), initialised by InitializeGlobal.
+  // InvalidArgument from options.Validate(), a null model, or a route of
+  // more than max_cells cells.
+  static absl::StatusOr<RouteGridFilter> Create(std::shared_ptr<const RouteObservationModel> model,
+                                                const RouteGridOptions& options = {});
+
+  // Uniform over every cell and both directions.
+  void InitializeGlobal();
+  // Around a prior: a Gaussian in s about the projection of mean onto the
+  // route, of std sqrt of the position covariance's trace (at least one
+  // cell), the directions weighted by the agreement of mean.theta_rad with
+  // the route's tangent (von Mises, concentration 1/θ variance; equal when
+  // that variance is ≥ π²). InvalidArgument for non-finite values or a
+  // covariance with a negative diagonal.
+  absl::Status InitializeGaussian(const Pose2& mean, const Eigen::Matrix3d& covariance);
+
+  // The motion update. InvalidArgument (nothing changed) for a non-finite value.
+  absl::StatusOr<RouteGridUpdateStats> Predict(const Pose2& odometry_increment);
+  // The observation update with an adapted descriptor. InvalidArgument
+  // (nothing changed) for a wrong dimension or a non-finite value.
+  absl::StatusOr<RouteGridUpdateStats> Correct(const Eigen::VectorXf& z_obs);
+  // Predict then Correct; both inputs are checked before anything changes.
+  absl::StatusOr<RouteGridUpdateStats> Update(const Pose2& odometry_increment,
+                                              const Eigen::VectorXf& z_obs);
+
+  LocalizationEstimate Estimate() const;
+
+  int num_cells() const { return num_cells_; }
+  // p(i, r) for direction r = +1 (forward) or −1, and its cell's arc length.
+  double probability(int cell, int direction) const;
+  double arc_length_m(int cell, int direction) const;
+  // Every cell with p ≥ min_weight as a weighted pose.
+  std::vector<Particle> Cells(double min_weight = 0.0) const;
+  const RouteGridOptions& options() const { return options_; }
+
+ private:
+  RouteGridFilter(std::shared_ptr<const RouteObservationModel> model,
+                  const RouteGridOptions& options, int num_cells);
+
+  // Moves direction r's grid by `cells` (signed, fractional); returns the
+  // mass dropped off the ends.
+  double Shift(int r, double cells);
+  void Blur(int r, double variance_cells);
+  void Normalize();
+
+  std::shared_ptr<const RouteObservationModel> model_;
+  RouteGridOptions options_;
+  ObservationLikelihood likelihood_;
+  ConsistencyMonitor consistency_;
+  double start_m_ = 0.0;
+  double end_m_ = 0.0;
+  int num_cells_ = 0;
+  std::vector<double> anchor_s_m_;
+  // p[0] forward, p[1] backward; offset_[r] is δ_r.
+  std::vector<double> p_[2];
+  double offset_[2] = {0.0, 0.0};
+  // Distance driven since the previous observation (∞ before the first).
+  double travelled_m_ = std::numeric_limits<double>::infinity();
+  std::vector<double> scratch_;
+};
+
+}  // namespace flatvpr::mcl
+
+#endif  // FLATVPR_CORE_MCL_ROUTE_GRID_FILTER_H_

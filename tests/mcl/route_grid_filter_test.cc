@@ -1,0 +1,238 @@
+#include "core/mcl/route_grid_filter.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+#include <random>
+#include <vector>
+
+#include "core/mcl/localization_state.h"
+#include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/observation_likelihood.h"
+#include "tests/mcl/test_route.h"
+
+namespace flatvpr::mcl {
+namespace {
+
+using testing::Drive;
+using testing::MakeDrive;
+using testing::MakeThreeLegMap;
+
+constexpr int kDim = 32;
+
+std::shared_ptr<const RouteObservationModel> MakeModel(uint32_t seed, double spacing_m = 20.0) {
+  absl::StatusOr<RouteObservationModel> model =
+      RouteObservationModel::Create(MakeThreeLegMap(kDim, seed, spacing_m));
+  EXPECT_TRUE(model.ok()) << model.status();
+  return std::make_shared<const RouteObservationModel>(*std::move(model));
+}
+
+double Error(const LocalizationEstimate& estimate, const Pose2& truth) {
+  return std::hypot(estimate.pose.x_m - truth.x_m, estimate.pose.y_m - truth.y_m);
+}
+
+TEST(ObservationCalibration, RecoversTheNoiseOfAKnownNoiseRoute) {
+  // Frames every metre: the map's own interpolation plus N(0, 0.05²) per value.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
+  const double sigma = 0.05;
+  const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, sigma, 4);
+  DescriptorMatrix frames(static_cast<Eigen::Index>(drive.observations.size()), kDim);
+  for (size_t k = 0; k < drive.observations.size(); ++k) frames.row(k) = drive.observations[k];
+  absl::StatusOr<ObservationCalibration> calibration =
+      CalibrateObservations(*model, {{&drive.poses, &frames}});
+  ASSERT_TRUE(calibration.ok()) << calibration.status();
+  EXPECT_NEAR(calibration->sigma_obs, sigma, 0.2 * sigma);
+  EXPECT_NEAR(calibration->dof, kDim, 0.2 * kDim);
+  EXPECT_NEAR(calibration->residual_sq_near, kDim * sigma * sigma, 0.1 * kDim * sigma * sigma);
+  // On the route: the corridor is its floor. Independent noise: L_c is one frame.
+  EXPECT_EQ(calibration->corridor_sigma_m, 2.0);
+  EXPECT_LE(calibration->correlation_length_m, 1.5);
+  EXPECT_LT(calibration->residual_ratio_near, 0.5);
+}
+
+TEST(ObservationLikelihood, StudentTBoundsTheWeightOfOneBadFrame) {
+  LikelihoodParameters t;
+  t.sigma_obs = 0.05;
+  t.dof = 32;
+  LikelihoodParameters gaussian = t;
+  gaussian.student_t_nu = 0.0;
+  const ObservationLikelihood robust(t, kDim), plain(gaussian, kDim);
+  // An occluded frame: e = 2.0 at the true place, 1.8 at a wrong one.
+  const double robust_gap = robust.Descriptor(1.8) - robust.Descriptor(2.0);
+  const double plain_gap = plain.Descriptor(1.8) - plain.Descriptor(2.0);
+  EXPECT_NEAR(plain_gap, 0.2 / (2 * 0.05 * 0.05), 1e-9);  // 40 log-units
+  EXPECT_LT(robust_gap, 2.0);
+  // The slope is the derivative.
+  double slope = 0.0;
+  const double h = 1e-6;
+  (void)robust.Descriptor(0.3, &slope);
+  EXPECT_NEAR(slope, (robust.Descriptor(0.3 + h) - robust.Descriptor(0.3 - h)) / (2 * h), 1e-4);
+}
+
+TEST(RouteGridFilter, OneObservationEqualsTheBruteForceBayesUpdate) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(5);
+  RouteGridOptions options;
+  options.likelihood.sigma_obs = 0.1;
+  options.likelihood.dof = kDim;
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+  ASSERT_TRUE(filter.ok()) << filter.status();
+  const Eigen::VectorXf q = model->map().InterpolateAt(123.0);
+  ASSERT_TRUE(filter->Correct(q).ok());
+  // Uniform prior: p(i, r) ∝ exp(ℓ_d(‖q − ẑ(s_i)‖²)), ẑ evaluated directly.
+  const ObservationLikelihood likelihood(options.likelihood, kDim);
+  std::vector<double> expected;
+  double total = 0.0;
+  for (int r : {1, -1}) {
+    for (int i = 0; i < filter->num_cells(); ++i) {
+      const Eigen::VectorXf z = model->map().InterpolateAt(filter->arc_length_m(i, r));
+      expected.push_back(std::exp(likelihood.Descriptor((q - z).squaredNorm())));
+      total += expected.back();
+    }
+  }
+  size_t k = 0;
+  for (int r : {1, -1}) {
+    for (int i = 0; i < filter->num_cells(); ++i, ++k) {
+      ASSERT_NEAR(filter->probability(i, r), expected[k] / total, 1e-9 + 1e-6 * expected[k] / total)
+          << "cell " << i << " direction " << r;
+    }
+  }
+}
+
+TEST(RouteGridFilter, MotionShiftsEachDirectionExactly) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(6);
+  RouteGridOptions options;
+  options.motion_noise_std_m = 0.0;
+  options.motion_noise_fraction = 0.0;
+  options.reverse_probability = 0.0;
+  options.recovery_floor = 0.0;
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  covariance(2, 2) = 100.0;  // no heading information: both directions
+  ASSERT_TRUE(filter->InitializeGaussian(model->map().PoseAt(200.0), covariance).ok());
+  for (int step = 0; step < 7; ++step) ASSERT_TRUE(filter->Predict({2.5, 0.0, 0.0}).ok());
+  // 17.5 m forward: the forward mass is at 217.5 m, the backward at 182.5 m.
+  double forward_s = 0.0, backward_s = 0.0, forward_w = 0.0, backward_w = 0.0;
+  for (int i = 0; i < filter->num_cells(); ++i) {
+    forward_s += filter->probability(i, 1) * filter->arc_length_m(i, 1);
+    forward_w += filter->probability(i, 1);
+    backward_s += filter->probability(i, -1) * filter->arc_length_m(i, -1);
+    backward_w += filter->probability(i, -1);
+  }
+  EXPECT_NEAR(forward_w, 0.5, 1e-9);
+  EXPECT_NEAR(forward_s / forward_w, 217.5, 1e-6);
+  EXPECT_NEAR(backward_s / backward_w, 182.5, 1e-6);
+}
+
+TEST(RouteGridFilter, LocalizesFromAGlobalStartAndRecoversFromAKidnapping) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(7);
+  RouteGridOptions options;
+  options.likelihood.sigma_obs = 0.05;
+  options.likelihood.dof = kDim;
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  const Drive first = MakeDrive(model->map(), 20.0, 220.0, 2.0, 0.05, 8);
+  LocalizationEstimate last;
+  for (size_t k = 0; k < first.poses.size(); ++k) {
+    auto stats = k == 0 ? filter->Correct(first.observations[k])
+                        : filter->Update(first.odometry[k], first.observations[k]);
+    ASSERT_TRUE(stats.ok()) << stats.status();
+    last = stats->estimate;
+    if (last.converged) {
+      EXPECT_LT(Error(last, first.poses[k]), 20.0) << "step " << k;
+    }
+  }
+  EXPECT_LT(Error(last, first.poses.back()), 5.0);
+  EXPECT_TRUE(last.converged);
+  // Kidnapped 300 m along the route; the odometry says 2 m.
+  const Drive moved = MakeDrive(model->map(), 300.0, 540.0, 2.0, 0.05, 10);
+  int recovered_at = -1;
+  for (size_t k = 0; k < moved.poses.size(); ++k) {
+    auto stats = filter->Update(k == 0 ? Pose2{2.0, 0.0, 0.0} : moved.odometry[k],
+                                moved.observations[k]);
+    ASSERT_TRUE(stats.ok());
+    if (stats->estimate.converged && Error(stats->estimate, moved.poses[k]) > 20.0) {
+      ADD_FAILURE() << "converged " << Error(stats->estimate, moved.poses[k]) << " m off at step "
+                    << k;
+    }
+    if (recovered_at < 0 && Error(stats->estimate, moved.poses[k]) < 5.0) {
+      recovered_at = static_cast<int>(k);
+    }
+  }
+  EXPECT_GE(recovered_at, 0);
+  EXPECT_LT(recovered_at, 40);  // 80 m
+}
+
+TEST(MonteCarloLocalizer, DefaultsLocalizeFromAGlobalStartAlongTheRoute) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(11);
+  MclOptions options;
+  options.seed = 3;
+  options.likelihood.sigma_obs = 0.05;
+  options.likelihood.dof = kDim;
+  absl::StatusOr<MonteCarloLocalizer> filter = MonteCarloLocalizer::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  const Drive drive = MakeDrive(model->map(), 0.0, 540.0, 2.0, 0.05, 12);
+  LocalizationEstimate last;
+  for (size_t k = 0; k < drive.poses.size(); ++k) {
+    auto stats = k == 0 ? filter->Correct(drive.observations[k])
+                        : filter->Update(drive.odometry[k], drive.observations[k]);
+    ASSERT_TRUE(stats.ok());
+    last = stats->estimate;
+    if (last.converged) {
+      EXPECT_LT(Error(last, drive.poses[k]), 20.0) << "step " << k;
+    }
+  }
+  EXPECT_LT(Error(last, drive.poses.back()), 5.0);
+  EXPECT_TRUE(last.converged);
+}
+
+TEST(MonteCarloLocalizer, TheCorridorKeepsTheCloudOnTheRoute) {
+  // Odometry that drifts 0.5 m sideways per 2 m step (30 m over the run),
+  // and observations that favour no place. Without the corridor the cloud
+  // leaves the route with the odometry; with it (σ_c = 2 m, diffusion's
+  // corridor score ~4 % of the offset per update) it settles ~13 m off,
+  // inside the 25 m half-width.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(13);
+  const Eigen::VectorXf nowhere = Eigen::VectorXf::Constant(kDim, 5.0f);
+  for (const bool corridor : {true, false}) {
+    MclOptions options;
+    options.seed = 4;
+    options.alpha_slow = options.alpha_fast = 0.0;
+    if (!corridor) options.likelihood.corridor_sigma_m = 0.0;
+    absl::StatusOr<MonteCarloLocalizer> filter = MonteCarloLocalizer::Create(model, options);
+    ASSERT_TRUE(filter.ok());
+    ASSERT_TRUE(filter->InitializeGaussian(model->map().PoseAt(10.0),
+                                           Eigen::Vector3d(4.0, 4.0, 0.001).asDiagonal())
+                    .ok());
+    for (int k = 0; k < 60; ++k) ASSERT_TRUE(filter->Update({2.0, 0.5, 0.0}, nowhere).ok());
+    const LocalizationEstimate estimate = filter->Estimate();
+    const double off_route =
+        model->Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)).distance_m;
+    if (corridor) {
+      EXPECT_LT(off_route, 16.0);
+    } else {
+      EXPECT_GT(off_route, 25.0);  // 30 m of drift, the first leg being the nearest
+    }
+  }
+}
+
+TEST(LocalizationState, TwoSeparatedClustersAreAmbiguousOneIsLocalized) {
+  std::vector<Particle> points;
+  for (int i = 0; i < 100; ++i) points.push_back({{0.1 * i, 0.0, 0.0}, 0.006});
+  for (int i = 0; i < 100; ++i) points.push_back({{500.0 + 0.1 * i, 0.0, 0.0}, 0.004});
+  const std::vector<PoseMode> modes = FindModes(points, 20.0, true);
+  ASSERT_EQ(modes.size(), 2u);
+  EXPECT_NEAR(modes[0].weight, 0.6, 1e-9);
+  EXPECT_NEAR(modes[0].pose.x_m, 4.95, 1e-9);
+  EXPECT_NEAR(modes[1].pose.x_m, 504.95, 1e-9);
+  const StateOptions options;
+  EXPECT_EQ(AssessState(modes, true, options), LocalizationState::kAmbiguous);
+  std::vector<PoseMode> one = {modes[0]};
+  one[0].weight = 1.0;
+  EXPECT_EQ(AssessState(one, true, options), LocalizationState::kLocalized);
+  EXPECT_EQ(AssessState(one, false, options), LocalizationState::kLost);
+}
+
+}  // namespace
+}  // namespace flatvpr::mcl
