@@ -1028,9 +1028,24 @@ struct LocalizeRun {
   std::vector<double> effective_sample_size;
   std::vector<int> num_particles;
   std::vector<bool> converged;
+  std::vector<v1::LocalizationState> state;
+  std::vector<int> num_modes;
   double seconds = 0.0;  // wall time of the stream's messages
   int messages = 0;
 };
+
+const char* LocalizationStateText(v1::LocalizationState state) {
+  switch (state) {
+    case v1::LOCALIZATION_STATE_LOCALIZED:
+      return "localized";
+    case v1::LOCALIZATION_STATE_AMBIGUOUS:
+      return "ambiguous";
+    case v1::LOCALIZATION_STATE_LOST:
+      return "lost";
+    default:
+      return "?";
+  }
+}
 
 // First step from which the error stays within `radius_m`; -1 when the
 // last error is outside it.
@@ -1045,19 +1060,21 @@ absl::StatusOr<LocalizeRun> ReplaySession(Client& client, const LocalizeOptions&
                                           const std::vector<Pose2>& odometry, int first, int last) {
   v1::LocalizeStart start;
   start.set_map_id(options.map_id);
-  start.set_mode(mode == "classical" ? v1::LOCALIZATION_MODE_CLASSICAL
-                                     : v1::LOCALIZATION_MODE_DIFFUSION);
+  start.set_mode(mode == "classical"    ? v1::LOCALIZATION_MODE_CLASSICAL
+                 : mode == "route-grid" ? v1::LOCALIZATION_MODE_ROUTE_GRID
+                                        : v1::LOCALIZATION_MODE_DIFFUSION);
   start.set_num_particles(options.particles);
   start.set_seed(options.seed);
-  start.set_estimate_heading(options.estimate_heading);
+  if (options.paper) start.set_profile(v1::FILTER_PROFILE_PAPER);
+  if (options.shared_heading) start.set_estimate_heading(false);
   start.mutable_global()->set_heading_rad(session.poses[first].theta_rad);
   start.set_kld_adaptive(options.kld);
   if (options.kld) {
     start.set_min_particles(std::min(500, options.particles));
     start.set_max_particles(std::max(5000, options.particles));
   }
-  start.set_alpha_slow(options.alpha_slow);
-  start.set_alpha_fast(options.alpha_fast);
+  if (options.alpha_slow.has_value()) start.set_alpha_slow(*options.alpha_slow);
+  if (options.alpha_fast.has_value()) start.set_alpha_fast(*options.alpha_fast);
   LocalizeRun run;
   run.mode = mode;
   const auto began = std::chrono::steady_clock::now();
@@ -1081,6 +1098,8 @@ absl::StatusOr<LocalizeRun> ReplaySession(Client& client, const LocalizeOptions&
     run.effective_sample_size.push_back(seen->effective_sample_size());
     run.num_particles.push_back(seen->num_particles());
     run.converged.push_back(seen->converged());
+    run.state.push_back(seen->state());
+    run.num_modes.push_back(seen->num_modes());
   }
   if (absl::Status finished = (*stream)->Finish(); !finished.ok()) return finished;
   run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - began).count();
@@ -1102,7 +1121,10 @@ absl::Status WriteLocalizeSvg(const std::string& path, const std::string& title,
   plot.Add(io::PlotSeries{"#888888", 1.0, 1.0, {{0.0, radius_m}, {steps - 1.0, radius_m}},
                           absl::StrFormat("%.0f m", radius_m)});
   for (const LocalizeRun& run : runs) {
-    io::PlotSeries series{run.mode == "classical" ? "#1f77b4" : "#d62728", 2.0, 1.0, {}, run.mode};
+    const char* colour = run.mode == "classical"    ? "#1f77b4"
+                         : run.mode == "route-grid" ? "#2ca02c"
+                                                    : "#d62728";
+    io::PlotSeries series{colour, 2.0, 1.0, {}, run.mode};
     for (size_t k = 0; k < run.error_m.size(); ++k) {
       series.points.emplace_back(static_cast<double>(k), std::max(kMinError, run.error_m[k]));
     }
@@ -1111,17 +1133,35 @@ absl::Status WriteLocalizeSvg(const std::string& path, const std::string& title,
   return io::WriteFileBytesAtomic(path, plot.Render());
 }
 
+// FailedPrecondition naming the runs whose final error exceeds the radius.
+absl::Status LocalizeVerdict(const std::vector<LocalizeRun>& runs, double radius_m) {
+  std::string failed;
+  for (const LocalizeRun& run : runs) {
+    if (run.error_m.back() > radius_m) {
+      absl::StrAppend(&failed, failed.empty() ? "" : ", ", run.mode, " ended ",
+                      absl::StrFormat("%.1f", run.error_m.back()), " m off");
+    }
+  }
+  if (failed.empty()) return absl::OkStatus();
+  return absl::FailedPreconditionError(
+      absl::StrCat("localization failed (radius ", radius_m, " m): ", failed));
+}
+
 }  // namespace
 
 absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& options) {
   std::vector<std::string> modes;
   if (options.mode == "both") {
     modes = {"classical", "diffusion"};
-  } else if (options.mode == "classical" || options.mode == "diffusion") {
+  } else if (options.mode == "all") {
+    modes = {"classical", "diffusion", "route-grid"};
+  } else if (options.mode == "classical" || options.mode == "diffusion" ||
+             options.mode == "route-grid") {
     modes = {options.mode};
   } else {
     return absl::InvalidArgumentError(absl::StrCat(
-        "--mode must be classical, diffusion or both, got \"", options.mode, "\""));
+        "--mode must be classical, diffusion, route-grid, both or all, got \"", options.mode,
+        "\""));
   }
   if (options.first_frame < 0 || options.max_frames < 0) {
     return absl::InvalidArgumentError("--first-frame and --max-frames must be >= 0");
@@ -1155,8 +1195,10 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
                 static_cast<unsigned long long>(options.seed));
     std::printf("  odometry: %s; %s\n",
                 own_odometry ? "the session's own" : "increments of its poses (it has none)",
-                options.estimate_heading ? "heading estimated per particle"
-                                         : "shared heading from the first pose, then odometry");
+                options.paper ? "the paper's MCL (shared heading from the first pose)"
+                : options.shared_heading
+                    ? "calibrated, shared heading from the first pose, then odometry"
+                    : "calibrated, route-aware, heading estimated per particle");
   }
   std::vector<LocalizeRun> runs;
   for (const std::string& mode : modes) {
@@ -1181,53 +1223,67 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
                           {"runs", nlohmann::json::array()}};
     for (const LocalizeRun& run : runs) {
       const int converge = StepsToConverge(run.error_m, options.radius_m);
+      int false_converged = 0;
+      for (size_t k = 0; k < run.error_m.size(); ++k) {
+        false_converged += run.converged[k] && run.error_m[k] > options.radius_m ? 1 : 0;
+      }
       out["runs"].push_back({{"mode", run.mode},
                              {"error_m", run.error_m},
                              {"std_m", run.std_m},
                              {"num_particles", run.num_particles},
+                             {"converged", run.converged},
                              {"steps_to_converge", converge},
                              {"final_error_m", run.error_m.back()},
+                             {"final_state", LocalizationStateText(run.state.back())},
+                             {"false_converged_steps", false_converged},
                              {"success", run.error_m.back() <= options.radius_m},
                              {"seconds", run.seconds},
                              {"messages", run.messages}});
     }
     PrintJson(out);
-    return absl::OkStatus();
+    return LocalizeVerdict(runs, options.radius_m);
   }
   const int steps = last - first;
   const int every = options.print_every > 0 ? options.print_every : std::max(1, steps / 20);
   std::printf("\n%6s", "frame");
   for (const LocalizeRun& run : runs) {
-    std::printf(" | %9s %8s %7s %6s %4s", run.mode.c_str(), "std_m", "N_eff", "N", "conv");
+    std::printf(" | %10s %8s %7s %6s %9s", run.mode.c_str(), "std_m", "N_eff", "N", "state");
   }
   std::printf("\n");
   for (int k = 0; k < steps; ++k) {
     if (k % every != 0 && k != steps - 1) continue;
     std::printf("%6d", first + k);
     for (const LocalizeRun& run : runs) {
-      std::printf(" | %8.1fm %8.1f %7.0f %6d %4s", run.error_m[k], run.std_m[k],
+      std::printf(" | %9.1fm %8.1f %7.0f %6d %9s", run.error_m[k], run.std_m[k],
                   run.effective_sample_size[k], run.num_particles[k],
-                  run.converged[k] ? "yes" : "no");
+                  LocalizationStateText(run.state[k]));
     }
     std::printf("\n");
   }
-  std::printf("\n%-10s %18s %14s %13s %8s %16s\n", "mode", "steps to converge", "final error",
-              "mean error", "success", "per message");
+  std::printf("\n%-10s %18s %14s %13s %8s %11s %16s %16s\n", "mode", "steps to converge",
+              "final error", "mean error", "success", "final state", "false converged",
+              "per message");
   for (const LocalizeRun& run : runs) {
     const int converge = StepsToConverge(run.error_m, options.radius_m);
     double mean = 0.0;
-    for (double e : run.error_m) mean += e;
+    int false_converged = 0;
+    for (size_t k = 0; k < run.error_m.size(); ++k) {
+      mean += run.error_m[k];
+      false_converged += run.converged[k] && run.error_m[k] > options.radius_m ? 1 : 0;
+    }
     mean /= static_cast<double>(run.error_m.size());
-    std::printf("%-10s %18s %12.1f m %11.1f m %8s %13.3f ms\n", run.mode.c_str(),
+    std::printf("%-10s %18s %12.1f m %11.1f m %8s %11s %10d steps %13.3f ms\n", run.mode.c_str(),
                 converge < 0 ? "never" : absl::StrCat(converge).c_str(), run.error_m.back(), mean,
                 run.error_m.back() <= options.radius_m ? "yes" : "no",
+                LocalizationStateText(run.state.back()), false_converged,
                 1e3 * run.seconds / std::max(1, run.messages));
   }
-  std::printf("(converged: the error stays within %.0f m from that step on; success: final error "
-              "within it)\n",
-              options.radius_m);
+  std::printf("(steps to converge: the error stays within %.0f m from that step on; success: the "
+              "final error within it; final state: what the filter says of itself; false "
+              "converged: steps it said localized while more than %.0f m off)\n",
+              options.radius_m, options.radius_m);
   if (!options.svg_path.empty()) std::printf("error vs frame -> %s\n", options.svg_path.c_str());
-  return absl::OkStatus();
+  return LocalizeVerdict(runs, options.radius_m);
 }
 
 absl::Status RunBackup(const GlobalOptions& global, const std::string& out_path) {

@@ -8,6 +8,7 @@
 #define FLATVPR_CLIENT_CLI_COMMANDS_H_
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -163,13 +164,15 @@ struct PgoOptions {
 struct LocalizeOptions {
   int64_t map_id = 0;
   int64_t session_id = 0;
-  std::string mode = "both";  // classical | diffusion | both
+  // classical | diffusion | route-grid | both (classical, diffusion) | all
+  std::string mode = "all";
   int particles = 2000;
   uint64_t seed = 1;
-  bool estimate_heading = false;  // else the shared heading starts at the first pose's
-  bool kld = false;               // KLD-adaptive particle count
-  double alpha_slow = 0.0;        // random-particle injection (0, 0 = off)
-  double alpha_fast = 0.0;
+  bool paper = false;           // FILTER_PROFILE_PAPER (MCL modes)
+  bool shared_heading = false;  // the paper's 2-D state: ψ from the first pose, then odometry
+  bool kld = false;             // KLD-adaptive particle count
+  std::optional<double> alpha_slow;  // random-particle injection (server default: 0.001, 0.1)
+  std::optional<double> alpha_fast;
   int first_frame = 0;
   int max_frames = 0;          // 0: to the end
   double radius_m = 20.0;      // success / convergence radius

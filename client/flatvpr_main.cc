@@ -236,17 +236,24 @@ int main(int argc, char** argv) {
 
   cli::LocalizeOptions localize;
   CLI::App* localize_command = app.add_subcommand(
-      "localize", "Replay a stored session through Localize (MCL) and report the error over time");
+      "localize",
+      "Replay a stored session through Localize (MCL, route grid) and report the error against "
+      "its poses; exits 1 when a final error exceeds --radius-m");
   localize_command->add_option("--map", localize.map_id, "Map id")->required();
   localize_command->add_option("--session", localize.session_id, "Stored session id")->required();
-  localize_command->add_option("--mode", localize.mode, "classical | diffusion | both")
+  localize_command
+      ->add_option("--mode", localize.mode,
+                   "classical | diffusion | route-grid | both (classical, diffusion) | all")
       ->capture_default_str()
-      ->check(CLI::IsMember({"classical", "diffusion", "both"}));
+      ->check(CLI::IsMember({"classical", "diffusion", "route-grid", "both", "all"}));
   localize_command->add_option("--particles", localize.particles, "Particles")
       ->capture_default_str();
   localize_command->add_option("--seed", localize.seed, "Filter seed")->capture_default_str();
-  localize_command->add_flag("--estimate-heading", localize.estimate_heading,
-                             "Estimate a heading per particle (else: first pose, then odometry)");
+  localize_command->add_flag("--paper", localize.paper,
+                             "The paper's MCL (shared heading, sigma_obs 0.20, uniform start, no "
+                             "corridor, no injection) instead of the calibrated route-aware one");
+  localize_command->add_flag("--shared-heading", localize.shared_heading,
+                             "One heading for all particles: the first pose's, then odometry");
   localize_command->add_flag("--kld", localize.kld, "KLD-adaptive particle count");
   localize_command->add_option("--alpha-slow", localize.alpha_slow, "Injection alpha_slow");
   localize_command->add_option("--alpha-fast", localize.alpha_fast, "Injection alpha_fast");

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <exception>
+#include <optional>
 #include <utility>
 
 #include <nlohmann/json.hpp>
@@ -19,6 +20,9 @@
 #include "core/map/product_quantizer.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
+#include "core/mcl/observation_likelihood.h"
+#include "core/mcl/route_observation_model.h"
+#include "server/localization_convert.h"
 #include "server/stored_json.h"
 
 namespace flatvpr::server {
@@ -478,6 +482,41 @@ namespace {
 // adapter's training sessions (the frontier's protocol: the training
 // session), else — an identity adapter, or sessions deleted since — on the
 // session itself; with the trainer's default seed.
+// The observation calibration Localize uses by default (MapParameters.
+// localization), from the adapted frames of the source session and of the
+// build's other traversals; nullopt, with a warning, when it cannot be
+// measured (the map is still built; Localize then uses uncalibrated defaults).
+std::optional<mcl::ObservationCalibration> CalibrateMap(
+    ServerState* state, storage::JobId job_id, const map::SparseMap& map,
+    const learn::Adapter& adapter, const Session& session, const DescriptorMatrix& adapted,
+    const std::vector<storage::SessionId>& traversal_ids) {
+  absl::StatusOr<mcl::RouteObservationModel> model = mcl::RouteObservationModel::Create(map);
+  if (!model.ok()) {
+    spdlog::warn("job {}: no localization calibration: {}", job_id.value, model.status().ToString());
+    return std::nullopt;
+  }
+  std::vector<Session> others;
+  std::vector<DescriptorMatrix> others_adapted;
+  for (const storage::SessionId id : traversal_ids) {
+    absl::StatusOr<Session> other = state->repository->LoadSession(id);
+    if (!other.ok()) continue;
+    others_adapted.push_back(adapter.Forward(other->descriptors));
+    others.push_back(*std::move(other));
+  }
+  std::vector<mcl::CalibrationTraversal> traversals = {{&session.poses, &adapted}};
+  for (size_t k = 0; k < others.size(); ++k) {
+    traversals.push_back({&others[k].poses, &others_adapted[k]});
+  }
+  absl::StatusOr<mcl::ObservationCalibration> calibration =
+      mcl::CalibrateObservations(*model, traversals);
+  if (!calibration.ok()) {
+    spdlog::warn("job {}: no localization calibration: {}", job_id.value,
+                 calibration.status().ToString());
+    return std::nullopt;
+  }
+  return *calibration;
+}
+
 absl::StatusOr<map::CodedSection> CodeKnots(ServerState* state, storage::AdapterId adapter_id,
                                             const learn::Adapter& adapter,
                                             const MapBuildSetup::Knots& knots,
@@ -682,6 +721,11 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
                                {"adapter_id", adapter_id.value},
                                {"job_id", job_id.value},
                                {"built_unix_ms", NowUnixMs()}};
+  if (std::optional<mcl::ObservationCalibration> calibration =
+          CalibrateMap(state, job_id, stored, decoded->adapter, *session, adapted,
+                       job.traversal_session_ids)) {
+    CalibrationToProto(*calibration, build.mutable_localization());
+  }
   contents.build_parameters_json = ToStoredJson(build);
   contents.provenance_json = provenance.dump();
   const absl::Status completed =

@@ -9,7 +9,8 @@ namespace flatvpr::server {
 
 absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
     int64_t map_id, learn::Adapter adapter, map::SparseMap map,
-    std::optional<std::vector<double>> dense_arc_lengths_m, map::Metric metric) {
+    std::optional<std::vector<double>> dense_arc_lengths_m, map::Metric metric,
+    std::optional<mcl::ObservationCalibration> calibration) {
   if (adapter.descriptor_dim() != map.descriptor_dim()) {
     return absl::InvalidArgumentError(
         absl::StrCat("map ", map_id, " has descriptor dimension ", map.descriptor_dim(),
@@ -34,7 +35,8 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> LoadedMap::Create(
   return std::shared_ptr<const LoadedMap>(
       new LoadedMap(map_id, std::move(adapter), std::move(dense_arc_lengths_m), std::move(dense),
                     std::move(segment), std::move(anchors),
-                    std::make_shared<const mcl::RouteObservationModel>(std::move(model))));
+                    std::make_shared<const mcl::RouteObservationModel>(std::move(model)),
+                    std::move(calibration)));
 }
 
 const query::PlaceSearcher& LoadedMap::searcher(query::SearchMode mode) const {

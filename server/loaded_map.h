@@ -16,6 +16,7 @@
 #include "core/common/types.h"
 #include "core/learn/adapter.h"
 #include "core/map/sparse_map.h"
+#include "core/mcl/observation_likelihood.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/query/place_search.h"
 #include "server/lru_cache.h"
@@ -33,7 +34,8 @@ class LoadedMap {
   static absl::StatusOr<std::shared_ptr<const LoadedMap>> Create(
       int64_t map_id, learn::Adapter adapter, map::SparseMap map,
       std::optional<std::vector<double>> dense_arc_lengths_m = std::nullopt,
-      map::Metric metric = map::Metric::kL2);
+      map::Metric metric = map::Metric::kL2,
+      std::optional<mcl::ObservationCalibration> calibration = std::nullopt);
 
   static constexpr double kDenseStepM = 1.0;
 
@@ -60,6 +62,10 @@ class LoadedMap {
     return observation_model_;
   }
 
+  // The observation calibration measured when the map was built (nullopt
+  // for maps built before it): Localize's default likelihood.
+  const std::optional<mcl::ObservationCalibration>& calibration() const { return calibration_; }
+
   // Applies the adapter to raw descriptors (N × D → N × D).
   DescriptorMatrix Rectify(const DescriptorMatrix& raw) const { return adapter_.Forward(raw); }
 
@@ -67,14 +73,16 @@ class LoadedMap {
   LoadedMap(int64_t map_id, learn::Adapter adapter,
             std::optional<std::vector<double>> dense_arc_lengths_m, query::PlaceSearcher dense,
             query::PlaceSearcher segment, query::PlaceSearcher anchors,
-            std::shared_ptr<const mcl::RouteObservationModel> observation_model)
+            std::shared_ptr<const mcl::RouteObservationModel> observation_model,
+            std::optional<mcl::ObservationCalibration> calibration)
       : map_id_(map_id),
         adapter_(std::move(adapter)),
         dense_arc_lengths_m_(std::move(dense_arc_lengths_m)),
         dense_(std::move(dense)),
         segment_(std::move(segment)),
         anchors_(std::move(anchors)),
-        observation_model_(std::move(observation_model)) {}
+        observation_model_(std::move(observation_model)),
+        calibration_(std::move(calibration)) {}
 
   int64_t map_id_;
   learn::Adapter adapter_;
@@ -83,6 +91,7 @@ class LoadedMap {
   query::PlaceSearcher segment_;
   query::PlaceSearcher anchors_;
   std::shared_ptr<const mcl::RouteObservationModel> observation_model_;
+  std::optional<mcl::ObservationCalibration> calibration_;
 };
 
 // Loaded maps by map id, bounded (least recently used dropped).

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -42,12 +43,14 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
                                                      int max_particles_allowed) {
   LocalizeSetup setup;
   setup.map_id = start.map_id();
-  // The service still runs the paper's filter (issue 15 moves it to the
-  // calibrated route-aware defaults with the map's calibration), with its
-  // convergence radius of 5 m.
+  const bool paper = start.profile() == v1::FILTER_PROFILE_PAPER;
+  if (start.profile() != v1::FILTER_PROFILE_UNSPECIFIED && !paper) {
+    return absl::InvalidArgumentError(absl::StrCat("start.profile: unknown value ", start.profile()));
+  }
+  setup.calibrated = !paper;
   mcl::MclOptions& options = setup.options;
-  options = mcl::MclOptions::Paper();
-  options.state.converged_std_m = 5.0;
+  options = paper ? mcl::MclOptions::Paper() : mcl::MclOptions();
+  if (paper) options.state.converged_std_m = 5.0;
   switch (start.mode()) {
     case v1::LOCALIZATION_MODE_UNSPECIFIED:
     case v1::LOCALIZATION_MODE_DIFFUSION:
@@ -56,13 +59,27 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
     case v1::LOCALIZATION_MODE_CLASSICAL:
       options.mode = mcl::MclMode::kClassical;
       break;
+    case v1::LOCALIZATION_MODE_ROUTE_GRID:
+      setup.route_grid = true;
+      break;
     default:
       return absl::InvalidArgumentError(absl::StrCat("start.mode: unknown value ", start.mode()));
   }
   if (start.has_num_particles()) options.num_particles = start.num_particles();
   if (start.has_seed()) options.seed = start.seed();
-  options.estimate_heading = start.estimate_heading();
-  if (start.has_sigma_obs()) options.likelihood.sigma_obs = start.sigma_obs();
+  if (start.has_estimate_heading()) options.estimate_heading = start.estimate_heading();
+  if (start.has_sigma_obs()) {
+    options.likelihood.sigma_obs = start.sigma_obs();
+    setup.sigma_obs_given = true;
+  }
+  if (start.has_corridor_sigma_m()) {
+    options.likelihood.corridor_sigma_m = start.corridor_sigma_m();
+    setup.corridor_sigma_given = true;
+  }
+  if (start.has_corridor_half_width_m()) {
+    options.likelihood.corridor_half_width_m = start.corridor_half_width_m();
+  }
+  if (start.has_student_t_nu()) options.likelihood.student_t_nu = start.student_t_nu();
   if (start.has_motion_noise_std_m()) options.motion_noise_std_m = start.motion_noise_std_m();
   if (start.has_heading_noise_std_rad()) {
     options.heading_noise_std_rad = start.heading_noise_std_rad();
@@ -70,13 +87,20 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
   options.kld_adaptive = start.kld_adaptive();
   if (start.has_min_particles()) options.min_particles = start.min_particles();
   if (start.has_max_particles()) options.max_particles = start.max_particles();
-  options.alpha_slow = start.alpha_slow();
-  options.alpha_fast = start.alpha_fast();
+  if (start.has_alpha_slow()) options.alpha_slow = start.alpha_slow();
+  if (start.has_alpha_fast()) options.alpha_fast = start.alpha_fast();
   if (start.has_converged_std_m()) options.state.converged_std_m = start.converged_std_m();
   FLATVPR_RETURN_IF_ERROR(options.Validate());
   // Finite but astronomically large values pass Validate and then drive
   // every particle to infinity.
-  FLATVPR_RETURN_IF_ERROR(WithinBound(options.likelihood.sigma_obs, kMaxSpreadM, "start.sigma_obs"));
+  FLATVPR_RETURN_IF_ERROR(
+      WithinBound(options.likelihood.sigma_obs, kMaxSpreadM, "start.sigma_obs"));
+  FLATVPR_RETURN_IF_ERROR(WithinBound(options.likelihood.corridor_sigma_m, kMaxSpreadM,
+                                      "start.corridor_sigma_m"));
+  FLATVPR_RETURN_IF_ERROR(WithinBound(options.likelihood.corridor_half_width_m, kMaxSpreadM,
+                                      "start.corridor_half_width_m"));
+  FLATVPR_RETURN_IF_ERROR(
+      WithinBound(options.likelihood.student_t_nu, kMaxSpreadM, "start.student_t_nu"));
   FLATVPR_RETURN_IF_ERROR(
       WithinBound(options.motion_noise_std_m, kMaxSpreadM, "start.motion_noise_std_m"));
   FLATVPR_RETURN_IF_ERROR(
@@ -137,23 +161,98 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
   return setup;
 }
 
-void EstimateToProto(const mcl::MclEstimate& estimate, const mcl::RouteObservationModel& model,
-                     v1::LocalizeResponse* out) {
+void ApplyCalibration(const mcl::ObservationCalibration& calibration, LocalizeSetup* setup) {
+  if (!setup->calibrated) return;
+  mcl::LikelihoodParameters& likelihood = setup->options.likelihood;
+  if (!setup->sigma_obs_given) {
+    likelihood.sigma_obs = calibration.sigma_obs;
+    likelihood.dof = calibration.dof;
+  }
+  if (!setup->corridor_sigma_given) likelihood.corridor_sigma_m = calibration.corridor_sigma_m;
+  likelihood.correlation_length_m = calibration.correlation_length_m;
+  setup->options.residual_ratio_near = calibration.residual_ratio_near;
+}
+
+mcl::RouteGridOptions RouteGridOptionsOf(const LocalizeSetup& setup) {
+  mcl::RouteGridOptions grid;
+  grid.likelihood = setup.options.likelihood;
+  grid.residual_ratio_near = setup.options.residual_ratio_near;
+  grid.state = setup.options.state;
+  grid.motion_noise_std_m = setup.options.motion_noise_std_m;
+  return grid;
+}
+
+void CalibrationToProto(const mcl::ObservationCalibration& calibration,
+                        v1::LocalizationCalibration* out) {
+  out->set_sigma_obs(calibration.sigma_obs);
+  out->set_dof(calibration.dof);
+  out->set_corridor_sigma_m(calibration.corridor_sigma_m);
+  out->set_correlation_length_m(calibration.correlation_length_m);
+  out->set_residual_sq_near(calibration.residual_sq_near);
+  out->set_residual_ratio_near(calibration.residual_ratio_near);
+  out->set_num_frames(calibration.num_frames);
+}
+
+std::optional<mcl::ObservationCalibration> CalibrationFromProto(
+    const v1::LocalizationCalibration& calibration) {
+  mcl::ObservationCalibration out;
+  out.sigma_obs = calibration.sigma_obs();
+  out.dof = calibration.dof();
+  out.corridor_sigma_m = calibration.corridor_sigma_m();
+  out.correlation_length_m = calibration.correlation_length_m();
+  out.residual_sq_near = calibration.residual_sq_near();
+  out.residual_ratio_near = calibration.residual_ratio_near();
+  out.num_frames = calibration.num_frames();
+  // A stored calibration the filters would refuse (or none) is not used.
+  mcl::LikelihoodParameters check;
+  check.sigma_obs = out.sigma_obs;
+  check.dof = out.dof;
+  check.corridor_sigma_m = out.corridor_sigma_m;
+  check.correlation_length_m = out.correlation_length_m;
+  if (out.num_frames <= 0 || !check.Validate().ok() ||
+      !(out.residual_ratio_near >= 0.0 && out.residual_ratio_near <= 1.0)) {
+    return std::nullopt;
+  }
+  return out;
+}
+
+void EstimateToProto(const mcl::LocalizationEstimate& estimate,
+                     const mcl::RouteObservationModel& model, v1::LocalizeResponse* out) {
   PoseToProto(estimate.pose, out->mutable_estimate());
   out->clear_covariance();
   for (int k = 0; k < 9; ++k) out->add_covariance(estimate.covariance(k / 3, k % 3));
   out->set_position_std_m(
       std::sqrt(std::max(0.0, estimate.covariance(0, 0) + estimate.covariance(1, 1))));
   out->set_converged(estimate.converged);
+  switch (estimate.state) {
+    case mcl::LocalizationState::kLocalized:
+      out->set_state(v1::LOCALIZATION_STATE_LOCALIZED);
+      break;
+    case mcl::LocalizationState::kAmbiguous:
+      out->set_state(v1::LOCALIZATION_STATE_AMBIGUOUS);
+      break;
+    case mcl::LocalizationState::kLost:
+      out->set_state(v1::LOCALIZATION_STATE_LOST);
+      break;
+  }
+  out->clear_modes();
+  for (const mcl::PoseMode& mode : estimate.modes) {
+    v1::LocalizeMode* m = out->add_modes();
+    PoseToProto(mode.pose, m->mutable_pose());
+    m->set_weight(mode.weight);
+    m->set_position_std_m(mode.position_std_m());
+  }
+  out->set_num_modes(estimate.num_modes);
+  out->set_residual_ratio(estimate.mean_residual_ratio);
+  out->set_observations_consistent(estimate.observations_consistent);
   const mcl::RouteProjection projection =
       model.Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m));
   out->set_arc_length_m(projection.arc_length_m);
   out->set_distance_to_route_m(projection.distance_m);
 }
 
-void SnapshotToProto(const mcl::MonteCarloLocalizer& filter, int max_particles,
+void SnapshotToProto(const std::vector<mcl::Particle>& particles, int max_particles,
                      v1::LocalizeResponse* out) {
-  const std::vector<mcl::Particle> particles = filter.Particles();
   const size_t n = particles.size();
   const size_t count = std::min(n, static_cast<size_t>(std::max(1, max_particles)));
   for (size_t k = 0; k < count; ++k) {

@@ -9,13 +9,17 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include "absl/status/statusor.h"
 #include "core/common/types.h"
+#include "core/mcl/localizer.h"
 #include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/observation_likelihood.h"
 #include "core/mcl/route_observation_model.h"
 #include "flatvpr/v1/localization.pb.h"
+#include "flatvpr/v1/maps.pb.h"
 
 namespace flatvpr::server {
 
@@ -36,7 +40,14 @@ absl::Status ValidateHeading(double heading_rad, const std::string& what);
 // What a LocalizeStart asks for.
 struct LocalizeSetup {
   int64_t map_id = 0;
+  // MCL's options (the grid takes its likelihood, state and motion noise).
   mcl::MclOptions options;
+  bool route_grid = false;
+  // Route-aware (not FILTER_PROFILE_PAPER): the map's calibration fills
+  // what the request left unset.
+  bool calibrated = true;
+  bool sigma_obs_given = false;
+  bool corridor_sigma_given = false;
   // Uniform over the map's extent with shared heading `heading_rad`, or
   // Gaussian around `prior_mean` with `prior_covariance`.
   bool gaussian_prior = false;
@@ -56,13 +67,28 @@ struct LocalizeSetup {
 absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& start,
                                                      int max_particles_allowed);
 
-// Fills the estimate fields of `out` (pose, covariance, spread, convergence,
-// projection onto the route) from `estimate`; the caller sets the rest.
-void EstimateToProto(const mcl::MclEstimate& estimate, const mcl::RouteObservationModel& model,
-                     v1::LocalizeResponse* out);
+// `setup` with the map's calibration in the fields the request left unset
+// (nothing for the paper's profile).
+void ApplyCalibration(const mcl::ObservationCalibration& calibration, LocalizeSetup* setup);
 
-// Appends up to `max_particles` of `filter`'s particles, evenly subsampled.
-void SnapshotToProto(const mcl::MonteCarloLocalizer& filter, int max_particles,
+// The route-grid filter's options of `setup`.
+mcl::RouteGridOptions RouteGridOptionsOf(const LocalizeSetup& setup);
+
+// A map's calibration and back (MapParameters.localization; nullopt when
+// the map has none).
+void CalibrationToProto(const mcl::ObservationCalibration& calibration,
+                        v1::LocalizationCalibration* out);
+std::optional<mcl::ObservationCalibration> CalibrationFromProto(
+    const v1::LocalizationCalibration& calibration);
+
+// Fills the estimate fields of `out` (pose, covariance, spread, state,
+// modes, consistency, projection onto the route) from `estimate`; the
+// caller sets the rest.
+void EstimateToProto(const mcl::LocalizationEstimate& estimate,
+                     const mcl::RouteObservationModel& model, v1::LocalizeResponse* out);
+
+// Appends up to `max_particles` of `particles`, evenly subsampled.
+void SnapshotToProto(const std::vector<mcl::Particle>& particles, int max_particles,
                      v1::LocalizeResponse* out);
 
 }  // namespace flatvpr::server

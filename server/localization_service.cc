@@ -73,7 +73,7 @@ class LocalizeReactor final
       case Payload::kOdometry: {
         const v1::Pose2& odometry = request.odometry();
         FLATVPR_RETURN_IF_ERROR(ValidateOdometry(odometry, absl::StrCat("message ", step_, ": odometry")));
-        FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
+        FLATVPR_ASSIGN_OR_RETURN(mcl::LocalizerStats stats,
                                  filter_->Predict(PoseFromProto(odometry)));
         response->set_kind(v1::LOCALIZE_UPDATE_KIND_ODOMETRY);
         return Fill(stats, response);
@@ -84,7 +84,7 @@ class LocalizeReactor final
             request.descriptor_f32(), "message", step_,
             absl::Span<float>(raw_.data(), static_cast<size_t>(raw_.cols()))));
         const DescriptorMatrix adapted = map_->Rectify(raw_);
-        FLATVPR_ASSIGN_OR_RETURN(mcl::MclUpdateStats stats,
+        FLATVPR_ASSIGN_OR_RETURN(mcl::LocalizerStats stats,
                                  filter_->Correct(adapted.row(0).transpose()));
         response->set_kind(v1::LOCALIZE_UPDATE_KIND_OBSERVATION);
         return Fill(stats, response);
@@ -94,7 +94,7 @@ class LocalizeReactor final
             ValidateHeading(request.heading_rad(), absl::StrCat("message ", step_, ": heading_rad")));
         filter_->SetHeading(request.heading_rad());
         response->set_kind(v1::LOCALIZE_UPDATE_KIND_HEADING);
-        return Fill(CurrentStats(), response);
+        return Fill(filter_->Current(), response);
       }
       case Payload::PAYLOAD_NOT_SET:
         break;
@@ -109,39 +109,38 @@ class LocalizeReactor final
                                  state_->config.limits.max_localize_particles,
                                  std::numeric_limits<int>::max()))));
     FLATVPR_ASSIGN_OR_RETURN(map_, GetLoadedMap(state_, setup.map_id));
-    FLATVPR_ASSIGN_OR_RETURN(
-        mcl::MonteCarloLocalizer filter,
-        mcl::MonteCarloLocalizer::Create(map_->observation_model(), setup.options));
+    if (map_->calibration().has_value()) ApplyCalibration(*map_->calibration(), &setup);
+    std::optional<mcl::Localizer> filter;
+    if (setup.route_grid) {
+      FLATVPR_ASSIGN_OR_RETURN(
+          mcl::RouteGridFilter grid,
+          mcl::RouteGridFilter::Create(map_->observation_model(), RouteGridOptionsOf(setup)));
+      filter.emplace(std::move(grid));
+    } else {
+      FLATVPR_ASSIGN_OR_RETURN(
+          mcl::MonteCarloLocalizer mcl_filter,
+          mcl::MonteCarloLocalizer::Create(map_->observation_model(), setup.options));
+      filter.emplace(std::move(mcl_filter));
+    }
     if (setup.gaussian_prior) {
       const absl::Status prior =
-          filter.InitializeGaussian(setup.prior_mean, setup.prior_covariance);
+          filter->InitializeGaussian(setup.prior_mean, setup.prior_covariance);
       if (!prior.ok()) return absl::InvalidArgumentError(absl::StrCat("start.prior: ", prior.message()));
     } else {
-      filter.InitializeGlobal(setup.heading_rad);
+      filter->InitializeGlobal(setup.heading_rad);
     }
-    filter_.emplace(std::move(filter));
+    filter_ = std::move(filter);
     snapshot_every_ = setup.snapshot_every;
     snapshot_max_particles_ = setup.snapshot_max_particles;
     response->set_step(0);
     response->set_kind(v1::LOCALIZE_UPDATE_KIND_START);
-    return Fill(CurrentStats(), response);
+    return Fill(filter_->Current(), response);
   }
 
-  // The filter as it stands, for answers that do not update it (start, heading).
-  mcl::MclUpdateStats CurrentStats() const {
-    mcl::MclUpdateStats stats;
-    stats.num_particles = filter_->num_particles();
-    double sum_sq = 0.0;
-    for (const mcl::Particle& p : filter_->Particles()) sum_sq += p.weight * p.weight;
-    stats.effective_sample_size = sum_sq > 0.0 ? 1.0 / sum_sq : 0.0;
-    stats.estimate = filter_->Estimate();
-    return stats;
-  }
-
-  absl::Status Fill(const mcl::MclUpdateStats& stats, v1::LocalizeResponse* response) {
+  absl::Status Fill(const mcl::LocalizerStats& stats, v1::LocalizeResponse* response) {
     // The bounds on every input keep the filter finite; should an estimate
     // still leave the finite numbers, the stream ends rather than answer it.
-    const mcl::MclEstimate& e = stats.estimate;
+    const mcl::LocalizationEstimate& e = stats.estimate;
     if (!std::isfinite(e.pose.x_m) || !std::isfinite(e.pose.y_m) ||
         !std::isfinite(e.pose.theta_rad) || !e.covariance.allFinite()) {
       return absl::InvalidArgumentError(absl::StrCat(
@@ -155,7 +154,7 @@ class LocalizeReactor final
     response->set_num_injected(stats.num_injected);
     response->set_log_mean_likelihood(stats.log_mean_likelihood);
     if (snapshot_every_ > 0 && step_ % snapshot_every_ == 0) {
-      SnapshotToProto(*filter_, snapshot_max_particles_, response);
+      SnapshotToProto(filter_->Particles(), snapshot_max_particles_, response);
     }
     return CheckAnswerSize(*response, state_->config.max_message_bytes,
                            "lower snapshot_max_particles");
@@ -165,7 +164,7 @@ class LocalizeReactor final
   Admission::Ticket ticket_;
   bool counted_ = false;
   std::shared_ptr<const LoadedMap> map_;
-  std::optional<mcl::MonteCarloLocalizer> filter_;
+  std::optional<mcl::Localizer> filter_;
   int64_t step_ = 0;
   int snapshot_every_ = 0;
   int snapshot_max_particles_ = 500;

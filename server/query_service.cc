@@ -9,8 +9,10 @@
 #include "core/learn/adapter_codec.h"
 #include "core/map/route.h"
 #include "server/auth.h"
+#include "server/localization_convert.h"
 #include "server/proto_convert.h"
 #include "server/request_response_reactor.h"
+#include "server/stored_json.h"
 #include "proto/status_mapping.h"
 
 namespace flatvpr::server {
@@ -175,8 +177,14 @@ absl::StatusOr<std::shared_ptr<const LoadedMap>> GetLoadedMap(ServerState* state
     }
     FLATVPR_ASSIGN_OR_RETURN(std::optional<std::vector<double>> source_arc_lengths_m,
                              SourceFrameArcLengths(state, map_id));
+    v1::MapParameters parameters;
+    std::optional<mcl::ObservationCalibration> calibration;
+    if (FromStoredJson(contents.build_parameters_json, &parameters)) {
+      calibration = CalibrationFromProto(parameters.localization());
+    }
     return LoadedMap::Create(map_id, std::move(adapter->adapter), std::move(contents.sparse_map),
-                             std::move(source_arc_lengths_m), contents.metric);
+                             std::move(source_arc_lengths_m), contents.metric,
+                             std::move(calibration));
   });
 }
 

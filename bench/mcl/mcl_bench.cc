@@ -1,7 +1,9 @@
-// Speed of one MCL update (issue 6 target: motion + 3 Langevin steps +
-// weighting + resampling of 2,000 particles on a 5 km map, anchors every
-// 100 m, D = 384, ≤ 0.5 ms), classical and diffusion, reported as
-// particles·updates per second.
+// Speed of one MCL update (issue 15 target: motion + 3 Langevin steps +
+// weighting + resampling of 2,000 particles with the 3-D state, the corridor
+// and the calibrated likelihood on a 5 km map, anchors every 100 m, D = 384,
+// ≤ 0.5 ms), classical and diffusion, reported as particles·updates per
+// second; and of one route-grid update (≤ 0.2 ms on the same map). Every
+// update includes the estimate (modes and state) the service answers with.
 //
 // The map is session 0 of the default synthetic world (core/sim, 5 km,
 // D = 384), anchors every 100 m, polyline simplified at 0.25 m as in
@@ -22,6 +24,8 @@
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
 #include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/observation_likelihood.h"
+#include "core/mcl/route_grid_filter.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/query/spatial_index.h"
 #include "core/sim/world.h"
@@ -32,6 +36,7 @@ namespace {
 struct Fixture {
   Session session;
   std::shared_ptr<const RouteObservationModel> model;
+  ObservationCalibration calibration;
 };
 
 const Fixture& GetFixture() {
@@ -48,6 +53,8 @@ const Fixture& GetFixture() {
         *map::BuildSparseMap(f->session.poses, f->session.descriptors, anchors, 0.25);
     f->model = std::make_shared<const RouteObservationModel>(
         *RouteObservationModel::Create(std::move(sparse)));
+    f->calibration =
+        *CalibrateObservations(*f->model, {{&f->session.poses, &f->session.descriptors}});
     return f;
   }();
   return *fixture;
@@ -58,6 +65,8 @@ void BM_Update(benchmark::State& state) {
   const Fixture& fixture = GetFixture();
   MclOptions options;
   options.mode = state.range(0) == 0 ? MclMode::kClassical : MclMode::kDiffusion;
+  options.likelihood = Calibrated(options.likelihood, fixture.calibration);
+  options.residual_ratio_near = fixture.calibration.residual_ratio_near;
   MonteCarloLocalizer filter = *MonteCarloLocalizer::Create(fixture.model, options);
   const Session& session = fixture.session;
   const auto start = [&] {
@@ -94,6 +103,40 @@ BENCHMARK(BM_Update)
     ->ArgsProduct({{0, 1}, {0, 1}})
     ->ArgNames({"diffusion", "tracking"})
     ->Unit(benchmark::kMicrosecond);
+
+// One route-grid update (Predict + Correct, 1 m cells × 2 directions over
+// 5 km); range(0): 0 global start, 1 tracking (a prior at the true pose).
+void BM_RouteGridUpdate(benchmark::State& state) {
+  const Fixture& fixture = GetFixture();
+  RouteGridOptions options;
+  options.likelihood = Calibrated(options.likelihood, fixture.calibration);
+  options.residual_ratio_near = fixture.calibration.residual_ratio_near;
+  RouteGridFilter filter = *RouteGridFilter::Create(fixture.model, options);
+  const Session& session = fixture.session;
+  const auto start = [&] {
+    if (state.range(0) == 0) {
+      filter.InitializeGlobal();
+    } else {
+      (void)filter.InitializeGaussian(session.poses[0], Eigen::Matrix3d::Identity());
+    }
+  };
+  start();
+  int frame = 1;
+  for (auto _ : state) {
+    absl::StatusOr<RouteGridUpdateStats> stats =
+        filter.Update(session.odometry[frame], session.descriptors.row(frame).transpose());
+    benchmark::DoNotOptimize(stats->estimate.pose.x_m);
+    if (++frame == session.num_frames()) {
+      state.PauseTiming();
+      start();
+      frame = 1;
+      state.ResumeTiming();
+    }
+  }
+  state.SetLabel(absl::StrCat(state.range(0) == 0 ? "global" : "tracking", ", ",
+                              filter.num_cells(), " cells x 2"));
+}
+BENCHMARK(BM_RouteGridUpdate)->Arg(0)->Arg(1)->ArgName("tracking")->Unit(benchmark::kMicrosecond);
 
 // The per-observation precomputation alone (N_a·D).
 void BM_PrepareObservation(benchmark::State& state) {

@@ -296,8 +296,83 @@ std::vector<Particle> RouteGridFilter::Cells(double min_weight) const {
 }
 
 LocalizationEstimate RouteGridFilter::Estimate() const {
-  return EstimateFromPoints(Cells(kEstimateMinWeight), /*has_heading=*/true, consistency_,
-                            options_.state);
+  // Modes along the route: bins of ~mode_cell_m of the mass summed over both
+  // directions; runs of bins holding ≥ kEstimateMinWeight form a mode.
+  const map::Route& route = model_->map().polyline();
+  const int bin_cells =
+      std::max(1, static_cast<int>(std::lround(options_.state.mode_cell_m / options_.cell_m)));
+  struct Run {
+    double weight = 0.0, forward = 0.0, sum_s = 0.0, sum_s2 = 0.0;
+  };
+  std::vector<Run> runs;
+  double total = 0.0, total_s = 0.0, total_s2 = 0.0;
+  bool open = false;
+  for (int begin = 0; begin < num_cells_; begin += bin_cells) {
+    const int end = std::min(num_cells_, begin + bin_cells);
+    Run bin;
+    for (int i = begin; i < end; ++i) {
+      for (int r = 0; r < 2; ++r) {
+        const double w = p_[r][i];
+        const double si = arc_length_m(i, r == 0 ? 1 : -1) - start_m_;
+        bin.weight += w;
+        if (r == 0) bin.forward += w;
+        bin.sum_s += w * si;
+        bin.sum_s2 += w * si * si;
+      }
+    }
+    total += bin.weight;
+    total_s += bin.sum_s;
+    total_s2 += bin.sum_s2;
+    if (bin.weight < kEstimateMinWeight) {
+      open = false;
+      continue;
+    }
+    if (!open) runs.emplace_back();
+    open = true;
+    Run& run = runs.back();
+    run.weight += bin.weight;
+    run.forward += bin.forward;
+    run.sum_s += bin.sum_s;
+    run.sum_s2 += bin.sum_s2;
+  }
+  LocalizationEstimate estimate;
+  if (total > 0.0) {
+    const double mean = total_s / total;
+    estimate.cloud_std_m = std::sqrt(std::max(0.0, total_s2 / total - mean * mean));
+  }
+  std::vector<PoseMode> modes;
+  for (const Run& run : runs) {
+    PoseMode mode;
+    mode.weight = run.weight;
+    const double mean_s = run.sum_s / run.weight;
+    const double var_s = std::max(0.0, run.sum_s2 / run.weight - mean_s * mean_s);
+    mode.pose = route.PoseAtArcLength(start_m_ + mean_s);
+    const double forward = run.forward / run.weight;
+    if (forward < 0.5) mode.pose.theta_rad = map::NormalizeAngle(mode.pose.theta_rad + std::numbers::pi);
+    // Along-route spread in the plane of the tangent; the heading's circular
+    // variance from the two directions' shares (R = |2f − 1|).
+    const Eigen::Vector2d tangent(std::cos(mode.pose.theta_rad), std::sin(mode.pose.theta_rad));
+    mode.covariance.topLeftCorner<2, 2>() = var_s * tangent * tangent.transpose();
+    const double resultant = std::abs(2.0 * forward - 1.0);
+    mode.covariance(2, 2) = resultant > 0.0 ? std::min(std::numbers::pi * std::numbers::pi,
+                                                       -2.0 * std::log(resultant))
+                                            : std::numbers::pi * std::numbers::pi;
+    modes.push_back(mode);
+  }
+  std::stable_sort(modes.begin(), modes.end(),
+                   [](const PoseMode& a, const PoseMode& b) { return a.weight > b.weight; });
+  estimate.num_modes = static_cast<int>(modes.size());
+  if (static_cast<int>(modes.size()) > options_.state.max_modes) modes.resize(options_.state.max_modes);
+  if (!modes.empty()) {
+    estimate.pose = modes.front().pose;
+    estimate.covariance = modes.front().covariance;
+  }
+  estimate.observations_consistent = consistency_.consistent();
+  estimate.mean_residual_ratio = consistency_.average();
+  estimate.state = AssessState(modes, estimate.observations_consistent, options_.state);
+  estimate.converged = estimate.state == LocalizationState::kLocalized;
+  estimate.modes = std::move(modes);
+  return estimate;
 }
 
 }  // namespace flatvpr::mcl

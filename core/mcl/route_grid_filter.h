@@ -23,9 +23,14 @@
 // and the observation weight ω of observation_likelihood.h (the robot is on
 // the route: no corridor term), then normalisation.
 //
-// Estimate: the cells as weighted poses (on the polyline, heading its tangent
-// for r = +1 and reversed for −1; cells below 1e-7 of the mass left out) through
-// EstimateFromPoints, with the consistency check of localization_state.h.
+// Estimate: modes along the route, O(cells): the mass of both directions in
+// bins of ~mode_cell_m of arc length; runs of bins holding ≥ 1e-7 form one
+// mode, whose pose is the route's at the mode's mean arc length (heading the
+// tangent, reversed when the backward direction holds most of it) and whose
+// covariance is the along-route variance in the tangent's direction and the
+// heading's circular variance (−2 ln |2f − 1|, f the forward share). The
+// state follows localization_state.h. (The two ends of a closed route are
+// separate modes.)
 //
 // Deterministic; a value owning its grid; not thread-safe; filters sharing a
 // model may run on different threads.

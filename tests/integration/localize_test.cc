@@ -14,7 +14,9 @@
 #include "core/learn/adapter_codec.h"
 #include "core/map/map_codec.h"
 #include "core/mcl/monte_carlo_localizer.h"
+#include "core/mcl/route_grid_filter.h"
 #include "core/mcl/route_observation_model.h"
+#include "server/stored_json.h"
 #include "tests/integration/service_fixture.h"
 
 namespace flatvpr::integration {
@@ -75,6 +77,31 @@ class LocalizeTest : public ServiceTest {
     return answers;
   }
 
+  // The map as stored (its anchors, polyline and adapter) and the
+  // calibration its build measured.
+  struct ExportedMap {
+    learn::DecodedAdapter adapter;
+    std::shared_ptr<const mcl::RouteObservationModel> model;
+    v1::LocalizationCalibration calibration;
+  };
+  void Export(ExportedMap* out) {
+    absl::StatusOr<std::string> file = client_->ExportMap(map_id_);
+    ASSERT_TRUE(file.ok()) << file.status();
+    absl::StatusOr<map::MapFileContents> contents = map::DecodeMapFile(*file);
+    ASSERT_TRUE(contents.ok()) << contents.status();
+    absl::StatusOr<learn::DecodedAdapter> adapter =
+        learn::DecodeAdapter(contents->adapter_bytes, contents->sparse_map.descriptor_dim());
+    ASSERT_TRUE(adapter.ok()) << adapter.status();
+    out->adapter = *std::move(adapter);
+    absl::StatusOr<mcl::RouteObservationModel> model =
+        mcl::RouteObservationModel::Create(contents->sparse_map);
+    ASSERT_TRUE(model.ok()) << model.status();
+    out->model = std::make_shared<const mcl::RouteObservationModel>(*std::move(model));
+    v1::MapParameters parameters;
+    ASSERT_TRUE(server::FromStoredJson(contents->build_parameters_json, &parameters));
+    out->calibration = parameters.localization();
+  }
+
   std::vector<int64_t> session_ids_;
   int64_t map_id_ = 0;
 };
@@ -88,18 +115,19 @@ v1::LocalizeRequest DescriptorRequest(const std::vector<float>& values) {
 }
 
 TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
-  // The map as stored: its anchors, polyline and adapter.
-  absl::StatusOr<std::string> file = client_->ExportMap(map_id_);
-  ASSERT_TRUE(file.ok()) << file.status();
-  absl::StatusOr<map::MapFileContents> contents = map::DecodeMapFile(*file);
-  ASSERT_TRUE(contents.ok()) << contents.status();
-  absl::StatusOr<learn::DecodedAdapter> adapter =
-      learn::DecodeAdapter(contents->adapter_bytes, contents->sparse_map.descriptor_dim());
-  ASSERT_TRUE(adapter.ok()) << adapter.status();
-  absl::StatusOr<mcl::RouteObservationModel> model =
-      mcl::RouteObservationModel::Create(contents->sparse_map);
-  ASSERT_TRUE(model.ok()) << model.status();
-  auto shared = std::make_shared<const mcl::RouteObservationModel>(*std::move(model));
+  ExportedMap exported;
+  ASSERT_NO_FATAL_FAILURE(Export(&exported));
+  const learn::DecodedAdapter* adapter = &exported.adapter;
+  const std::shared_ptr<const mcl::RouteObservationModel>& shared = exported.model;
+  const v1::LocalizationCalibration& calibration = exported.calibration;
+  // Measured at build: the adapted source frames against the map.
+  EXPECT_GT(calibration.num_frames(), 100);
+  EXPECT_GT(calibration.sigma_obs(), 0.0);
+  EXPECT_GT(calibration.dof(), 1.0);
+  EXPECT_GE(calibration.corridor_sigma_m(), 2.0);
+  EXPECT_GT(calibration.correlation_length_m(), 0.0);
+  EXPECT_GT(calibration.residual_ratio_near(), 0.0);
+  EXPECT_LT(calibration.residual_ratio_near(), 1.0);
 
   for (const auto& [mode, core_mode] :
        {std::pair{v1::LOCALIZATION_MODE_CLASSICAL, mcl::MclMode::kClassical},
@@ -118,10 +146,15 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
     ASSERT_EQ(static_cast<int>(answers.size()), 2 * kReplayFrames - 1);
     EXPECT_TRUE((*stream)->Finish().ok());
 
-    mcl::MclOptions options = mcl::MclOptions::Paper();
-    options.state.converged_std_m = 5.0;
+    // The service's defaults with the calibration the build stored.
+    mcl::MclOptions options;
     options.mode = core_mode;
     options.seed = 5;
+    options.likelihood.sigma_obs = calibration.sigma_obs();
+    options.likelihood.dof = calibration.dof();
+    options.likelihood.corridor_sigma_m = calibration.corridor_sigma_m();
+    options.likelihood.correlation_length_m = calibration.correlation_length_m();
+    options.residual_ratio_near = calibration.residual_ratio_near();
     absl::StatusOr<mcl::MonteCarloLocalizer> local = mcl::MonteCarloLocalizer::Create(shared, options);
     ASSERT_TRUE(local.ok()) << local.status();
     local->InitializeGlobal(world_[1].poses[0].theta_rad);
@@ -157,6 +190,9 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
         EXPECT_EQ(answer.num_particles(), update->num_particles);
         EXPECT_EQ(answer.resampled(), update->resampled);
         EXPECT_EQ(answer.converged(), update->estimate.converged);
+        EXPECT_EQ(answer.num_modes(), update->estimate.num_modes);
+        EXPECT_EQ(answer.residual_ratio(), update->estimate.mean_residual_ratio);
+        EXPECT_EQ(answer.state() == v1::LOCALIZATION_STATE_LOCALIZED, update->estimate.converged);
         ASSERT_EQ(answer.covariance_size(), 9);
         for (int c = 0; c < 9; ++c) {
           EXPECT_EQ(answer.covariance(c), update->estimate.covariance(c / 3, c % 3));
@@ -169,6 +205,45 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
         EXPECT_EQ(answer.distance_to_route_m(), projection.distance_m);
         EXPECT_EQ(answer.particles_size(), 0);  // no snapshots asked for
       }
+    }
+  }
+}
+
+TEST_F(LocalizeTest, RouteGridStreamEqualsTheCoreFilterOnTheExportedMap) {
+  ExportedMap exported;
+  ASSERT_NO_FATAL_FAILURE(Export(&exported));
+  const learn::DecodedAdapter* adapter = &exported.adapter;
+  const std::shared_ptr<const mcl::RouteObservationModel>& shared = exported.model;
+  const v1::LocalizationCalibration& calibration = exported.calibration;
+  mcl::RouteGridOptions options;
+  options.likelihood.sigma_obs = calibration.sigma_obs();
+  options.likelihood.dof = calibration.dof();
+  options.likelihood.corridor_sigma_m = calibration.corridor_sigma_m();
+  options.likelihood.correlation_length_m = calibration.correlation_length_m();
+  options.residual_ratio_near = calibration.residual_ratio_near();
+  absl::StatusOr<mcl::RouteGridFilter> local = mcl::RouteGridFilter::Create(shared, options);
+  ASSERT_TRUE(local.ok()) << local.status();
+
+  const std::vector<v1::LocalizeResponse> answers =
+      OpenAndReplay(v1::LOCALIZATION_MODE_ROUTE_GRID, 1);
+  ASSERT_EQ(static_cast<int>(answers.size()), 2 * kReplayFrames - 1);
+  const Session& query = world_[1];
+  size_t k = 0;
+  for (int i = 0; i < kReplayFrames; ++i) {
+    std::vector<absl::StatusOr<mcl::RouteGridUpdateStats>> updates;
+    if (i > 0) updates.push_back(local->Predict(query.odometry[i]));
+    const DescriptorMatrix raw = query.descriptors.middleRows(i, 1);
+    const DescriptorMatrix adapted = adapter->adapter.Forward(raw);
+    updates.push_back(local->Correct(adapted.row(0).transpose()));
+    for (const absl::StatusOr<mcl::RouteGridUpdateStats>& update : updates) {
+      ASSERT_TRUE(update.ok()) << update.status();
+      const v1::LocalizeResponse& answer = answers[k++];
+      EXPECT_EQ(answer.estimate().x_m(), update->estimate.pose.x_m) << "answer " << k;
+      EXPECT_EQ(answer.estimate().y_m(), update->estimate.pose.y_m) << "answer " << k;
+      EXPECT_EQ(answer.converged(), update->estimate.converged);
+      EXPECT_EQ(answer.num_modes(), update->estimate.num_modes);
+      EXPECT_EQ(answer.num_particles(), 2 * local->num_cells());
+      EXPECT_FALSE(answer.resampled());
     }
   }
 }
@@ -402,18 +477,30 @@ TEST_F(LocalizeTest, GetSessionFramesGivesBackTheUploadedSession) {
   EXPECT_TRUE(sizes.empty());
 }
 
-TEST_F(LocalizeTest, CliReplaysASessionAndDrawsTheErrorOfBothModes) {
+TEST_F(LocalizeTest, CliReplaysASessionAndDrawsTheErrorOfEveryMode) {
   const std::string svg = dir_.File("replay.svg");
   const CommandResult result = RunCli(
       server_->target(), {"--json", "localize", "--map", std::to_string(map_id_), "--session",
                           std::to_string(session_ids_[1]), "--max-frames",
                           std::to_string(kReplayFrames), "--svg", svg});
-  ASSERT_EQ(result.exit_code, 0) << result.err << server_->Log();
   const nlohmann::json out = ParseJson(result);
-  ASSERT_TRUE(out.is_object()) << result.out;
-  ASSERT_EQ(out["runs"].size(), 2u);
+  ASSERT_TRUE(out.is_object()) << result.out << result.err << server_->Log();
+  ASSERT_EQ(out["runs"].size(), 3u);
   EXPECT_EQ(out["runs"][0]["mode"], "classical");
   EXPECT_EQ(out["runs"][1]["mode"], "diffusion");
+  EXPECT_EQ(out["runs"][2]["mode"], "route-grid");
+  // Exit 1 exactly when a run ends more than the radius off, saying which.
+  bool all_within = true;
+  for (const nlohmann::json& run : out["runs"]) {
+    all_within = all_within && run["final_error_m"].get<double>() <= 20.0;
+    EXPECT_EQ(run["success"].get<bool>(), run["final_error_m"].get<double>() <= 20.0);
+    // A run never says localized while more than the radius off.
+    EXPECT_EQ(run["false_converged_steps"].get<int>(), 0) << run["mode"];
+  }
+  EXPECT_EQ(result.exit_code, all_within ? 0 : 1) << result.err;
+  if (!all_within) {
+    EXPECT_NE(result.err.find("localization failed"), std::string::npos) << result.err;
+  }
   // The CLI's replay (seed 1, 2000 particles, heading from the first pose)
   // is the library's: the same errors as a stream driven here.
   const std::vector<v1::LocalizeResponse> classical =
@@ -433,17 +520,18 @@ TEST_F(LocalizeTest, CliReplaysASessionAndDrawsTheErrorOfBothModes) {
   EXPECT_NE(drawn.find("<svg"), std::string::npos);
   EXPECT_NE(drawn.find(">classical<"), std::string::npos);
   EXPECT_NE(drawn.find(">diffusion<"), std::string::npos);
+  EXPECT_NE(drawn.find(">route-grid<"), std::string::npos);
   size_t lines = 0;
   for (size_t at = drawn.find("<polyline"); at != std::string::npos; at = drawn.find("<polyline", at + 1)) {
     ++lines;
   }
-  EXPECT_EQ(lines, 3u);  // the radius, classical, diffusion
+  EXPECT_EQ(lines, 4u);  // the radius, classical, diffusion, route-grid
 
   const CommandResult table = RunCli(
       server_->target(), {"localize", "--map", std::to_string(map_id_), "--session",
                           std::to_string(session_ids_[1]), "--max-frames", "30", "--mode", "classical"});
-  ASSERT_EQ(table.exit_code, 0) << table.err;
   EXPECT_NE(table.out.find("steps to converge"), std::string::npos) << table.out;
+  EXPECT_NE(table.out.find("final state"), std::string::npos) << table.out;
   const CommandResult unknown = RunCli(
       server_->target(), {"localize", "--map", std::to_string(map_id_), "--session", "999"});
   EXPECT_NE(unknown.exit_code, 0);

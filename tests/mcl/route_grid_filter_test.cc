@@ -187,6 +187,55 @@ TEST(MonteCarloLocalizer, DefaultsLocalizeFromAGlobalStartAlongTheRoute) {
   EXPECT_TRUE(last.converged);
 }
 
+// The calibration a build would store for a map whose frames carry N(0, 0.05²)
+// per value.
+ObservationCalibration CalibrationOf(const RouteObservationModel& model) {
+  const Drive drive = MakeDrive(model.map(), 0.0, 550.0, 1.0, 0.05, 99);
+  DescriptorMatrix frames(static_cast<Eigen::Index>(drive.observations.size()), kDim);
+  for (size_t k = 0; k < drive.observations.size(); ++k) frames.row(k) = drive.observations[k];
+  absl::StatusOr<ObservationCalibration> calibration =
+      CalibrateObservations(model, {{&drive.poses, &frames}});
+  EXPECT_TRUE(calibration.ok()) << calibration.status();
+  return *calibration;
+}
+
+TEST(MonteCarloLocalizer, DefaultsRecoverFromAKidnappingAndSayLostMeanwhile) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(17);
+  const ObservationCalibration calibration = CalibrationOf(*model);
+  MclOptions options;
+  options.seed = 6;
+  options.likelihood = Calibrated(options.likelihood, calibration);
+  options.residual_ratio_near = calibration.residual_ratio_near;
+  absl::StatusOr<MonteCarloLocalizer> filter = MonteCarloLocalizer::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  const Drive first = MakeDrive(model->map(), 20.0, 220.0, 2.0, 0.05, 18);
+  for (size_t k = 0; k < first.poses.size(); ++k) {
+    ASSERT_TRUE((k == 0 ? filter->Correct(first.observations[k])
+                        : filter->Update(first.odometry[k], first.observations[k]))
+                    .ok());
+  }
+  ASSERT_LT(Error(filter->Estimate(), first.poses.back()), 5.0);
+  ASSERT_TRUE(filter->Estimate().converged);
+  // Moved to 300 m (another leg) while the odometry says 2 m. Until the
+  // observations' average turns inconsistent (its window is 10
+  // observations) the filter still says localized: that detection delay is
+  // bounded; after it, never localized while off.
+  const Drive moved = MakeDrive(model->map(), 300.0, 540.0, 2.0, 0.05, 19);
+  int recovered_at = -1;
+  int last_false_converged = -1;
+  for (size_t k = 0; k < moved.poses.size(); ++k) {
+    auto stats = filter->Update(k == 0 ? Pose2{2.0, 0.0, 0.0} : moved.odometry[k],
+                                moved.observations[k]);
+    ASSERT_TRUE(stats.ok());
+    const double error = Error(stats->estimate, moved.poses[k]);
+    if (stats->estimate.converged && error > 20.0) last_false_converged = static_cast<int>(k);
+    if (recovered_at < 0 && error < 5.0) recovered_at = static_cast<int>(k);
+  }
+  EXPECT_LT(last_false_converged, 10);
+  EXPECT_GE(recovered_at, 0);
+  EXPECT_LT(recovered_at, 60);  // 120 m
+}
+
 TEST(MonteCarloLocalizer, TheCorridorKeepsTheCloudOnTheRoute) {
   // Odometry that drifts 0.5 m sideways per 2 m step (30 m over the run),
   // and observations that favour no place. Without the corridor the cloud
