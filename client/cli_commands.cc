@@ -19,7 +19,7 @@
 #include "client/pose_graph_files.h"
 #include "client/progress_bar.h"
 #include "client/session_files.h"
-#include "core/common/text.h"
+#include "core/io/text.h"
 #include "core/io/binary_file.h"
 #include "core/io/npy.h"
 #include "core/io/pose_graph_io.h"
@@ -61,7 +61,7 @@ void PrintJson(const nlohmann::json& value) {
 }
 
 // Text from the server (names, labels, messages: what some client chose)
-// as the terminal may show it (core/common/text.h).
+// as the terminal may show it (core/io/text.h).
 std::string Shown(const std::string& text) { return EscapeUntrusted(text); }
 
 absl::StatusOr<v1::SearchMode> ParseMode(const std::string& mode) {

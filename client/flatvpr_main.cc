@@ -5,7 +5,7 @@
 
 #include "absl/status/status.h"
 #include "client/cli_commands.h"
-#include "core/common/text.h"
+#include "core/io/text.h"
 
 namespace {
 

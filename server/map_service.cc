@@ -8,7 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
-#include "core/common/text.h"
+#include "core/io/text.h"
 #include "core/learn/adapter_codec.h"
 #include "core/map/map_codec.h"
 #include "server/auth.h"

@@ -13,7 +13,7 @@
 #include <optional>
 
 #include "absl/strings/str_cat.h"
-#include "core/common/text.h"
+#include "core/io/text.h"
 #include "server/method_table.h"
 
 namespace flatvpr::server {

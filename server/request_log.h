@@ -10,7 +10,7 @@
 //
 // (one line each; wrapped here). Text a client chose (a made-up method
 // name, an error message quoting a request) is logged escaped
-// (core/common/text.h), so that no request can forge a log line; metrics are
+// (core/io/text.h), so that no request can forge a log line; metrics are
 // labelled with the served methods only (method_table.h), a made-up method
 // counting as "unknown".
 //

@@ -13,7 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 #include "core/common/status_macros.h"
-#include "core/common/text.h"
+#include "core/io/text.h"
 #include "core/learn/adapter_codec.h"
 #include "core/map/route.h"
 #include "storage/sqlite_util.h"
@@ -322,7 +322,7 @@ bool IsFinite(const Pose2& p) {
 }
 
 // `what` (e.g. "session label") is at most kMaxNameBytes of printable UTF-8
-// (core/common/text.h); empty only when `may_be_empty`.
+// (core/io/text.h); empty only when `may_be_empty`.
 absl::Status ValidateText(absl::string_view what, absl::string_view text, bool may_be_empty) {
   return ValidatePrintableText(what, std::string_view(text.data(), text.size()), kMaxNameBytes,
                                may_be_empty);

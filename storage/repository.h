@@ -84,7 +84,7 @@ namespace flatvpr::storage {
 inline constexpr int kSchemaVersion = 4;
 // Limits on what a caller may store (larger requests are InvalidArgument).
 // Names, labels and idempotency keys are at most kMaxNameBytes of printable
-// UTF-8 (core/common/text.h: well-formed, no control characters, no
+// UTF-8 (core/io/text.h: well-formed, no control characters, no
 // bidirectional overrides).
 inline constexpr int kMaxDescriptorDim = 1 << 16;
 inline constexpr size_t kMaxNameBytes = 256;

@@ -1,4 +1,4 @@
-#include "core/common/text.h"
+#include "core/io/text.h"
 
 #include <string>
 

@@ -9,9 +9,13 @@
 // U+202A–U+202E, U+2066–U+2069), which can make a terminal show text in
 // another order than it is stored ("Trojan Source", CVE-2021-42574).
 //
+// It lives in the I/O module because it is about text crossing a boundary
+// (stored, logged, shown), and so that the CLI, which may use core/io only,
+// shares it.
+//
 // Thread-safety: pure functions.
-#ifndef FLATVPR_CORE_COMMON_TEXT_H_
-#define FLATVPR_CORE_COMMON_TEXT_H_
+#ifndef FLATVPR_CORE_IO_TEXT_H_
+#define FLATVPR_CORE_IO_TEXT_H_
 
 #include <cstddef>
 #include <cstdint>
@@ -136,4 +140,4 @@ inline std::string EscapeUntrusted(std::string_view text) {
 
 }  // namespace flatvpr
 
-#endif  // FLATVPR_CORE_COMMON_TEXT_H_
+#endif  // FLATVPR_CORE_IO_TEXT_H_
