@@ -190,19 +190,24 @@ LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, boo
                           (p.pose.y_m - mean_y) * (p.pose.y_m - mean_y));
   }
   estimate.cloud_std_m = std::sqrt(spread);
-  std::vector<PoseMode> modes = FindModes(points, options.mode_cell_m, has_heading);
-  estimate.num_modes = static_cast<int>(modes.size());
+  SetModesAndState(FindModes(points, options.mode_cell_m, has_heading), consistency, options,
+                   &estimate);
+  return estimate;
+}
+
+void SetModesAndState(std::vector<PoseMode> modes, const ConsistencyMonitor& consistency,
+                      const StateOptions& options, LocalizationEstimate* estimate) {
+  estimate->num_modes = static_cast<int>(modes.size());
   if (static_cast<int>(modes.size()) > options.max_modes) modes.resize(options.max_modes);
   if (!modes.empty()) {
-    estimate.pose = modes.front().pose;
-    estimate.covariance = modes.front().covariance;
+    estimate->pose = modes.front().pose;
+    estimate->covariance = modes.front().covariance;
   }
-  estimate.observations_consistent = consistency.consistent();
-  estimate.mean_residual_ratio = consistency.average();
-  estimate.state = AssessState(modes, estimate.observations_consistent, options);
-  estimate.converged = estimate.state == LocalizationState::kLocalized;
-  estimate.modes = std::move(modes);
-  return estimate;
+  estimate->modes = std::move(modes);
+  estimate->observations_consistent = consistency.consistent();
+  estimate->mean_residual_ratio = consistency.average();
+  estimate->state = AssessState(estimate->modes, estimate->observations_consistent, options);
+  estimate->converged = estimate->state == LocalizationState::kLocalized;
 }
 
 void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_along_route,

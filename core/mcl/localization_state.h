@@ -105,6 +105,12 @@ LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, boo
                                         const ConsistencyMonitor& consistency,
                                         const StateOptions& options);
 
+// Fills *estimate from `modes` (heaviest first, weights summing to 1 over
+// the whole belief): the count, the heaviest max_modes, the top mode's pose
+// and covariance, the consistency and the state.
+void SetModesAndState(std::vector<PoseMode> modes, const ConsistencyMonitor& consistency,
+                      const StateOptions& options, LocalizationEstimate* estimate);
+
 // Judges one observation at the estimate it led to: `residual_sq_at_estimate`
 // and the route's mean residual go into *consistency, and *estimate's
 // consistency, state and converged flag are brought up to date.

@@ -235,6 +235,15 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Predict(const Pose2& odometr
         absl::StrCat("mcl: odometry increment is not finite: (", odometry_increment.x_m, ", ",
                      odometry_increment.y_m, ", ", odometry_increment.theta_rad, ")"));
   }
+  Move(odometry_increment);
+  MclUpdateStats stats;
+  stats.effective_sample_size = EffectiveSampleSize(weight_);
+  stats.num_particles = num_particles();
+  stats.estimate = Estimate();
+  return stats;
+}
+
+void MonteCarloLocalizer::Move(const Pose2& odometry_increment) {
   const int n = num_particles();
   const double sigma = options_.motion_noise_std_m;
   const double dx = odometry_increment.x_m;
@@ -264,11 +273,6 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Predict(const Pose2& odometr
     heading_rad_ = map::NormalizeAngle(heading_rad_ + odometry_increment.theta_rad);
   }
   travelled_m_ += std::hypot(dx, dy);
-  MclUpdateStats stats;
-  stats.effective_sample_size = EffectiveSampleSize(weight_);
-  stats.num_particles = n;
-  stats.estimate = Estimate();
-  return stats;
 }
 
 void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double weight) {
@@ -415,8 +419,9 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry
   if (z_obs.size() != model_->descriptor_dim() || !z_obs.allFinite()) {
     return model_->PrepareObservation(z_obs).status();
   }
-  absl::StatusOr<MclUpdateStats> predicted = Predict(odometry_increment);
-  if (!predicted.ok()) return predicted.status();
+  // The motion without Predict's estimate, which Correct replaces.
+  if (!IsFinite(odometry_increment)) return Predict(odometry_increment).status();
+  Move(odometry_increment);
   return Correct(z_obs);
 }
 

@@ -226,6 +226,8 @@ class MonteCarloLocalizer {
   MonteCarloLocalizer(std::shared_ptr<const RouteObservationModel> model,
                       const MclOptions& options);
 
+  // Predict's motion of every particle (the increment is finite).
+  void Move(const Pose2& odometry_increment);
   // Steps of Correct.
   // `weight`: the observation's ObservationWeight.
   void LangevinSteps(const ObservationTerms& terms, double weight);

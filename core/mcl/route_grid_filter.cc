@@ -194,6 +194,13 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Predict(const Pose2& odome
                      ", ", odometry_increment.y_m, ", ", odometry_increment.theta_rad, ")"));
   }
   RouteGridUpdateStats stats;
+  stats.dropped_mass = Move(odometry_increment);
+  stats.estimate = Estimate();
+  return stats;
+}
+
+double RouteGridFilter::Move(const Pose2& odometry_increment) {
+  double dropped_mass = 0.0;
   const double distance = odometry_increment.x_m;
   travelled_m_ += std::hypot(odometry_increment.x_m, odometry_increment.y_m);
   const double sigma =
@@ -201,7 +208,7 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Predict(const Pose2& odome
   const double variance_cells = (sigma / options_.cell_m) * (sigma / options_.cell_m);
   for (int r = 0; r < 2; ++r) {
     const double direction = r == 0 ? 1.0 : -1.0;
-    stats.dropped_mass += Shift(r, direction * distance / options_.cell_m);
+    dropped_mass += Shift(r, direction * distance / options_.cell_m);
     Blur(r, variance_cells);
   }
   // Turns: exchange reverse_probability of each direction's mass (by cell
@@ -223,8 +230,7 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Predict(const Pose2& odome
       for (double& v : p_[r]) v = (1.0 - floor) * v + uniform;
     }
   }
-  stats.estimate = Estimate();
-  return stats;
+  return dropped_mass;
 }
 
 absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::VectorXf& z_obs) {
@@ -274,10 +280,10 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Update(const Pose2& odomet
   if (z_obs.size() != model_->descriptor_dim() || !z_obs.allFinite()) {
     return model_->PrepareObservation(z_obs).status();
   }
-  absl::StatusOr<RouteGridUpdateStats> predicted = Predict(odometry_increment);
-  if (!predicted.ok()) return predicted.status();
+  // The motion without Predict's estimate, which Correct replaces.
+  const double dropped_mass = Move(odometry_increment);
   absl::StatusOr<RouteGridUpdateStats> corrected = Correct(z_obs);
-  if (corrected.ok()) corrected->dropped_mass = predicted->dropped_mass;
+  if (corrected.ok()) corrected->dropped_mass = dropped_mass;
   return corrected;
 }
 
@@ -361,17 +367,7 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
   }
   std::stable_sort(modes.begin(), modes.end(),
                    [](const PoseMode& a, const PoseMode& b) { return a.weight > b.weight; });
-  estimate.num_modes = static_cast<int>(modes.size());
-  if (static_cast<int>(modes.size()) > options_.state.max_modes) modes.resize(options_.state.max_modes);
-  if (!modes.empty()) {
-    estimate.pose = modes.front().pose;
-    estimate.covariance = modes.front().covariance;
-  }
-  estimate.observations_consistent = consistency_.consistent();
-  estimate.mean_residual_ratio = consistency_.average();
-  estimate.state = AssessState(modes, estimate.observations_consistent, options_.state);
-  estimate.converged = estimate.state == LocalizationState::kLocalized;
-  estimate.modes = std::move(modes);
+  SetModesAndState(std::move(modes), consistency_, options_.state, &estimate);
   return estimate;
 }
 

@@ -124,6 +124,8 @@ class RouteGridFilter {
   RouteGridFilter(std::shared_ptr<const RouteObservationModel> model,
                   const RouteGridOptions& options, int num_cells);
 
+  // Predict's motion (the increment is finite); returns the mass dropped.
+  double Move(const Pose2& odometry_increment);
   // Moves direction r's grid by `cells` (signed, fractional); returns the
   // mass dropped off the ends.
   double Shift(int r, double cells);
