@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -601,6 +602,43 @@ absl::StatusOr<std::vector<double>> SequenceSteps(const QueryOptions& options) {
   return std::vector<double>(steps, options.step_m);
 }
 
+// The pose prior of --near with --radius-m or --sigma-m (nullopt without
+// --near). InvalidArgument for one without the other, both, or a value
+// that is not finite and > 0.
+absl::StatusOr<std::optional<v1::PlacePrior>> QueryPrior(const QueryOptions& options) {
+  const bool disc = options.radius_m != 0.0, gaussian = options.sigma_m != 0.0;
+  if (options.near_xy.empty()) {
+    if (disc || gaussian) return absl::InvalidArgumentError("--radius-m and --sigma-m need --near");
+    return std::nullopt;
+  }
+  if (options.sequence) return absl::InvalidArgumentError("--near applies to place queries, not --sequence");
+  if (disc == gaussian) {
+    return absl::InvalidArgumentError("--near needs exactly one of --radius-m and --sigma-m");
+  }
+  const double value = disc ? options.radius_m : options.sigma_m;
+  if (!std::isfinite(value) || value <= 0.0 || !std::isfinite(options.near_xy[0]) ||
+      !std::isfinite(options.near_xy[1])) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--near x,y and ", disc ? "--radius-m" : "--sigma-m", " must be finite (and > 0)"));
+  }
+  v1::PlacePrior prior;
+  if (disc) {
+    prior.mutable_disc()->mutable_center()->set_x_m(options.near_xy[0]);
+    prior.mutable_disc()->mutable_center()->set_y_m(options.near_xy[1]);
+    prior.mutable_disc()->set_radius_m(value);
+  } else {
+    v1::PosePrior* g = prior.mutable_gaussian();
+    g->mutable_mean()->set_x_m(options.near_xy[0]);
+    g->mutable_mean()->set_y_m(options.near_xy[1]);
+    const double variance = value * value;
+    // Row-major 3 × 3 over (x, y, θ); the heading is not used.
+    for (const double c : {variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1.0}) {
+      g->add_covariance(c);
+    }
+  }
+  return prior;
+}
+
 }  // namespace
 
 absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) {
@@ -617,6 +655,11 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
   const DescriptorMatrix queries = all->middleRows(options.first_row, options.num_rows);
   absl::StatusOr<std::vector<double>> steps = SequenceSteps(options);
   if (!steps.ok()) return steps.status();
+  absl::StatusOr<std::optional<v1::PlacePrior>> prior = QueryPrior(options);
+  if (!prior.ok()) return prior.status();
+  if (prior->has_value() && options.stream) {
+    return absl::InvalidArgumentError("--near is sent with a batch, not --stream");
+  }
   absl::StatusOr<std::unique_ptr<Client>> client = ConnectTo(global);
   if (!client.ok()) return client.status();
   absl::StatusOr<std::vector<v1::PlaceList>> results;
@@ -627,7 +670,8 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
     results = std::vector<v1::PlaceList>{*std::move(end)};
   } else {
     results = options.stream ? StreamQueries(**client, options.map_id, queries, options.k, *mode)
-                             : (*client)->QueryPlace(options.map_id, queries, options.k, *mode);
+                             : (*client)->QueryPlace(options.map_id, queries, options.k, *mode,
+                                                     prior->has_value() ? &**prior : nullptr);
   }
   if (!results.ok()) return results.status();
   // A sequence answers for its last row.
@@ -651,13 +695,16 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
     } else {
       std::printf("query row %d\n", first_answered + static_cast<int>(i));
     }
-    std::printf("  %4s  %10s  %10s  %9s  %12s  %7s  %12s\n", "rank", "x_m", "y_m", "theta_rad",
-                "arc_length_m", "segment", "distance_sq");
+    std::printf("  %4s  %10s  %10s  %9s  %12s  %7s  %12s%s\n", "rank", "x_m", "y_m", "theta_rad",
+                "arc_length_m", "segment", "distance_sq", options.sigma_m > 0 ? "         score" : "");
+    if ((*results)[i].places_size() == 0) std::printf("  (no place of the map within the prior)\n");
     int rank = 1;
     for (const v1::Place& place : (*results)[i].places()) {
-      std::printf("  %4d  %10.2f  %10.2f  %9.3f  %12.2f  %7d  %12.5g\n", rank++, place.pose().x_m(),
+      std::printf("  %4d  %10.2f  %10.2f  %9.3f  %12.2f  %7d  %12.5g", rank++, place.pose().x_m(),
                   place.pose().y_m(), place.pose().theta_rad(), place.arc_length_m(),
                   place.segment(), place.distance_sq());
+      if (options.sigma_m > 0) std::printf("  %12.4f", place.score());
+      std::printf("\n");
     }
   }
   return absl::OkStatus();

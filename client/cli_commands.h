@@ -101,6 +101,11 @@ struct QueryOptions {
   bool sequence = false;
   std::vector<double> steps_m;
   double step_m = 0.0;
+  // A pose prior: near the position `near_xy` (2 values), within
+  // `radius_m` (a disc) or with an isotropic Gaussian of `sigma_m`.
+  std::vector<double> near_xy;
+  double radius_m = 0.0;
+  double sigma_m = 0.0;
 };
 
 // Where `flatvpr reconstruct` asks for pseudo-descriptors: exactly one of

@@ -664,12 +664,14 @@ absl::StatusOr<v1::QueryPlaceResponse> Client::QueryPlaceRaw(const v1::QueryPlac
 
 absl::StatusOr<std::vector<v1::PlaceList>> Client::QueryPlace(int64_t map_id,
                                                               const DescriptorMatrix& descriptors,
-                                                              int k, v1::SearchMode mode) {
+                                                              int k, v1::SearchMode mode,
+                                                              const v1::PlacePrior* prior) {
   v1::QueryPlaceRequest request;
   request.set_map_id(map_id);
   request.set_mode(mode);
   request.set_k(k);
   request.set_descriptors_f32(EncodeDescriptors(descriptors));
+  if (prior != nullptr) *request.mutable_prior() = *prior;
   absl::StatusOr<v1::QueryPlaceResponse> response = QueryPlaceRaw(request);
   if (!response.ok()) return response.status();
   return std::vector<v1::PlaceList>(response->results().begin(), response->results().end());

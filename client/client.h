@@ -250,10 +250,12 @@ class Client {
 
   // --- queries ---
   // Top-k places of each row of `descriptors` (raw, the map's dimension),
-  // in one call. Returns one PlaceList per row.
+  // in one call, within `prior` when given ("I am roughly here"). Returns
+  // one PlaceList per row.
   absl::StatusOr<std::vector<v1::PlaceList>> QueryPlace(int64_t map_id,
                                                         const DescriptorMatrix& descriptors, int k,
-                                                        v1::SearchMode mode);
+                                                        v1::SearchMode mode,
+                                                        const v1::PlacePrior* prior = nullptr);
   // As above with a prepared request (the load generator reuses one).
   absl::StatusOr<v1::QueryPlaceResponse> QueryPlaceRaw(const v1::QueryPlaceRequest& request);
   // Opens a QueryPlaceStream on `map_id` (k places per query, `mode`). The

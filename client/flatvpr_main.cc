@@ -172,6 +172,14 @@ int main(int argc, char** argv) {
       ->delimiter(',');
   query_command->add_option("--step-m", query.step_m,
                             "One odometry distance for every step of the sequence, m");
+  query_command->add_option("--near", query.near_xy,
+                            "A pose prior: I am roughly at x,y (the map's frame, m)")
+      ->delimiter(',')
+      ->expected(2);
+  query_command->add_option("--radius-m", query.radius_m,
+                            "With --near: only places within this distance");
+  query_command->add_option("--sigma-m", query.sigma_m,
+                            "With --near: a Gaussian prior of this std (gated at 3 sigma)");
   query_command->callback([&] { run(cli::RunQuery(global, query)); });
 
   cli::ReconstructOptions reconstruct;

@@ -138,6 +138,7 @@ query::Place PlaceFromProto(const v1::Place& place) {
   out.segment = place.segment();
   out.t = place.t();
   out.distance_sq = place.distance_sq();
+  out.score = place.score();
   return out;
 }
 
@@ -147,6 +148,7 @@ void PlaceToProto(const query::Place& place, v1::Place* out) {
   out->set_segment(place.segment);
   out->set_t(place.t);
   out->set_distance_sq(place.distance_sq);
+  out->set_score(place.score);
 }
 
 query::RetrievalMetrics MetricsFromProto(const v1::RetrievalMetrics& metrics) {
@@ -702,6 +704,35 @@ absl::StatusOr<PlaceQuery> PlaceQueryFromProto(const v1::QueryPlaceRequest& requ
   }
   FLATVPR_ASSIGN_OR_RETURN(query.descriptors,
                            DescriptorsFromBytes(request.descriptors_f32(), descriptor_dim, "query"));
+  if (request.has_prior()) {
+    const v1::PlacePrior& in = request.prior();
+    query::PlacePrior& prior = query.prior.emplace();
+    switch (in.region_case()) {
+      case v1::PlacePrior::kDisc:
+        prior.center = {in.disc().center().x_m(), in.disc().center().y_m()};
+        prior.radius_m = in.disc().radius_m();
+        if (prior.radius_m == 0.0) {
+          return absl::InvalidArgumentError("prior.disc.radius_m must be > 0, got 0");
+        }
+        break;
+      case v1::PlacePrior::kGaussian: {
+        const v1::PosePrior& g = in.gaussian();
+        if (g.covariance_size() != 9) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("prior.gaussian.covariance must have 9 values (3 x 3 over x, y, theta, "
+                           "row-major), got ",
+                           g.covariance_size()));
+        }
+        prior.center = {g.mean().x_m(), g.mean().y_m()};
+        prior.covariance.emplace();
+        *prior.covariance << g.covariance(0), g.covariance(1), g.covariance(3), g.covariance(4);
+        break;
+      }
+      case v1::PlacePrior::REGION_NOT_SET:
+        return absl::InvalidArgumentError("prior has no region: give a disc or a gaussian");
+    }
+    if (in.has_gate_sigma()) prior.gate_sigma = in.gate_sigma();
+  }
   return query;
 }
 

@@ -224,6 +224,9 @@ struct PlaceQuery {
   query::SearchMode mode = query::SearchMode::kDense;
   int k = 1;
   DescriptorMatrix descriptors;  // raw, N × D, N ≥ 1
+  // The request's pose prior, without its ℓ_d (the map's, set by the
+  // caller); validated by the search.
+  std::optional<query::PlacePrior> prior;
 };
 
 // Decodes a QueryPlaceRequest against a map of `descriptor_dim`.

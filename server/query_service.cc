@@ -8,6 +8,7 @@
 #include "core/common/status_macros.h"
 #include "core/learn/adapter_codec.h"
 #include "core/map/route.h"
+#include "core/mcl/observation_likelihood.h"
 #include "server/auth.h"
 #include "server/localization_convert.h"
 #include "server/proto_convert.h"
@@ -199,6 +200,16 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
                            PlaceQueryFromProto(request, loaded->descriptor_dim(), max_queries));
   const DescriptorMatrix rectified = loaded->Rectify(query.descriptors);
   const query::PlaceSearcher& searcher = loaded->searcher(query.mode);
+  if (query.prior.has_value()) {
+    // The map's calibrated observation model, as Localize applies it.
+    mcl::LikelihoodParameters parameters;
+    if (loaded->calibration().has_value()) {
+      parameters = mcl::Calibrated(parameters, *loaded->calibration());
+    }
+    query.prior->descriptor_log_likelihood =
+        [likelihood = mcl::ObservationLikelihood(parameters, loaded->descriptor_dim())](
+            double residual_sq) { return likelihood.Descriptor(residual_sq); };
+  }
   std::vector<std::vector<query::Place>> places;
   places.reserve(rectified.rows());
   for (Eigen::Index first = 0; first < rectified.rows(); first += kQueryBlockRows) {
@@ -208,7 +219,9 @@ absl::Status AnswerPlaceQuery(ServerState* state, const grpc::ServerContextBase&
         "query cancelled"));
     const Eigen::Index rows = std::min<Eigen::Index>(kQueryBlockRows, rectified.rows() - first);
     const DescriptorMatrix block = rectified.middleRows(first, rows);
-    FLATVPR_ASSIGN_OR_RETURN(auto found, searcher.SearchBatch(block, query.k));
+    FLATVPR_ASSIGN_OR_RETURN(auto found, query.prior.has_value()
+                                             ? searcher.SearchBatchNear(block, query.k, *query.prior)
+                                             : searcher.SearchBatch(block, query.k));
     for (auto& one : found) places.push_back(std::move(one));
   }
   PlacesToProto(places, request.request_tag(), response);

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <utility>
 
+#include <Eigen/LU>
+
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 
@@ -87,7 +89,47 @@ absl::StatusOr<PlaceSearcher> PlaceSearcher::Create(
     case SearchMode::kSegment:
       break;  // searched in closed form, no index
   }
+  if (options.mode != SearchMode::kSegment) {
+    std::vector<Eigen::Vector2d> positions;
+    positions.reserve(searcher.entry_arc_length_m_.size());
+    for (const double s : searcher.entry_arc_length_m_) {
+      const Pose2 pose = m.PoseAt(s);
+      positions.emplace_back(pose.x_m, pose.y_m);
+    }
+    FLATVPR_ASSIGN_OR_RETURN(SpatialIndex spatial, SpatialIndex::Build(positions));
+    searcher.entry_positions_ = std::make_unique<SpatialIndex>(std::move(spatial));
+  }
   return searcher;
+}
+
+absl::Status PlacePrior::Validate() const {
+  if (!center.allFinite()) return absl::InvalidArgumentError("prior center is not finite");
+  const bool disc = radius_m != 0.0;
+  if (disc == covariance.has_value()) {
+    return absl::InvalidArgumentError(
+        "a prior is either a disc (radius_m > 0) or a Gaussian (a covariance), exactly one");
+  }
+  if (disc) {
+    if (!std::isfinite(radius_m) || radius_m < 0.0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("prior radius_m must be finite and > 0, got ", radius_m));
+    }
+    return absl::OkStatus();
+  }
+  const Eigen::Matrix2d& c = *covariance;
+  if (!c.allFinite() || c(0, 1) != c(1, 0) || c(0, 0) <= 0.0 || c.determinant() <= 0.0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "prior covariance [[", c(0, 0), ", ", c(0, 1), "], [", c(1, 0), ", ", c(1, 1),
+        "]] m^2 is not finite, symmetric and positive definite"));
+  }
+  if (!std::isfinite(gate_sigma) || gate_sigma <= 0.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("prior gate_sigma must be finite and > 0, got ", gate_sigma));
+  }
+  if (!descriptor_log_likelihood) {
+    return absl::InvalidArgumentError("a Gaussian prior needs the descriptor log-likelihood");
+  }
+  return absl::OkStatus();
 }
 
 int PlaceSearcher::num_entries() const {
@@ -182,6 +224,95 @@ std::vector<std::vector<Place>> PlaceSearcher::SearchSegments(const DescriptorMa
       place.distance_sq = scored[r].first;
       places.push_back(place);
     }
+  }
+  return results;
+}
+
+const DescriptorMatrix& PlaceSearcher::IndexedRows() const {
+  if (options_.mode == SearchMode::kDense) return pseudo_descriptors_;
+  return options_.metric == map::Metric::kCosine ? unit_anchors_ : map_.anchor_descriptors();
+}
+
+absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatchNear(
+    const DescriptorMatrix& queries, int k, const PlacePrior& prior) const {
+  FLATVPR_RETURN_IF_ERROR(internal::CheckQueries(queries, map_.descriptor_dim(), k));
+  FLATVPR_RETURN_IF_ERROR(prior.Validate());
+  // The region: a disc, or the gate's ellipse inside the disc of radius
+  // gate·sqrt(λ_max(Σ)); m² = dᵀ Σ⁻¹ d of a position's offset d.
+  double reach_m = prior.radius_m;
+  Eigen::Matrix2d information = Eigen::Matrix2d::Zero();
+  if (prior.covariance.has_value()) {
+    const Eigen::Matrix2d& c = *prior.covariance;
+    const double half_trace = 0.5 * (c(0, 0) + c(1, 1));
+    const double lambda_max = half_trace + std::sqrt(std::max(
+                                               0.0, half_trace * half_trace - c.determinant()));
+    reach_m = prior.gate_sigma * std::sqrt(lambda_max);
+    information = c.inverse();
+  }
+  const double gate_sq = prior.gate_sigma * prior.gate_sigma;
+  // The prior's log term of a position, or nothing outside the region.
+  const auto prior_term = [&](double x_m, double y_m) -> std::optional<double> {
+    const Eigen::Vector2d d(x_m - prior.center.x(), y_m - prior.center.y());
+    if (!prior.covariance.has_value()) {
+      if (d.squaredNorm() > reach_m * reach_m) return std::nullopt;
+      return 0.0;
+    }
+    const double m_sq = d.dot(information * d);
+    if (m_sq > gate_sq) return std::nullopt;
+    return -0.5 * m_sq;
+  };
+  // Ranked by score (higher first), then by descriptor distance.
+  const auto rank = [&](std::vector<Place>& candidates) {
+    if (prior.covariance.has_value()) {
+      for (Place& p : candidates) {
+        p.score += prior.descriptor_log_likelihood(p.distance_sq);
+      }
+    }
+    const auto better = [](const Place& a, const Place& b) {
+      return a.score != b.score ? a.score > b.score : a.distance_sq < b.distance_sq;
+    };
+    const size_t keep = std::min<size_t>(k, candidates.size());
+    std::partial_sort(candidates.begin(), candidates.begin() + keep, candidates.end(), better);
+    candidates.resize(keep);
+  };
+
+  const DescriptorMatrix prepared = Prepared(queries);
+  std::vector<std::vector<Place>> results(queries.rows());
+  if (options_.mode == SearchMode::kSegment) {
+    std::vector<std::vector<Place>> all = SearchSegments(prepared, map_.num_segments());
+    for (Eigen::Index q = 0; q < queries.rows(); ++q) {
+      for (Place& place : all[q]) {
+        if (const auto term = prior_term(place.pose.x_m, place.pose.y_m)) {
+          place.score = prior.covariance.has_value() ? *term : 0.0;
+          results[q].push_back(place);
+        }
+      }
+      rank(results[q]);
+    }
+    return results;
+  }
+  FLATVPR_ASSIGN_OR_RETURN(
+      std::vector<PointNeighbor> nearby,
+      entry_positions_->Radius(prior.center.x(), prior.center.y(), reach_m));
+  std::vector<int> ids;
+  std::vector<double> terms;
+  for (const PointNeighbor& n : nearby) {
+    const Pose2 pose = map_.PoseAt(entry_arc_length_m_[n.id]);
+    if (const auto term = prior_term(pose.x_m, pose.y_m)) {
+      ids.push_back(n.id);
+      terms.push_back(*term);
+    }
+  }
+  const DescriptorMatrix& rows = IndexedRows();
+  for (Eigen::Index q = 0; q < queries.rows(); ++q) {
+    std::vector<Place>& candidates = results[q];
+    candidates.reserve(ids.size());
+    for (size_t i = 0; i < ids.size(); ++i) {
+      const float distance_sq = (rows.row(ids[i]) - prepared.row(q)).squaredNorm();
+      candidates.push_back(PlaceAtArcLength(entry_arc_length_m_[ids[i]], distance_sq));
+      candidates.back().score = prior.covariance.has_value() ? terms[i] : 0.0;
+    }
+    rank(candidates);
   }
   return results;
 }

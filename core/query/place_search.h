@@ -46,6 +46,7 @@
 #include "core/query/exact_index.h"
 #include "core/query/hnsw_index.h"
 #include "core/query/sequence_search.h"
+#include "core/query/spatial_index.h"
 
 namespace flatvpr::query {
 
@@ -64,6 +65,37 @@ struct Place {
   // Squared L2 distance in descriptor space; for a cosine map, between the
   // unit vectors: 2 − 2·cos(q, ẑ).
   float distance_sq = 0.0f;
+  // SearchBatchNear with a Gaussian prior: the log-posterior the places are
+  // ranked by, ℓ_d(distance_sq) − ½·m² (higher first); 0 otherwise.
+  double score = 0.0;
+};
+
+// "I am roughly here" (GPS, odometry, a previous fix): a pose prior that
+// restricts a place query to places near a position and, as a Gaussian,
+// re-weights them. Exactly one of the two forms:
+//
+//  - a disc: radius_m > 0, no covariance. Only places within radius_m of
+//    `center` are returned, ranked by descriptor distance alone (a uniform
+//    prior over the disc);
+//  - a Gaussian N(center, covariance): only places within gate_sigma
+//    Mahalanobis distance m of `center`, ranked by the log-posterior
+//    ℓ_d(e) − ½·m², where e is the place's distance_sq and ℓ_d the map's
+//    observation log-likelihood of e (e.g. mcl::ObservationLikelihood::
+//    Descriptor with the map's calibration, as Localize uses).
+//
+// A place's position is its pose on the map's polyline. A query whose
+// region holds no place gets an empty list.
+struct PlacePrior {
+  Eigen::Vector2d center = Eigen::Vector2d::Zero();
+  double radius_m = 0.0;
+  std::optional<Eigen::Matrix2d> covariance;  // m², symmetric positive definite
+  double gate_sigma = 3.0;
+  std::function<double(double residual_sq)> descriptor_log_likelihood;  // with a covariance
+
+  // InvalidArgument naming what is wrong: not exactly one form, a
+  // non-finite value, a radius ≤ 0, a covariance that is not symmetric
+  // positive definite, gate_sigma ≤ 0, or no ℓ_d for a Gaussian.
+  absl::Status Validate() const;
 };
 
 struct PlaceSearchOptions {
@@ -113,6 +145,14 @@ class PlaceSearcher {
   // One result list per row of `queries`.
   absl::StatusOr<std::vector<std::vector<Place>>> SearchBatch(const DescriptorMatrix& queries,
                                                               int k) const;
+  // The best places of each row of `queries` within `prior` (at most k;
+  // fewer, or none, when the prior's region holds fewer). In kSegment a
+  // segment counts at its best point t*. Costs the region's entries, not
+  // the map's (a kd-tree over the entries' positions), except in kSegment.
+  // InvalidArgument as SearchBatch, or for an invalid prior.
+  absl::StatusOr<std::vector<std::vector<Place>>> SearchBatchNear(const DescriptorMatrix& queries,
+                                                                  int k,
+                                                                  const PlacePrior& prior) const;
   // kDense only: the best min(k, places that fit) end places of the
   // sequence `queries` (L rectified frames, oldest first) with the odometry
   // distances `step_m` between them (L − 1), matched along the route
@@ -131,10 +171,13 @@ class PlaceSearcher {
   DescriptorMatrix Prepared(const DescriptorMatrix& queries) const;
   Place PlaceAtArcLength(double s_m, float distance_sq) const;
   std::vector<Place> ToPlaces(const std::vector<Neighbor>& neighbors) const;
+  // The rows the exact index compares against (kDense / kAnchors).
+  const DescriptorMatrix& IndexedRows() const;
 
   map::SparseMap map_;
   PlaceSearchOptions options_;
   std::vector<double> entry_arc_length_m_;  // kDense / kAnchors: arc length of each entry
+  std::unique_ptr<SpatialIndex> entry_positions_;  // kDense / kAnchors: each entry's (x, y)
   std::unique_ptr<ExactIndex> exact_;
   std::unique_ptr<HnswIndex> hnsw_;
   DescriptorMatrix pseudo_descriptors_;  // kDense: what exact_/hnsw_ index

@@ -619,6 +619,116 @@ TEST_F(QueriesTest, SequencesEndNearTheRobotAndAOneFrameSequenceIsAPlaceQuery) {
   EXPECT_NE(wrong.err.find("--step"), std::string::npos) << wrong.err;
 }
 
+TEST_F(QueriesTest, APosePriorRestrictsAndReweightsPlaceQueries) {
+  // Frames of another season: the map's top place, with and without a prior
+  // around the frame's true position (a GPS fix some metres off).
+  const Session& season = world_[1];
+  std::vector<int> rows;
+  for (int i = 20; i < season.num_frames(); i += 40) rows.push_back(i);
+  const DescriptorMatrix queries = Rows(season.descriptors, rows);
+  int near_plain = 0, near_disc = 0, near_gaussian = 0;
+  for (size_t j = 0; j < rows.size(); ++j) {
+    const Pose2& truth = season.poses[rows[j]];
+    v1::PlacePrior disc;
+    disc.mutable_disc()->mutable_center()->set_x_m(truth.x_m + 12.0);
+    disc.mutable_disc()->mutable_center()->set_y_m(truth.y_m - 9.0);
+    disc.mutable_disc()->set_radius_m(40.0);
+    v1::PlacePrior gaussian;
+    gaussian.mutable_gaussian()->mutable_mean()->set_x_m(truth.x_m + 12.0);
+    gaussian.mutable_gaussian()->mutable_mean()->set_y_m(truth.y_m - 9.0);
+    for (const double c : {225.0, 0.0, 0.0, 0.0, 225.0, 0.0, 0.0, 0.0, 1.0}) {
+      gaussian.mutable_gaussian()->add_covariance(c);  // σ 15 m
+    }
+    const DescriptorMatrix q = queries.middleRows(j, 1);
+    auto plain = client_->QueryPlace(map_id_, q, 5, v1::SEARCH_MODE_DENSE);
+    auto in_disc = client_->QueryPlace(map_id_, q, 5, v1::SEARCH_MODE_DENSE, &disc);
+    auto weighted = client_->QueryPlace(map_id_, q, 5, v1::SEARCH_MODE_DENSE, &gaussian);
+    ASSERT_TRUE(plain.ok() && in_disc.ok() && weighted.ok())
+        << plain.status() << in_disc.status() << weighted.status();
+    const auto error = [&](const v1::Place& p) {
+      return std::hypot(p.pose().x_m() - truth.x_m, p.pose().y_m() - truth.y_m);
+    };
+    ASSERT_GE((*plain)[0].places_size(), 1);
+    ASSERT_GE((*in_disc)[0].places_size(), 1);
+    ASSERT_GE((*weighted)[0].places_size(), 1);
+    near_plain += error((*plain)[0].places(0)) <= 25.0;
+    near_disc += error((*in_disc)[0].places(0)) <= 25.0;
+    near_gaussian += error((*weighted)[0].places(0)) <= 25.0;
+    // Every place lies in the disc; a Gaussian's come best score first.
+    for (const v1::Place& p : (*in_disc)[0].places()) {
+      EXPECT_LE(std::hypot(p.pose().x_m() - truth.x_m - 12.0, p.pose().y_m() - truth.y_m + 9.0),
+                40.0 + 1e-6);
+      EXPECT_EQ(p.score(), 0.0);
+    }
+    for (int r = 1; r < (*weighted)[0].places_size(); ++r) {
+      EXPECT_GE((*weighted)[0].places(r - 1).score(), (*weighted)[0].places(r).score());
+    }
+  }
+  const int n = static_cast<int>(rows.size());
+  ASSERT_GE(n, 10);
+  // The map alone is wrong on some frames (12 of 15 within 25 m when this
+  // was written); a prior 15 m off the truth corrects some of them (13 with
+  // the 40 m disc, 14 with the 15 m Gaussian). The disc cannot break a
+  // correct answer: a place within 25 m of the truth lies inside it.
+  EXPECT_LT(near_plain, n);
+  EXPECT_GE(near_disc, near_plain) << near_plain << " of " << n << " without the prior";
+  EXPECT_GT(near_gaussian, near_plain) << near_plain << " of " << n << " without the prior";
+
+  // A prior far from the route finds nothing; bad priors name the problem.
+  v1::PlacePrior far;
+  far.mutable_disc()->mutable_center()->set_x_m(1e6);
+  far.mutable_disc()->set_radius_m(10.0);
+  auto none = client_->QueryPlace(map_id_, queries.middleRows(0, 2), 5, v1::SEARCH_MODE_SEGMENT,
+                                  &far);
+  ASSERT_TRUE(none.ok()) << none.status();
+  ASSERT_EQ(none->size(), 2u);
+  EXPECT_EQ((*none)[0].places_size(), 0);
+  const auto refused = [&](const v1::PlacePrior& prior, const std::string& names) {
+    auto answer = client_->QueryPlace(map_id_, queries.middleRows(0, 1), 5,
+                                      v1::SEARCH_MODE_DENSE, &prior);
+    EXPECT_EQ(answer.status().code(), absl::StatusCode::kInvalidArgument) << names;
+    EXPECT_NE(answer.status().message().find(names), std::string::npos) << answer.status();
+  };
+  refused(v1::PlacePrior(), "no region");
+  v1::PlacePrior bad = far;
+  bad.mutable_disc()->set_radius_m(-1.0);
+  refused(bad, "radius_m");
+  bad.mutable_gaussian()->add_covariance(1.0);
+  refused(bad, "9 values");
+  bad.mutable_gaussian()->clear_covariance();
+  for (const double c : {1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0}) {
+    bad.mutable_gaussian()->add_covariance(c);  // [[1, 2], [2, 1]] is indefinite
+  }
+  refused(bad, "positive definite");
+
+  // The CLI: --near with --radius-m, and with --sigma-m (the score printed).
+  const std::string npy = world_dir_ + "/" + season.name + "/descriptors.npy";
+  const Pose2& truth = season.poses[rows[3]];
+  const std::string near = absl::StrCat(truth.x_m, ",", truth.y_m);
+  CommandResult cli = RunCli(server_->target(),
+                             {"--json", "query", "--map", std::to_string(map_id_), "--npy", npy,
+                              "--row", std::to_string(rows[3]), "--near", near, "--radius-m",
+                              "30", "-k", "3"});
+  ASSERT_EQ(cli.exit_code, 0) << cli.err;
+  const nlohmann::json j = ParseJson(cli);
+  ASSERT_EQ(j.size(), 1u);
+  for (const nlohmann::json& place : j[0]["places"]) {
+    EXPECT_LE(std::hypot(place["pose"]["x_m"].get<double>() - truth.x_m,
+                         place["pose"]["y_m"].get<double>() - truth.y_m),
+              30.0 + 1e-6);
+  }
+  CommandResult text = RunCli(server_->target(),
+                              {"query", "--map", std::to_string(map_id_), "--npy", npy, "--row",
+                               std::to_string(rows[3]), "--near", near, "--sigma-m", "15"});
+  ASSERT_EQ(text.exit_code, 0) << text.err;
+  EXPECT_NE(text.out.find("score"), std::string::npos) << text.out;
+  CommandResult both = RunCli(server_->target(),
+                              {"query", "--map", std::to_string(map_id_), "--npy", npy, "--near",
+                               near, "--sigma-m", "15", "--radius-m", "3"});
+  EXPECT_NE(both.exit_code, 0);
+  EXPECT_NE(both.err.find("exactly one"), std::string::npos) << both.err;
+}
+
 TEST_F(QueriesTest, CodedMapsAreBuiltQueriedEvaluatedAndExportedAsVersion4) {
   const std::string target = server_->target();
   absl::StatusOr<v1::MapInfo> anchors = client_->GetMap(map_id_);

@@ -279,6 +279,150 @@ TEST(PlaceSearch, SequenceSearchEndsWhereTheSequenceEnds) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// A prior on the straight map: the disc [150, 250] m along x.
+PlacePrior DiscAt(double x_m, double radius_m) {
+  PlacePrior prior;
+  prior.center = {x_m, 0.0};
+  prior.radius_m = radius_m;
+  return prior;
+}
+
+TEST(PlaceSearch, DiscPriorEqualsTheRankingRestrictedToTheDisc) {
+  const map::SparseMap m = StraightMap(16, 31);
+  for (const map::Metric metric : {map::Metric::kL2, map::Metric::kCosine}) {
+    PlaceSearchOptions options;
+    options.metric = metric;
+    auto searcher = PlaceSearcher::Create(m, options);
+    ASSERT_TRUE(searcher.ok()) << searcher.status();
+    const DescriptorMatrix queries = RandomQueries(10, 16, 32);
+    // The whole ranking, filtered to |x − 200| ≤ 50: what the prior must give.
+    auto all = searcher->SearchBatch(queries, searcher->num_entries());
+    auto near = searcher->SearchBatchNear(queries, 7, DiscAt(200.0, 50.0));
+    ASSERT_TRUE(all.ok() && near.ok()) << near.status();
+    for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+      std::vector<Place> expected;
+      for (const Place& p : (*all)[i]) {
+        if (std::abs(p.pose.x_m - 200.0) <= 50.0 && expected.size() < 7) expected.push_back(p);
+      }
+      ASSERT_EQ((*near)[i].size(), 7u);
+      for (size_t r = 0; r < 7; ++r) {
+        EXPECT_DOUBLE_EQ((*near)[i][r].arc_length_m, expected[r].arc_length_m)
+            << "query " << i << " rank " << r;
+        EXPECT_NEAR((*near)[i][r].distance_sq, expected[r].distance_sq, 1e-4);
+        EXPECT_EQ((*near)[i][r].score, 0.0);
+      }
+    }
+  }
+}
+
+TEST(PlaceSearch, GaussianPriorRanksByTheLogPosterior) {
+  const map::SparseMap m = StraightMap(16, 33);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok()) << searcher.status();
+  PlacePrior prior;
+  prior.center = {120.0, 3.0};
+  prior.covariance = Eigen::Matrix2d{{400.0, 0.0}, {0.0, 25.0}};  // σ_x 20 m, σ_y 5 m
+  prior.gate_sigma = 2.5;
+  const double sigma_sq = 0.5;
+  prior.descriptor_log_likelihood = [&](double e) { return -e / (2.0 * sigma_sq); };
+  const DescriptorMatrix queries = RandomQueries(5, 16, 34);
+  auto near = searcher->SearchBatchNear(queries, 400, prior);
+  ASSERT_TRUE(near.ok()) << near.status();
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    // Brute force over the metres of the route: inside the gate when
+    // m² = (x − 120)²/400 + 9/25 ≤ 6.25.
+    std::vector<std::pair<double, int>> brute;  // (−score, metre)
+    for (int s = 0; s <= 400; ++s) {
+      const double m_sq = (s - 120.0) * (s - 120.0) / 400.0 + 9.0 / 25.0;
+      if (m_sq > 6.25) continue;
+      const double e = (queries.row(i).transpose() - m.InterpolateAt(s)).squaredNorm();
+      brute.push_back({e / (2.0 * sigma_sq) + 0.5 * m_sq, s});
+    }
+    std::sort(brute.begin(), brute.end());
+    ASSERT_EQ((*near)[i].size(), brute.size()) << "the gate holds x in [120 ± 48.6] m";
+    for (size_t r = 0; r < brute.size(); ++r) {
+      EXPECT_DOUBLE_EQ((*near)[i][r].arc_length_m, brute[r].second) << "query " << i;
+      EXPECT_NEAR((*near)[i][r].score, -brute[r].first, 1e-4);
+    }
+  }
+}
+
+TEST(PlaceSearch, APriorTurnsAWrongFirstPlaceIntoTheRightOne) {
+  // A query taken at 330 m that resembles 80 m more: without a prior the
+  // map answers far from 330 m; a GPS-like disc around 320 m gives 330 m.
+  const map::SparseMap m = StraightMap(16, 35);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok());
+  const DescriptorMatrix q =
+      (0.45f * m.InterpolateAt(330.0) + 0.55f * m.InterpolateAt(80.0)).transpose();
+  auto plain = searcher->SearchBatch(q, 1);
+  auto near = searcher->SearchBatchNear(q, 1, DiscAt(320.0, 30.0));
+  ASSERT_TRUE(plain.ok() && near.ok());
+  EXPECT_GT(std::abs((*plain)[0][0].arc_length_m - 330.0), 100.0);
+  EXPECT_NEAR((*near)[0][0].arc_length_m, 330.0, 5.0);
+}
+
+TEST(PlaceSearch, PriorsInSegmentAndAnchorModes) {
+  const map::SparseMap m = StraightMap(16, 36);
+  const DescriptorMatrix queries = RandomQueries(6, 16, 37);
+  for (const SearchMode mode : {SearchMode::kSegment, SearchMode::kAnchors}) {
+    PlaceSearchOptions options;
+    options.mode = mode;
+    auto searcher = PlaceSearcher::Create(m, options);
+    ASSERT_TRUE(searcher.ok());
+    auto all = searcher->SearchBatch(queries, searcher->num_entries());
+    auto near = searcher->SearchBatchNear(queries, 10, DiscAt(150.0, 120.0));
+    ASSERT_TRUE(all.ok() && near.ok()) << near.status();
+    for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+      std::vector<Place> expected;
+      for (const Place& p : (*all)[i]) {
+        if (std::abs(p.pose.x_m - 150.0) <= 120.0) expected.push_back(p);
+      }
+      ASSERT_EQ((*near)[i].size(), expected.size());
+      for (size_t r = 0; r < expected.size(); ++r) {
+        EXPECT_DOUBLE_EQ((*near)[i][r].arc_length_m, expected[r].arc_length_m);
+      }
+    }
+  }
+}
+
+TEST(PlaceSearch, AnEmptyRegionGivesNoPlacesAndBadPriorsAreInvalid) {
+  const map::SparseMap m = StraightMap(8, 38);
+  auto searcher = PlaceSearcher::Create(m, {});
+  ASSERT_TRUE(searcher.ok());
+  const DescriptorMatrix q = RandomQueries(2, 8, 39);
+  auto far = searcher->SearchBatchNear(q, 5, [] {
+    PlacePrior p = DiscAt(200.0, 10.0);
+    p.center.y() = 500.0;  // 500 m off the route
+    return p;
+  }());
+  ASSERT_TRUE(far.ok());
+  EXPECT_TRUE((*far)[0].empty() && (*far)[1].empty());
+
+  const auto invalid = [&](PlacePrior prior, const std::string& names) {
+    auto result = searcher->SearchBatchNear(q, 5, prior);
+    EXPECT_EQ(result.status().code(), absl::StatusCode::kInvalidArgument) << names;
+    EXPECT_NE(std::string(result.status().message()).find(names), std::string::npos)
+        << result.status();
+  };
+  invalid(PlacePrior{}, "exactly one");
+  invalid(DiscAt(200.0, -3.0), "radius_m");
+  invalid(DiscAt(std::nan(""), 10.0), "center");
+  PlacePrior both = DiscAt(200.0, 10.0);
+  both.covariance = Eigen::Matrix2d::Identity();
+  invalid(both, "exactly one");
+  PlacePrior gaussian;
+  gaussian.covariance = Eigen::Matrix2d{{1.0, 2.0}, {2.0, 1.0}};  // indefinite
+  gaussian.descriptor_log_likelihood = [](double e) { return -e; };
+  invalid(gaussian, "positive definite");
+  gaussian.covariance = Eigen::Matrix2d::Identity();
+  gaussian.gate_sigma = 0.0;
+  invalid(gaussian, "gate_sigma");
+  gaussian.gate_sigma = 3.0;
+  gaussian.descriptor_log_likelihood = nullptr;
+  invalid(gaussian, "log-likelihood");
+}
+
 TEST(PlaceSearch, BadQueriesAreInvalidArgument) {
   const map::SparseMap m = StraightMap(8, 8);
   auto searcher = PlaceSearcher::Create(m, {});
