@@ -1,5 +1,6 @@
 #include "tools/bench/frontier.h"
 
+#include <cmath>
 #include <sstream>
 
 #include <gtest/gtest.h>
@@ -44,6 +45,9 @@ TEST(Frontier, ChargesPqCodesTimesFramesAndEvaluatesEveryRowOnEveryPair) {
     EXPECT_GE(row.metrics.mrr, 0.0);
     EXPECT_LE(row.metrics.mrr, 1.0);
     EXPECT_NEAR(row.fraction_of_dense, row.bytes_per_map / frontier->dense_bytes_per_map, 1e-12);
+    // One MRR per pair, whose mean is the row's.
+    ASSERT_EQ(row.pair_mrr.size(), 2u);
+    EXPECT_NEAR(0.5 * (row.pair_mrr[0] + row.pair_mrr[1]), row.metrics.mrr, 1e-12);
     if (row.family == "dense PQ" || row.family == "dense OPQ") {
       ++pq_rows;
       const int code_bytes = row.label.back() == '4' ? 4 : 8;
@@ -71,7 +75,23 @@ TEST(Frontier, ChargesPqCodesTimesFramesAndEvaluatesEveryRowOnEveryPair) {
   EXPECT_NE(printed.str().find("PQ8"), std::string::npos);
   const nlohmann::json j = FrontierToJson(*frontier);
   EXPECT_EQ(j["rows"].size(), frontier->rows.size());
+  EXPECT_EQ(j["rows"][0]["pair_mrr"].size(), 2u);
   EXPECT_NE(FrontierSvg(*frontier).find("<svg"), std::string::npos);
+}
+
+TEST(Frontier, PairedDeltasAreMeansOfDifferencesWithTheirStandardError) {
+  FrontierRow a, b;
+  a.pair_mrr = {0.9, 0.8, 0.7, 0.6};
+  b.pair_mrr = {0.8, 0.8, 0.75, 0.5};
+  const PairedDelta d = ComparePairs(a, b);  // differences 0.1, 0, −0.05, 0.1
+  EXPECT_EQ(d.pairs, 4);
+  EXPECT_EQ(d.wins, 2);
+  EXPECT_EQ(d.ties, 1);
+  EXPECT_NEAR(d.mean, 0.0375, 1e-12);
+  // Sample variance of the differences: Σ(d − 0.0375)² / 3 = 0.016875 / 3.
+  EXPECT_NEAR(d.standard_error, std::sqrt(0.016875 / 3.0 / 4.0), 1e-12);
+  b.pair_mrr.pop_back();  // rows of different runs do not compare
+  EXPECT_EQ(ComparePairs(a, b).pairs, 0);
 }
 
 }  // namespace

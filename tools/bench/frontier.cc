@@ -119,6 +119,7 @@ class Evaluator {
     std::vector<DescriptorMatrix> queries;
     for (const DescriptorMatrix& q : view.seasons) queries.push_back(AsCompared(q, metric));
     Accumulator single;
+    std::vector<double> pair_mrr;
     std::map<int, Accumulator> by_length;
     double bytes = 0.0;
     for (size_t d = 0; d < seasons_.size(); ++d) {
@@ -148,6 +149,7 @@ class Evaluator {
                                  query::EvaluateRankings(ranked, seasons_[q].positions,
                                                          options_.table.evaluation));
         single.Add(m);
+        pair_mrr.push_back(m.mrr);
       }
     }
     if (sequences) {
@@ -155,6 +157,7 @@ class Evaluator {
       return absl::OkStatus();
     }
     row->metrics = single.Mean();
+    row->pair_mrr = std::move(pair_mrr);
     row->bytes_per_map = bytes / static_cast<double>(seasons_.size());
     return absl::OkStatus();
   }
@@ -521,6 +524,27 @@ const FrontierRow* BestWithin(const Frontier& f, double fraction,
 
 }  // namespace
 
+PairedDelta ComparePairs(const FrontierRow& a, const FrontierRow& b) {
+  PairedDelta out;
+  const size_t n = std::min(a.pair_mrr.size(), b.pair_mrr.size());
+  if (n == 0 || a.pair_mrr.size() != b.pair_mrr.size()) return out;
+  out.pairs = static_cast<int>(n);
+  double sum = 0.0, sum_sq = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    const double d = a.pair_mrr[i] - b.pair_mrr[i];
+    sum += d, sum_sq += d * d;
+    out.wins += d > 0.0;
+    out.ties += d == 0.0;
+  }
+  out.mean = sum / static_cast<double>(n);
+  if (n > 1) {
+    const double variance =
+        std::max(0.0, (sum_sq - sum * out.mean) / static_cast<double>(n - 1));
+    out.standard_error = std::sqrt(variance / static_cast<double>(n));
+  }
+  return out;
+}
+
 void PrintFrontier(const Frontier& f, std::ostream& out) {
   const auto& eval = f.options.table.evaluation;
   out << absl::StrFormat(
@@ -545,17 +569,24 @@ void PrintFrontier(const Frontier& f, std::ostream& out) {
   const FrontierRow* dense_raw = BestWithin(f, 10.0, [](const FrontierRow& r) {
     return r.family == "dense raw";
   });
-  out << "\nAt a budget (best row within it; PQ/OPQ = the better Faiss quantizer):\n";
-  out << absl::StrFormat("%8s | %-46s %6s | %-10s %6s | %7s | %s\n", "budget", "best FlatVPR",
+  out << "\nAt a budget (best row within it; PQ/OPQ = the better Faiss quantizer; delta paired "
+         "over the pairs: mean +- standard error, pairs won):\n";
+  out << absl::StrFormat("%8s | %-46s %6s | %-10s %6s | %-22s | %s\n", "budget", "best FlatVPR",
                          "MRR", "best PQ", "MRR", "delta", "of dense raw");
   for (const double budget : {0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.04}) {
     const FrontierRow* ours = BestWithin(f, budget, IsFlatVpr);
     const FrontierRow* theirs = BestWithin(f, budget, IsPq);
+    std::string delta = "-";
+    if (ours && theirs) {
+      const PairedDelta paired = ComparePairs(*ours, *theirs);
+      delta = absl::StrFormat("%+.3f +- %.3f %d/%d", paired.mean, paired.standard_error,
+                              paired.wins, paired.pairs);
+    }
     out << absl::StrFormat(
-        "%7.2f%% | %-46s %6s | %-10s %6s | %7s | %s\n", 100.0 * budget,
+        "%7.2f%% | %-46s %6s | %-10s %6s | %-22s | %s\n", 100.0 * budget,
         ours ? ours->label : "-", ours ? absl::StrFormat("%.3f", ours->metrics.mrr) : "-",
         theirs ? theirs->label : "-", theirs ? absl::StrFormat("%.3f", theirs->metrics.mrr) : "-",
-        ours && theirs ? absl::StrFormat("%+.3f", ours->metrics.mrr - theirs->metrics.mrr) : "-",
+        delta,
         ours && dense_raw ? absl::StrFormat("%.2fx", ours->metrics.mrr / dense_raw->metrics.mrr)
                           : "-");
   }
@@ -590,6 +621,7 @@ nlohmann::json FrontierToJson(const Frontier& f) {
     nlohmann::json seq = nlohmann::json::object();
     for (const auto& [l, mrr] : r.sequence_mrr) seq[std::to_string(l)] = mrr;
     row["sequence_mrr"] = seq;
+    row["pair_mrr"] = r.pair_mrr;
     rows.push_back(row);
   }
   j["rows"] = rows;

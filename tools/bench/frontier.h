@@ -52,7 +52,7 @@ struct FrontierOptions {
   std::vector<double> anchor_spacings_m = {25, 50, 100, 200, 400};
   std::vector<double> coarse_spacings_m = {0, 100};  // 0: no coarse map
   std::vector<double> knot_spacings_m = {2, 4, 8};
-  std::vector<int> knot_bytes = {16, 32, 64};
+  std::vector<int> knot_bytes = {4, 8, 16, 32, 64};
   // Rows whose label contains one of these also get the sequence columns.
   std::vector<std::string> sequence_rows = {"dense raw", "PQ16", "OPQ16"};
   // Besides those, the best coded and best FlatVPR row at about 1 % of dense.
@@ -65,6 +65,7 @@ struct FrontierRow {
   double bytes_per_map = 0.0;   // mean over the DB maps
   double fraction_of_dense = 0.0;  // bytes / (frames × 4D)
   query::RetrievalMetrics metrics;  // mean over the pairs
+  std::vector<double> pair_mrr;     // each pair's MRR, in one fixed pair order for every row
   std::map<int, double> sequence_mrr;  // L → MRR (rows with sequences)
 };
 
@@ -88,6 +89,15 @@ void PrintFrontier(const Frontier& frontier, std::ostream& out);
 nlohmann::json FrontierToJson(const Frontier& frontier);
 // MRR against bytes per map (log axis): each family's Pareto front.
 std::string FrontierSvg(const Frontier& frontier);
+
+// `a` against `b` pair by pair (rows of one run): the mean of the paired
+// MRR differences a − b, its standard error, and the pairs `a` wins / ties.
+struct PairedDelta {
+  double mean = 0.0;
+  double standard_error = 0.0;
+  int wins = 0, ties = 0, pairs = 0;
+};
+PairedDelta ComparePairs(const FrontierRow& a, const FrontierRow& b);
 
 // Bytes of a dense PQ map: codes × frames (what the frontier charges).
 inline int64_t DensePqBytes(int64_t frames, int code_bytes) { return frames * code_bytes; }
