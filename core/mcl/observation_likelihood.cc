@@ -79,9 +79,11 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
     const CalibrationOptions& options) {
   if (traversals.empty()) return absl::InvalidArgumentError("calibration needs a traversal");
-  if (!(options.corridor_floor_m >= 0.0) || options.max_frames_per_traversal < 1) {
+  if (!(options.corridor_floor_m >= 0.0) || options.max_frames_per_traversal < 1 ||
+      !(options.max_lateral_m > 0.0)) {
     return absl::InvalidArgumentError(
-        "calibration options: need corridor_floor_m >= 0, max_frames_per_traversal >= 1");
+        "calibration options: need corridor_floor_m >= 0, max_frames_per_traversal >= 1, "
+        "max_lateral_m > 0");
   }
   if (!(options.max_correlation_length_m > 0.0)) {
     return absl::InvalidArgumentError("calibration options: max_correlation_length_m must be > 0");
@@ -107,17 +109,21 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
                        traversal.descriptors->cols(), ", the map ", model.descriptor_dim()));
     }
     const int frames = static_cast<int>(traversal.poses->size());
-    const int used = std::min(frames, options.max_frames_per_traversal);
-    std::vector<double> frame_s(used);
-    for (int k = 0; k < used; ++k) {
-      const int i = static_cast<int>(static_cast<int64_t>(k) * frames / used);
+    const int sampled = std::min(frames, options.max_frames_per_traversal);
+    // The sampled frames on the map (within max_lateral_m of the route):
+    // their rows and arc lengths.
+    std::vector<int> rows;
+    std::vector<double> frame_s;
+    for (int k = 0; k < sampled; ++k) {
+      const int i = static_cast<int>(static_cast<int64_t>(k) * frames / sampled);
       const Pose2& pose = (*traversal.poses)[i];
-      const Eigen::Vector2d position(pose.x_m, pose.y_m);
+      const RouteProjection projection = model.Project(Eigen::Vector2d(pose.x_m, pose.y_m));
+      if (projection.distance_m > options.max_lateral_m) continue;
       absl::StatusOr<ObservationTerms> terms =
           model.PrepareObservation(traversal.descriptors->row(i).transpose());
       if (!terms.ok()) return terms.status();
-      const RouteProjection projection = model.Project(position);
-      frame_s[k] = projection.arc_length_m;
+      rows.push_back(i);
+      frame_s.push_back(projection.arc_length_m);
       const double e = model.SquaredResidualAtArcLength(*terms, projection.arc_length_m);
       const double route_mean = model.MeanSquaredResidual(*terms);
       sum_e += e;
@@ -126,12 +132,12 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
       sum_lateral_sq += projection.distance_m * projection.distance_m;
       ++count;
     }
+    const int used = static_cast<int>(rows.size());
     if (used < 2) continue;
     DescriptorMatrix residual(used, model.descriptor_dim());
     const DescriptorMatrix predicted = model.map().ReconstructAt(frame_s);
     for (int k = 0; k < used; ++k) {
-      const int i = static_cast<int>(static_cast<int64_t>(k) * frames / used);
-      residual.row(k) = traversal.descriptors->row(i) - predicted.row(k);
+      residual.row(k) = traversal.descriptors->row(rows[k]) - predicted.row(k);
     }
     const double spacing = std::abs(frame_s.back() - frame_s.front()) / (used - 1);
     spacing_sum_m += spacing * (used - 1);
@@ -151,7 +157,8 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
   }
   if (count < 8) {
     return absl::InvalidArgumentError(
-        absl::StrCat("calibration needs at least 8 frames, got ", count));
+        absl::StrCat("calibration needs at least 8 frames on the map (within ",
+                     options.max_lateral_m, " m of the route), got ", count));
   }
   const double mean = sum_e / count;
   const double variance = std::max(0.0, sum_e_sq / count - mean * mean);

@@ -131,13 +131,16 @@ struct CalibrationOptions {
   double corridor_floor_m = 2.0;
   // Frames used per traversal at most (evenly spaced).
   int max_frames_per_traversal = 4000;
+  // Frames farther from the route are off the map (another traversal may
+  // leave it) and not used; the likelihood's corridor half-width.
+  double max_lateral_m = 25.0;
   // L_c is searched up to this lag, metres (and reported as it when the
   // autocorrelation stays above 1/e).
   double max_correlation_length_m = 200.0;
 };
 
 // InvalidArgument for no traversal, a null or mismatched one, a dimension
-// that is not the model's, or fewer than 8 frames in all; FailedPrecondition
+// that is not the model's, or fewer than 8 frames on the map in all; FailedPrecondition
 // when the residuals do not vary.
 absl::StatusOr<ObservationCalibration> CalibrateObservations(
     const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,

@@ -12,7 +12,8 @@
 namespace flatvpr::mcl {
 namespace {
 
-constexpr double kEstimateMinWeight = 1e-7;
+// The mass outside the highest-density region that forms the modes.
+constexpr double kOutsideModesMass = 1e-3;
 
 bool Finite(const Pose2& pose) {
   return std::isfinite(pose.x_m) && std::isfinite(pose.y_m) && std::isfinite(pose.theta_rad);
@@ -310,12 +311,12 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
   struct Run {
     double weight = 0.0, forward = 0.0, sum_s = 0.0, sum_s2 = 0.0;
   };
-  std::vector<Run> runs;
+  std::vector<Run> bins;
+  bins.reserve(num_cells_ / bin_cells + 1);
   double total = 0.0, total_s = 0.0, total_s2 = 0.0;
-  bool open = false;
   for (int begin = 0; begin < num_cells_; begin += bin_cells) {
     const int end = std::min(num_cells_, begin + bin_cells);
-    Run bin;
+    Run& bin = bins.emplace_back();
     for (int i = begin; i < end; ++i) {
       for (int r = 0; r < 2; ++r) {
         const double w = p_[r][i];
@@ -329,17 +330,35 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
     total += bin.weight;
     total_s += bin.sum_s;
     total_s2 += bin.sum_s2;
-    if (bin.weight < kEstimateMinWeight) {
+  }
+  // The highest-density region: bins by mass, heaviest first, until the
+  // rest holds at most kOutsideModesMass of the total.
+  std::vector<int> order(bins.size());
+  for (size_t b = 0; b < bins.size(); ++b) order[b] = static_cast<int>(b);
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return bins[a].weight > bins[b].weight || (bins[a].weight == bins[b].weight && a < b);
+  });
+  std::vector<bool> in_region(bins.size(), false);
+  double kept = 0.0;
+  for (const int b : order) {
+    if (kept >= (1.0 - kOutsideModesMass) * total || bins[b].weight <= 0.0) break;
+    in_region[b] = true;
+    kept += bins[b].weight;
+  }
+  std::vector<Run> runs;
+  bool open = false;
+  for (size_t b = 0; b < bins.size(); ++b) {
+    if (!in_region[b]) {
       open = false;
       continue;
     }
     if (!open) runs.emplace_back();
     open = true;
     Run& run = runs.back();
-    run.weight += bin.weight;
-    run.forward += bin.forward;
-    run.sum_s += bin.sum_s;
-    run.sum_s2 += bin.sum_s2;
+    run.weight += bins[b].weight;
+    run.forward += bins[b].forward;
+    run.sum_s += bins[b].sum_s;
+    run.sum_s2 += bins[b].sum_s2;
   }
   LocalizationEstimate estimate;
   if (total > 0.0) {

@@ -23,9 +23,12 @@
 // and the observation weight ω of observation_likelihood.h (the robot is on
 // the route: no corridor term), then normalisation.
 //
-// Estimate: modes along the route, O(cells): the mass of both directions in
-// bins of ~mode_cell_m of arc length; runs of bins holding ≥ 1e-7 form one
-// mode, whose pose is the route's at the mode's mean arc length (heading the
+// Estimate: modes along the route, O(cells + bins·log bins): the mass of
+// both directions in bins of ~mode_cell_m of arc length; the bins of the
+// highest-density region (the heaviest bins that together hold 1 − 10⁻³ of
+// the mass, so that the thin uniform recovery mass is in no mode, as a
+// particle cloud of ~1,000 particles resolves no mass below 10⁻³) and runs
+// of them form one mode each, whose pose is the route's at the mode's mean arc length (heading the
 // tangent, reversed when the backward direction holds most of it) and whose
 // covariance is the along-route variance in the tangent's direction and the
 // heading's circular variance (−2 ln |2f − 1|, f the forward share). The

@@ -164,6 +164,64 @@ TEST(RouteGridFilter, LocalizesFromAGlobalStartAndRecoversFromAKidnapping) {
   EXPECT_LT(recovered_at, 40);  // 80 m
 }
 
+TEST(RouteGridFilter, TheThinRecoveryMassIsInNoMode) {
+  // A belief N(300 m, 3²) along the route; one motion update spreads a
+  // recovery floor of 5·10⁻⁴ uniformly over the route. That mass lies in
+  // every bin, but it is no mode: the mode is the Gaussian's (a mode that
+  // took the floor in would have a std of ~4.7 m).
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(7);
+  RouteGridOptions options;
+  options.recovery_floor = 5e-4;
+  options.motion_noise_std_m = 0.0;
+  options.motion_noise_fraction = 0.0;
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  const Pose2 mean = model->map().PoseAt(300.0);
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  covariance.diagonal() << 4.5, 4.5, 0.01;  // trace 9 m²: σ 3 m along the route
+  ASSERT_TRUE(filter->InitializeGaussian(mean, covariance).ok());
+  auto moved = filter->Predict(Pose2{0.0, 0.0, 0.0});
+  ASSERT_TRUE(moved.ok()) << moved.status();
+  const LocalizationEstimate& estimate = moved->estimate;
+  ASSERT_FALSE(estimate.modes.empty());
+  EXPECT_NEAR(estimate.modes.front().position_std_m(), 3.0, 0.3);
+  EXPECT_GT(estimate.modes.front().weight, 0.999 - 1e-6);
+  EXPECT_NEAR(Error(estimate, mean), 0.0, 1.0);
+  // The whole belief holds the floor: its spread is wider.
+  EXPECT_GT(estimate.cloud_std_m, 4.0);
+}
+
+TEST(ObservationCalibration, FramesOffTheRouteAreNotUsed) {
+  // A second traversal that leaves the route for its last third (60 m to
+  // the side): calibrated on its on-route frames, it equals the calibration
+  // of those frames alone.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
+  const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, 0.05, 4);
+  const int frames = static_cast<int>(drive.poses.size());
+  const int on_route = 2 * frames / 3;
+  DescriptorMatrix all(frames, kDim);
+  std::vector<Pose2> poses = drive.poses;
+  for (int k = 0; k < frames; ++k) {
+    all.row(k) = drive.observations[k];
+    if (k >= on_route) poses[k].y_m += 60.0, poses[k].x_m += 60.0;
+  }
+  const std::vector<Pose2> kept(drive.poses.begin(), drive.poses.begin() + on_route);
+  const DescriptorMatrix kept_rows = all.topRows(on_route);
+  auto with_excursion = CalibrateObservations(*model, {{&poses, &all}});
+  auto on_route_only = CalibrateObservations(*model, {{&kept, &kept_rows}});
+  ASSERT_TRUE(with_excursion.ok() && on_route_only.ok()) << with_excursion.status();
+  // The excursion's frames are ~60–85 m off: none is used.
+  EXPECT_EQ(with_excursion->num_frames, on_route_only->num_frames);
+  EXPECT_DOUBLE_EQ(with_excursion->sigma_obs, on_route_only->sigma_obs);
+  EXPECT_DOUBLE_EQ(with_excursion->corridor_sigma_m, 2.0);
+  // A traversal entirely off the route cannot calibrate.
+  std::vector<Pose2> away = drive.poses;
+  for (Pose2& p : away) p.y_m += 500.0;
+  auto none = CalibrateObservations(*model, {{&away, &all}});
+  EXPECT_EQ(none.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(none.status().message().find("on the map"), std::string::npos) << none.status();
+}
+
 TEST(MonteCarloLocalizer, DefaultsLocalizeFromAGlobalStartAlongTheRoute) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(11);
   MclOptions options;

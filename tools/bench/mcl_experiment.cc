@@ -465,8 +465,9 @@ void Summarize(double radius_m, MclModeResult* m) {
 // One configuration: the map of `map_traversal` adapted by `adapter`, every
 // query in both modes.
 absl::StatusOr<MclConfiguration> RunConfiguration(
-    MclConfiguration config, const Traversal& map_traversal, const std::vector<Traversal>& queries,
-    const learn::Adapter& adapter, const MclExperimentOptions& options, const MclProgress& say) {
+    MclConfiguration config, const Traversal& map_traversal, const Traversal& calibration_traversal,
+    const std::vector<Traversal>& queries, const learn::Adapter& adapter,
+    const MclExperimentOptions& options, const MclProgress& say) {
   const DescriptorMatrix map_adapted = adapter.Forward(map_traversal.descriptors);
   const std::vector<double> map_arc_length_m = map::ArcLengths(map_traversal.poses);
   FLATVPR_ASSIGN_OR_RETURN(const std::vector<int> anchors,
@@ -483,15 +484,18 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
                            mcl::RouteObservationModel::Create(std::move(sparse_map)));
   MapModel map;
   map.model = std::make_shared<const mcl::RouteObservationModel>(std::move(model));
-  FLATVPR_ASSIGN_OR_RETURN(
-      map.calibration,
-      mcl::CalibrateObservations(*map.model, {{&map_traversal.poses, &map_adapted}}));
+  const DescriptorMatrix calibration_adapted =
+      &calibration_traversal == &map_traversal ? map_adapted
+                                               : adapter.Forward(calibration_traversal.descriptors);
+  FLATVPR_ASSIGN_OR_RETURN(map.calibration,
+                           mcl::CalibrateObservations(
+                               *map.model, {{&calibration_traversal.poses, &calibration_adapted}}));
   config.calibration = absl::StrFormat(
       "σ_obs %.4f, k %.1f, σ_c %.2f m, L_c %.0f m, e near %.4f, ρ near %.3f (%d frames of %s)",
       map.calibration.sigma_obs, map.calibration.dof, map.calibration.corridor_sigma_m,
       map.calibration.correlation_length_m, map.calibration.residual_sq_near,
       map.calibration.residual_ratio_near,
-      map.calibration.num_frames, map_traversal.name);
+      map.calibration.num_frames, calibration_traversal.name);
   say(absl::StrFormat("  %s calibration: %s", config.name, config.calibration));
 
   std::vector<DescriptorMatrix> adapted;
@@ -543,10 +547,22 @@ absl::StatusOr<MapAdapters> AdaptersFor(const Traversal& map_traversal,
 
 absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
                         const std::string& name_prefix, const Traversal& map_traversal,
-                        const std::vector<Traversal>& queries,
+                        std::vector<Traversal> queries,
                         const MapAdapters& adapters,
                         const MclExperimentOptions& options, const MclProgress& say,
                         MclExperimentResult* result) {
+  // The held-out calibration traversal: the last query session, no longer queried.
+  std::optional<Traversal> held_out;
+  if (!options.calibrate_on_map_session) {
+    if (queries.size() < 2) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          dataset, ": a held-out calibration traversal needs at least 2 query sessions (or "
+                   "calibrate on the map session)"));
+    }
+    held_out = std::move(queries.back());
+    queries.pop_back();
+  }
+  const Traversal& calibration_traversal = held_out.has_value() ? *held_out : map_traversal;
   for (const auto& [adapter_name, adapter] : adapters.adapters) {
     MclConfiguration config;
     config.name = absl::StrCat(name_prefix, "_", adapter_name);
@@ -557,7 +573,8 @@ absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
     config.odometry = odometry;
     FLATVPR_ASSIGN_OR_RETURN(
         MclConfiguration done,
-        RunConfiguration(std::move(config), map_traversal, queries, adapter, options, say));
+        RunConfiguration(std::move(config), map_traversal, calibration_traversal, queries, adapter,
+                         options, say));
     result->configurations.push_back(std::move(done));
   }
   return absl::OkStatus();
@@ -879,6 +896,9 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_flag("--paper", options->paper,
                 "MCL in the paper's configuration (2-D state, σ_obs = 0.20, uniform start, no "
                 "corridor, no injection) instead of the calibrated route-aware defaults");
+  cmd->add_flag("--calibrate-on-map-session", options->calibrate_on_map_session,
+                "calibrate the observations on the map session's own frames instead of a "
+                "held-out traversal (the last query session, then not queried)");
   cmd->add_option("--modes", options->modes, "filters: classical, diffusion, route-grid")
       ->capture_default_str();
   cmd->add_option("--data", options->data_dir,
