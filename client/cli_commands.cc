@@ -416,6 +416,9 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
   } else if (options.knot_bytes != 0 || !options.codebook_session_ids.empty()) {
     return absl::InvalidArgumentError("--knot-bytes and --codebook-session need --knots-m");
   }
+  for (const int64_t id : options.calibration_session_ids) {
+    request.add_calibration_session_ids(id);
+  }
   v1::AnchorSelection* anchors = request.mutable_anchors();
   anchors->set_values(options.sampled_anchors ? v1::ANCHOR_VALUES_SAMPLED
                                               : v1::ANCHOR_VALUES_FITTED);

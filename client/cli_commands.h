@@ -77,6 +77,7 @@ struct BuildOptions {
   double robustness_weight = -1.0;
   double target_residual = -1.0;
   std::vector<int64_t> traversal_session_ids;  // other traversals for the EM loop
+  std::vector<int64_t> calibration_session_ids;  // traversals to calibrate localization on
   bool fitted_anchors = false;   // the default anyway: kept for old scripts
   bool sampled_anchors = false;  // the anchor frames' own values instead of fitted ones
   std::string anchor_storage;  // "float32" | "float16" | empty (float32)

@@ -126,6 +126,9 @@ int main(int argc, char** argv) {
                             "(e.g. 8; docs/RESULTS.md frontier)");
   build_command->add_option("--knot-bytes", build.knot_bytes,
                             "Code bytes per knot (must divide D; default 64)");
+  build_command->add_option("--calibration-session", build.calibration_session_ids,
+                            "Other traversal(s) of the route to calibrate localization on "
+                            "(default: the source session, with the EM traversals)");
   build_command->add_option("--codebook-session", build.codebook_session_ids,
                             "Session(s) the knot codebook is trained on (default: the adapter's "
                             "training sessions)");

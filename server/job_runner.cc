@@ -483,13 +483,22 @@ namespace {
 // session), else — an identity adapter, or sessions deleted since — on the
 // session itself; with the trainer's default seed.
 // The observation calibration Localize uses by default (MapParameters.
-// localization), from the adapted frames of the source session and of the
-// build's other traversals; nullopt, with a warning, when it cannot be
-// measured (the map is still built; Localize then uses uncalibrated defaults).
-std::optional<mcl::ObservationCalibration> CalibrateMap(
-    ServerState* state, storage::JobId job_id, const map::SparseMap& map,
-    const learn::Adapter& adapter, const Session& session, const DescriptorMatrix& adapted,
-    const std::vector<storage::SessionId>& traversal_ids) {
+// localization), from the adapted frames of the traversals `traversal_ids`
+// and, `with_source` or when they give none (too few frames on the route),
+// of the source session; with the other sessions it was measured on and
+// whether the source session was one. nullopt, with a warning, when it cannot be measured (the map is still
+// built; Localize then uses uncalibrated defaults).
+struct MapCalibration {
+  mcl::ObservationCalibration calibration;
+  std::vector<int64_t> other_session_ids;
+  bool used_source = false;
+};
+std::optional<MapCalibration> CalibrateMap(ServerState* state, storage::JobId job_id,
+                                           const map::SparseMap& map,
+                                           const learn::Adapter& adapter, const Session& session,
+                                           const DescriptorMatrix& adapted,
+                                           const std::vector<storage::SessionId>& traversal_ids,
+                                           bool with_source) {
   absl::StatusOr<mcl::RouteObservationModel> model = mcl::RouteObservationModel::Create(map);
   if (!model.ok()) {
     spdlog::warn("job {}: no localization calibration: {}", job_id.value, model.status().ToString());
@@ -497,24 +506,46 @@ std::optional<mcl::ObservationCalibration> CalibrateMap(
   }
   std::vector<Session> others;
   std::vector<DescriptorMatrix> others_adapted;
+  MapCalibration out;
   for (const storage::SessionId id : traversal_ids) {
     absl::StatusOr<Session> other = state->repository->LoadSession(id);
-    if (!other.ok()) continue;
+    if (!other.ok()) {
+      spdlog::warn("job {}: calibration session {} not loaded: {}", job_id.value, id.value,
+                   other.status().ToString());
+      continue;
+    }
     others_adapted.push_back(adapter.Forward(other->descriptors));
     others.push_back(*std::move(other));
+    out.other_session_ids.push_back(id.value);
   }
-  std::vector<mcl::CalibrationTraversal> traversals = {{&session.poses, &adapted}};
-  for (size_t k = 0; k < others.size(); ++k) {
-    traversals.push_back({&others[k].poses, &others_adapted[k]});
+  if (!others.empty()) {
+    std::vector<mcl::CalibrationTraversal> traversals;
+    if (with_source) traversals.push_back({&session.poses, &adapted});
+    for (size_t k = 0; k < others.size(); ++k) {
+      traversals.push_back({&others[k].poses, &others_adapted[k]});
+    }
+    absl::StatusOr<mcl::ObservationCalibration> calibration =
+        mcl::CalibrateObservations(*model, traversals);
+    if (calibration.ok()) {
+      out.calibration = *calibration;
+      out.used_source = with_source;
+      return out;
+    }
+    spdlog::warn("job {}: calibration on the other traversals failed ({}); using the source "
+                 "session",
+                 job_id.value, calibration.status().ToString());
   }
   absl::StatusOr<mcl::ObservationCalibration> calibration =
-      mcl::CalibrateObservations(*model, traversals);
+      mcl::CalibrateObservations(*model, {{&session.poses, &adapted}});
   if (!calibration.ok()) {
     spdlog::warn("job {}: no localization calibration: {}", job_id.value,
                  calibration.status().ToString());
     return std::nullopt;
   }
-  return *calibration;
+  out.calibration = *calibration;
+  out.other_session_ids.clear();
+  out.used_source = true;
+  return out;
 }
 
 absl::StatusOr<map::CodedSection> CodeKnots(ServerState* state, storage::AdapterId adapter_id,
@@ -721,10 +752,20 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
                                {"adapter_id", adapter_id.value},
                                {"job_id", job_id.value},
                                {"built_unix_ms", NowUnixMs()}};
-  if (std::optional<mcl::ObservationCalibration> calibration =
+  // Named calibration sessions alone; else the source session with the EM
+  // traversals.
+  const bool named = !job.calibration_session_ids.empty();
+  if (std::optional<MapCalibration> calibration =
           CalibrateMap(state, job_id, stored, decoded->adapter, *session, adapted,
-                       job.traversal_session_ids)) {
-    CalibrationToProto(*calibration, build.mutable_localization());
+                       named ? job.calibration_session_ids : job.traversal_session_ids,
+                       /*with_source=*/!named)) {
+    CalibrationToProto(calibration->calibration, build.mutable_localization());
+    if (calibration->used_source) {
+      build.mutable_localization()->add_session_ids(job.session_id.value);
+    }
+    for (const int64_t id : calibration->other_session_ids) {
+      build.mutable_localization()->add_session_ids(id);
+    }
   }
   contents.build_parameters_json = ToStoredJson(build);
   contents.provenance_json = provenance.dump();

@@ -60,6 +60,9 @@ struct BuildMapJob {
   v1::AnchorSelection anchors;  // as requested, stored in the map's parameters
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<storage::SessionId> traversal_session_ids;  // EM: other traversals
+  // Traversals the localization calibration is measured on alone (empty:
+  // the source session with the EM traversals).
+  std::vector<storage::SessionId> calibration_session_ids;
   // A coded map: knots instead of anchors (the anchors above then only give
   // the polyline); the codebook is trained on the adapter's training sessions.
   std::optional<MapBuildSetup::Knots> knots;

@@ -148,23 +148,36 @@ grpc::Status MapServiceImpl::BuildMap(grpc::ServerContext* context,
         absl::StrCat("knots.code_bytes ", job.knots->code_bytes, " must divide the session's D = ",
                      session->descriptor_dim)));
   }
+  // Another session the build reads: it exists and has the map's D.
+  const auto other_session = [&](int64_t id, const char* role,
+                                 std::vector<storage::SessionId>* into) -> absl::Status {
+    absl::StatusOr<storage::SessionInfo> other =
+        state_->repository->GetSessionInfo(storage::SessionId{id});
+    if (!other.ok()) return other.status();
+    if (other->descriptor_dim != session->descriptor_dim) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          role, " session ", id, " has descriptor dimension ", other->descriptor_dim,
+          ", session ", session->id.value, " ", session->descriptor_dim));
+    }
+    into->push_back(other->id);
+    num_frames += other->num_frames;
+    return absl::OkStatus();
+  };
   for (int64_t id : setup->traversal_session_ids) {
     if (!request->has_train()) {
       return ToGrpcStatus(absl::InvalidArgumentError(
           "anchors.traversal_session_ids need training parameters (train): the EM loop trains "
           "on them"));
     }
-    absl::StatusOr<storage::SessionInfo> other =
-        state_->repository->GetSessionInfo(storage::SessionId{id});
-    if (!other.ok()) return ToGrpcStatus(other.status());
-    if (other->descriptor_dim != session->descriptor_dim) {
-      return ToGrpcStatus(absl::InvalidArgumentError(
-          absl::StrCat("traversal session ", id, " has descriptor dimension ",
-                       other->descriptor_dim, ", session ", session->id.value, " ",
-                       session->descriptor_dim)));
+    if (absl::Status s = other_session(id, "traversal", &job.traversal_session_ids); !s.ok()) {
+      return ToGrpcStatus(s);
     }
-    job.traversal_session_ids.push_back(other->id);
-    num_frames += other->num_frames;
+  }
+  for (const int64_t id : setup->calibration_session_ids) {
+    if (absl::Status s = other_session(id, "calibration", &job.calibration_session_ids);
+        !s.ok()) {
+      return ToGrpcStatus(s);
+    }
   }
   job.name = request->name();
   int adapter_hidden_dim = 0;

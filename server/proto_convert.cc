@@ -594,6 +594,14 @@ absl::StatusOr<MapBuildSetup> MapBuildSetupFromProto(const v1::BuildMapRequest& 
              (request.knots().code_bytes() != 0 || !request.knots().codebook_session_ids().empty())) {
     return absl::InvalidArgumentError("knots.code_bytes and codebook_session_ids need knots.spacing_m");
   }
+  for (const int64_t id : request.calibration_session_ids()) {
+    if (id == request.session_id()) {
+      return absl::InvalidArgumentError(
+          "calibration_session_ids lists the map's own session: name other traversals (without "
+          "any, the source session is used)");
+    }
+    setup.calibration_session_ids.push_back(id);
+  }
   switch (anchors.values()) {
     case v1::ANCHOR_VALUES_UNSPECIFIED:
     case v1::ANCHOR_VALUES_FITTED:

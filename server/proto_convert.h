@@ -181,6 +181,7 @@ struct MapBuildSetup {
   v1::AnchorSelection anchors;         // as requested, stored with the map
   FloatStorage anchor_storage = FloatStorage::kFloat32;
   std::vector<int64_t> traversal_session_ids;  // EM: other traversals of the route
+  std::vector<int64_t> calibration_session_ids;  // traversals to calibrate localization on
   // A coded map's knots (KnotCoding); nullopt: an anchor map.
   struct Knots {
     double spacing_m = 8.0;

@@ -209,6 +209,55 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
   }
 }
 
+TEST_F(LocalizeTest, ACalibrationOnAnotherTraversalIsStoredAndUsed) {
+  // The same session and adapter, calibrated on session 2 (another
+  // traversal, as a localizing robot is) instead of its own frames.
+  absl::StatusOr<v1::MapInfo> own = client_->GetMap(map_id_);
+  ASSERT_TRUE(own.ok()) << own.status();
+  v1::BuildMapRequest request;
+  request.set_session_id(session_ids_[0]);
+  request.set_adapter_id(own->adapter_id());
+  request.set_anchor_spacing_m(kAnchorSpacingM);
+  request.add_calibration_session_ids(session_ids_[2]);
+  absl::StatusOr<v1::BuildMapResponse> started = client_->BuildMap(request);
+  ASSERT_TRUE(started.ok()) << started.status();
+  absl::StatusOr<v1::JobProgress> done = client_->WatchJob(started->job_id());
+  ASSERT_TRUE(done.ok()) << done.status();
+  ASSERT_EQ(done->state(), v1::JOB_STATE_SUCCEEDED) << done->message();
+  absl::StatusOr<v1::MapInfo> other = client_->GetMap(done->result_id());
+  ASSERT_TRUE(other.ok()) << other.status();
+  const v1::LocalizationCalibration& in_session = own->parameters().localization();
+  const v1::LocalizationCalibration& across = other->parameters().localization();
+  ASSERT_EQ(in_session.session_ids_size(), 1);
+  EXPECT_EQ(in_session.session_ids(0), session_ids_[0]);
+  ASSERT_EQ(across.session_ids_size(), 1);
+  EXPECT_EQ(across.session_ids(0), session_ids_[2]);
+  // Another season's frames sit farther from the map than its own.
+  EXPECT_GT(across.residual_sq_near(), in_session.residual_sq_near());
+  EXPECT_GT(across.residual_ratio_near(), in_session.residual_ratio_near());
+  // The anchors are the same map: only the calibration differs.
+  EXPECT_EQ(other->parameters().anchor_spacing_m(), own->parameters().anchor_spacing_m());
+
+  // Localize uses the stored calibration: a stream on that map answers.
+  v1::LocalizeStart start;
+  start.set_map_id(done->result_id());
+  start.set_mode(v1::LOCALIZATION_MODE_ROUTE_GRID);
+  absl::StatusOr<std::unique_ptr<client::LocalizeStream>> stream =
+      client_->OpenLocalizeStream(start);
+  ASSERT_TRUE(stream.ok()) << stream.status();
+  EXPECT_FALSE(Replay(**stream).empty());
+  EXPECT_TRUE((*stream)->Finish().ok());
+
+  // The map's own session, an unknown session: refused, naming it.
+  request.set_calibration_session_ids(0, session_ids_[0]);
+  absl::StatusOr<v1::BuildMapResponse> own_session = client_->BuildMap(request);
+  EXPECT_EQ(own_session.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(own_session.status().message().find("calibration_session_ids"), std::string::npos)
+      << own_session.status();
+  request.set_calibration_session_ids(0, 9999);
+  EXPECT_EQ(client_->BuildMap(request).status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(LocalizeTest, RouteGridStreamEqualsTheCoreFilterOnTheExportedMap) {
   ExportedMap exported;
   ASSERT_NO_FATAL_FAILURE(Export(&exported));

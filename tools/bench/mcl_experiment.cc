@@ -553,11 +553,11 @@ absl::Status RunDataset(const std::string& dataset, const std::string& odometry,
                         MclExperimentResult* result) {
   // The held-out calibration traversal: the last query session, no longer queried.
   std::optional<Traversal> held_out;
-  if (!options.calibrate_on_map_session) {
+  if (options.calibrate_held_out) {
     if (queries.size() < 2) {
       return absl::InvalidArgumentError(absl::StrCat(
           dataset, ": a held-out calibration traversal needs at least 2 query sessions (or "
-                   "calibrate on the map session)"));
+                   "calibrate on the map session, the default)"));
     }
     held_out = std::move(queries.back());
     queries.pop_back();
@@ -896,9 +896,9 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_flag("--paper", options->paper,
                 "MCL in the paper's configuration (2-D state, σ_obs = 0.20, uniform start, no "
                 "corridor, no injection) instead of the calibrated route-aware defaults");
-  cmd->add_flag("--calibrate-on-map-session", options->calibrate_on_map_session,
-                "calibrate the observations on the map session's own frames instead of a "
-                "held-out traversal (the last query session, then not queried)");
+  cmd->add_flag("--calibrate-held-out", options->calibrate_held_out,
+                "calibrate the observations on a held-out traversal (the last query session, "
+                "then not queried) instead of the map session's own frames");
   cmd->add_option("--modes", options->modes, "filters: classical, diffusion, route-grid")
       ->capture_default_str();
   cmd->add_option("--data", options->data_dir,

@@ -59,11 +59,12 @@ struct MclExperimentOptions {
   // σ_obs = 0.20 Gaussian, no corridor, uniform start over the bounding box,
   // no injection) instead of the defaults with the map's calibration.
   bool paper = false;
-  // Where the map's observation calibration comes from: false, a held-out
+  // Where the map's observation calibration comes from: false, the map
+  // session's own frames (what BuildMap does by default); true, a held-out
   // traversal (the dataset's last query session, which is then not
-  // queried: another traversal, as every robot that localizes is); true,
-  // the map session's own frames (what a single-session BuildMap has).
-  bool calibrate_on_map_session = false;
+  // queried: another traversal, as every robot that localizes is; BuildMap's
+  // calibration_session_ids).
+  bool calibrate_held_out = false;
   // Filters run: "classical", "diffusion", "route-grid".
   std::vector<std::string> modes = {"classical", "diffusion", "route-grid"};
   // Run r (query index r) uses filter seed seed + r in both modes; the
