@@ -42,6 +42,9 @@ double SynchronisedSquaredDistance(const std::vector<Pose2>& poses,
 }  // namespace
 
 double NormalizeAngle(double angle_rad) {
+  // Already in (−π, π]: itself (what the remainder below gives), without the
+  // remainder's cost (MCL normalises every particle's heading per update).
+  if (angle_rad > -std::numbers::pi && angle_rad <= std::numbers::pi) return angle_rad;
   constexpr double kTwoPi = 2.0 * std::numbers::pi;
   double wrapped = std::remainder(angle_rad, kTwoPi);  // [−π, π]
   if (wrapped <= -std::numbers::pi) wrapped += kTwoPi;

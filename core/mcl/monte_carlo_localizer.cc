@@ -283,9 +283,8 @@ void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double we
     Eigen::Vector2d position(x_m_[i], y_m_[i]);
     for (int m = 0; m < options_.langevin_steps; ++m) {
       const PositionResidual r = model_->Evaluate(terms, position, /*gradients=*/true);
-      double descriptor_slope = 0.0;
+      const double descriptor_slope = likelihood_.DescriptorSlope(r.residual_sq);
       double corridor_slope = 0.0;
-      (void)likelihood_.Descriptor(r.residual_sq, &descriptor_slope);
       (void)likelihood_.Corridor(r.lateral_sq_m2, &corridor_slope);
       position += (eta * weight) * (descriptor_slope * r.residual_gradient +
                                     corridor_slope * r.lateral_gradient);

@@ -62,6 +62,19 @@ double ObservationLikelihood::Descriptor(double residual_sq, double* slope) cons
   return -t_scale_ * std::log1p(x);
 }
 
+double ObservationLikelihood::DescriptorSlope(double residual_sq) const {
+  if (t_scale_ == 0.0) return -inv_two_sigma_sq_;
+  return -t_scale_ * inv_nu_sigma_sq_ / (1.0 + residual_sq * inv_nu_sigma_sq_);
+}
+
+void ObservationLikelihood::DescriptorInPlace(Eigen::Ref<Eigen::ArrayXd> residual_sq) const {
+  if (t_scale_ == 0.0) {
+    residual_sq *= -inv_two_sigma_sq_;
+    return;
+  }
+  residual_sq = -t_scale_ * (residual_sq * inv_nu_sigma_sq_).log1p();
+}
+
 double ObservationLikelihood::ObservationWeight(double travelled_m) const {
   const double length = parameters_.correlation_length_m;
   if (!(length > 0.0)) return 1.0;

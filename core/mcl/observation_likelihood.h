@@ -87,6 +87,11 @@ class ObservationLikelihood {
 
   // ℓ_d(e), and dℓ_d/de into *slope when not null.
   double Descriptor(double residual_sq, double* slope = nullptr) const;
+  // dℓ_d/de alone (no logarithm: the Langevin score needs only the slope).
+  double DescriptorSlope(double residual_sq) const;
+  // ℓ_d of every value of `residual_sq`, in place, vectorised (the route
+  // grid evaluates ~10⁴ cells per update); equal to Descriptor to rounding.
+  void DescriptorInPlace(Eigen::Ref<Eigen::ArrayXd> residual_sq) const;
   // ℓ_c(d⊥) from d⊥², and dℓ_c/d(d⊥²) into *slope when not null (0 without
   // a corridor).
   double Corridor(double lateral_sq_m2, double* slope = nullptr) const;

@@ -240,27 +240,31 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::Vecto
   const double weight = likelihood_.ObservationWeight(travelled_m_);
   travelled_m_ = 0.0;
   const int last_segment = static_cast<int>(anchor_s_m_.size()) - 2;
-  scratch_.resize(2 * static_cast<size_t>(num_cells_));
-  double max_log = -std::numeric_limits<double>::infinity();
+  // e of every cell, then ℓ_d of all of them at once (vectorised).
+  log_likelihood_.resize(2 * static_cast<Eigen::Index>(num_cells_));
   for (int r = 0; r < 2; ++r) {
-    double* log_likelihood = scratch_.data() + static_cast<size_t>(r) * num_cells_;
+    double* residual_sq = log_likelihood_.data() + static_cast<size_t>(r) * num_cells_;
     int j = 0;  // anchor segment, moving with s (the cells are in increasing s)
     for (int i = 0; i < num_cells_; ++i) {
       const double s = arc_length_m(i, r == 0 ? 1 : -1);
       while (j < last_segment && s >= anchor_s_m_[j + 1]) ++j;
       const double t =
           std::clamp((s - anchor_s_m_[j]) / (anchor_s_m_[j + 1] - anchor_s_m_[j]), 0.0, 1.0);
-      const double e =
-          std::max(0.0, terms->a[j] - 2.0 * t * terms->b[j] + t * t * terms->c[j]);
-      log_likelihood[i] = weight * likelihood_.Descriptor(e);
-      max_log = std::max(max_log, log_likelihood[i]);
+      residual_sq[i] = std::max(0.0, terms->a[j] - 2.0 * t * terms->b[j] + t * t * terms->c[j]);
     }
   }
+  likelihood_.DescriptorInPlace(log_likelihood_);
+  log_likelihood_ *= weight;
+  const double max_log = log_likelihood_.maxCoeff();
+  // Whole-array operations on the aligned array (the split into packets
+  // depends only on its size), then a scalar product and sum: the same bits
+  // in every process, whatever the alignment of p_.
+  log_likelihood_ = (log_likelihood_ - max_log).exp();
   double sum = 0.0;
   for (int r = 0; r < 2; ++r) {
-    const double* log_likelihood = scratch_.data() + static_cast<size_t>(r) * num_cells_;
+    const double* factor = log_likelihood_.data() + static_cast<size_t>(r) * num_cells_;
     for (int i = 0; i < num_cells_; ++i) {
-      p_[r][i] *= std::exp(log_likelihood[i] - max_log);
+      p_[r][i] *= factor[i];
       sum += p_[r][i];
     }
   }

@@ -149,6 +149,7 @@ class RouteGridFilter {
   // Distance driven since the previous observation (∞ before the first).
   double travelled_m_ = std::numeric_limits<double>::infinity();
   std::vector<double> scratch_;
+  Eigen::ArrayXd log_likelihood_;  // Correct: e, then ℓ_d, of every cell of both directions
 };
 
 }  // namespace flatvpr::mcl

@@ -68,6 +68,9 @@ TEST(ObservationLikelihood, StudentTBoundsTheWeightOfOneBadFrame) {
   const double h = 1e-6;
   (void)robust.Descriptor(0.3, &slope);
   EXPECT_NEAR(slope, (robust.Descriptor(0.3 + h) - robust.Descriptor(0.3 - h)) / (2 * h), 1e-4);
+  EXPECT_EQ(robust.DescriptorSlope(0.3), slope);  // the slope alone, the same bits
+  (void)plain.Descriptor(0.3, &slope);
+  EXPECT_EQ(plain.DescriptorSlope(0.3), slope);
 }
 
 TEST(RouteGridFilter, OneObservationEqualsTheBruteForceBayesUpdate) {
