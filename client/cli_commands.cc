@@ -614,7 +614,9 @@ absl::StatusOr<std::optional<v1::PlacePrior>> QueryPrior(const QueryOptions& opt
     if (disc || gaussian) return absl::InvalidArgumentError("--radius-m and --sigma-m need --near");
     return std::nullopt;
   }
-  if (options.sequence) return absl::InvalidArgumentError("--near applies to place queries, not --sequence");
+  if (options.sequence) {
+    return absl::InvalidArgumentError("--near applies to place queries, not --sequence");
+  }
   if (disc == gaussian) {
     return absl::InvalidArgumentError("--near needs exactly one of --radius-m and --sigma-m");
   }
@@ -699,7 +701,8 @@ absl::Status RunQuery(const GlobalOptions& global, const QueryOptions& options) 
       std::printf("query row %d\n", first_answered + static_cast<int>(i));
     }
     std::printf("  %4s  %10s  %10s  %9s  %12s  %7s  %12s%s\n", "rank", "x_m", "y_m", "theta_rad",
-                "arc_length_m", "segment", "distance_sq", options.sigma_m > 0 ? "         score" : "");
+                "arc_length_m", "segment", "distance_sq",
+                options.sigma_m > 0 ? "         score" : "");
     if ((*results)[i].places_size() == 0) std::printf("  (no place of the map within the prior)\n");
     int rank = 1;
     for (const v1::Place& place : (*results)[i].places()) {

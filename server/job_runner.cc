@@ -486,8 +486,9 @@ namespace {
 // localization), from the adapted frames of the traversals `traversal_ids`
 // and, `with_source` or when they give none (too few frames on the route),
 // of the source session; with the other sessions it was measured on and
-// whether the source session was one. nullopt, with a warning, when it cannot be measured (the map is still
-// built; Localize then uses uncalibrated defaults).
+// whether the source session was one. nullopt, with a warning, when it
+// cannot be measured (the map is still built; Localize then uses
+// uncalibrated defaults).
 struct MapCalibration {
   mcl::ObservationCalibration calibration;
   std::vector<int64_t> other_session_ids;

@@ -145,8 +145,8 @@ struct CalibrationOptions {
 };
 
 // InvalidArgument for no traversal, a null or mismatched one, a dimension
-// that is not the model's, or fewer than 8 frames on the map in all; FailedPrecondition
-// when the residuals do not vary.
+// that is not the model's, or fewer than 8 frames on the map in all;
+// FailedPrecondition when the residuals do not vary.
 absl::StatusOr<ObservationCalibration> CalibrateObservations(
     const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
     const CalibrationOptions& options = {});

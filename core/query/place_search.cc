@@ -283,7 +283,7 @@ absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatchNear(
     for (Eigen::Index q = 0; q < queries.rows(); ++q) {
       for (Place& place : all[q]) {
         if (const auto term = prior_term(place.pose.x_m, place.pose.y_m)) {
-          place.score = prior.covariance.has_value() ? *term : 0.0;
+          place.score = *term;
           results[q].push_back(place);
         }
       }
@@ -294,23 +294,24 @@ absl::StatusOr<std::vector<std::vector<Place>>> PlaceSearcher::SearchBatchNear(
   FLATVPR_ASSIGN_OR_RETURN(
       std::vector<PointNeighbor> nearby,
       entry_positions_->Radius(prior.center.x(), prior.center.y(), reach_m));
+  // The region's entries as places (pose, segment, prior term), once for
+  // every query; each query fills in its distances.
   std::vector<int> ids;
-  std::vector<double> terms;
+  std::vector<Place> in_region;
   for (const PointNeighbor& n : nearby) {
-    const Pose2 pose = map_.PoseAt(entry_arc_length_m_[n.id]);
-    if (const auto term = prior_term(pose.x_m, pose.y_m)) {
+    Place place = PlaceAtArcLength(entry_arc_length_m_[n.id], 0.0f);
+    if (const auto term = prior_term(place.pose.x_m, place.pose.y_m)) {
+      place.score = *term;
       ids.push_back(n.id);
-      terms.push_back(*term);
+      in_region.push_back(place);
     }
   }
   const DescriptorMatrix& rows = IndexedRows();
   for (Eigen::Index q = 0; q < queries.rows(); ++q) {
     std::vector<Place>& candidates = results[q];
-    candidates.reserve(ids.size());
+    candidates = in_region;
     for (size_t i = 0; i < ids.size(); ++i) {
-      const float distance_sq = (rows.row(ids[i]) - prepared.row(q)).squaredNorm();
-      candidates.push_back(PlaceAtArcLength(entry_arc_length_m_[ids[i]], distance_sq));
-      candidates.back().score = prior.covariance.has_value() ? terms[i] : 0.0;
+      candidates[i].distance_sq = (rows.row(ids[i]) - prepared.row(q)).squaredNorm();
     }
     rank(candidates);
   }
