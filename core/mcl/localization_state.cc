@@ -8,13 +8,10 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "core/map/route.h"
+#include "core/mcl/plane_cells.h"
 
 namespace flatvpr::mcl {
 namespace {
-
-uint64_t CellKey(int64_t ix, int64_t iy) {
-  return (static_cast<uint64_t>(ix) & 0xFFFFFFFFu) << 32 | (static_cast<uint64_t>(iy) & 0xFFFFFFFFu);
-}
 
 int Find(std::vector<int>& parent, int i) {
   while (parent[i] != i) {
@@ -70,8 +67,7 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
   const double inv_cell = 1.0 / mode_cell_m;
   std::vector<uint64_t> key(n);
   for (int i = 0; i < n; ++i) {
-    key[i] = CellKey(static_cast<int64_t>(std::floor(points[i].pose.x_m * inv_cell)),
-                     static_cast<int64_t>(std::floor(points[i].pose.y_m * inv_cell)));
+    key[i] = CellKeyOf(points[i].pose.x_m, points[i].pose.y_m, inv_cell);
   }
   std::vector<uint64_t> cells = key;
   std::sort(cells.begin(), cells.end());
@@ -80,8 +76,8 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
   std::vector<int> parent(num_cells);
   std::iota(parent.begin(), parent.end(), 0);
   for (int c = 0; c < num_cells; ++c) {
-    const int64_t ix = static_cast<int32_t>(cells[c] >> 32);
-    const int64_t iy = static_cast<int32_t>(cells[c] & 0xFFFFFFFFu);
+    const int64_t ix = CellX(cells[c]);
+    const int64_t iy = CellY(cells[c]);
     for (int64_t dx = -1; dx <= 1; ++dx) {
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const uint64_t neighbour = CellKey(ix + dx, iy + dy);

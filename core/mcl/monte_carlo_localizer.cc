@@ -81,6 +81,10 @@ absl::Status MclOptions::Validate() const {
     return absl::InvalidArgumentError(absl::StrCat(
         "mcl options: resample_threshold must be in [0, 1], got ", resample_threshold));
   }
+  if (!(std::isfinite(regularization_cell_m) && regularization_cell_m >= 0.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mcl options: regularization_cell_m must be finite and >= 0, got ", regularization_cell_m));
+  }
   if (!NonNegativeFinite(extent_padding_m)) {
     return NotFiniteAndNonNegative("extent_padding_m", extent_padding_m);
   }
@@ -120,6 +124,7 @@ MclOptions MclOptions::Paper() {
   options.global_initialization = GlobalInitialization::kBoundingBox;
   options.alpha_slow = 0.0;
   options.alpha_fast = 0.0;
+  options.regularization_cell_m = 0.0;
   return options;
 }
 
@@ -371,6 +376,9 @@ int MonteCarloLocalizer::Resample() {
   if (options_.estimate_heading) theta_rad_.swap(scratch_theta_);
   log_weight_.assign(new_count, -std::log(static_cast<double>(new_count)));
   weight_.assign(new_count, 1.0 / new_count);
+  if (options_.regularization_cell_m > 0.0) {
+    RegularizeLocally(options_.regularization_cell_m, &rng_, &x_m_, &y_m_);
+  }
 
   int injected = 0;
   if (inject_probability > 0.0) {

@@ -129,6 +129,12 @@ struct MclOptions {
   // --- Resampling. ---
   // Resample when N_eff < resample_threshold · N. 0 never resamples, 1 always.
   double resample_threshold = 0.5;
+  // Local kernel regularisation after each resampling (resampling.h
+  // RegularizeLocally), neighbourhoods of 3×3 cells of this edge, metres;
+  // 0: none (the paper's filter). Without it a cloud whose motion noise is
+  // small against its belief collapses onto a few ancestors and claims a
+  // precision the posterior does not have.
+  double regularization_cell_m = 20.0;
 
   // --- Global initialisation and injected particles. ---
   GlobalInitialization global_initialization = GlobalInitialization::kAlongRoute;

@@ -18,12 +18,33 @@
 //   n = (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + sqrt(2/(9(k − 1)))·z_{1−δ})³
 //
 // (the Wilson–Hilferty approximation of the χ² quantile).
+//
+// Local kernel regularisation (a regularised particle filter: Musso, Oudjane
+// & Le Gland, "Improving Regularised Particle Filters", 2001). A resampling
+// copies particles; when the motion noise is small against the belief, the
+// copies stay stacked and the cloud collapses onto a few ancestors, tighter
+// than the posterior it samples (particle depletion). After a resampling the
+// n equally weighted positions are binned on square cells of edge c; the
+// n_loc positions in the 3×3 cells around a position's cell have a
+// covariance Σ = L·Lᵀ, and the position moves by the kernel
+//
+//   x ← x + h·L·ξ,   ξ ~ N(0, I₂),   h = (4 / ((d + 2)·n_loc))^{1/(d+4)} = n_loc^{−1/6}
+//
+// (d = 2; Silverman's bandwidth), sampling the kernel density estimate of
+// the belief instead of its stacked copies. Local, so that the modes of a
+// multimodal cloud neither blur into one another nor take each other's
+// scale; copies of one position with no other position near stay as they
+// are. No shrinkage toward a local mean (Liu & West's): with local means
+// that is a mean-shift step, which contracts every cloud it is repeated on.
+// The kernel adds h²·Σ to the local covariance, n_loc^{−1/3} of it (8 % at
+// 2,000 positions): the price of the smoothing, paid at each resampling.
 #ifndef FLATVPR_CORE_MCL_RESAMPLING_H_
 #define FLATVPR_CORE_MCL_RESAMPLING_H_
 
 #include <vector>
 
 #include "absl/types/span.h"
+#include "core/mcl/random.h"
 
 namespace flatvpr::mcl {
 
@@ -41,6 +62,11 @@ void SystematicResample(absl::Span<const double> normalized_weights, int num_sam
 // Fox's n for `num_occupied_bins` = k, `epsilon` = ε > 0 and the standard
 // normal upper quantile `z_quantile` = z_{1−δ}; rounded up. 1 when k ≤ 1.
 int KldSampleCount(int num_occupied_bins, double epsilon, double z_quantile);
+
+// Regularises positions (x_m[i], y_m[i]) in place as above, cell edge
+// `cell_m` > 0, drawing ξ from *rng. `x_m` and `y_m` have one size.
+void RegularizeLocally(double cell_m, Rng* rng, std::vector<double>* x_m,
+                       std::vector<double>* y_m);
 
 }  // namespace flatvpr::mcl
 

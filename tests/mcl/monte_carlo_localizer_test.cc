@@ -6,6 +6,8 @@
 #include <limits>
 #include <memory>
 #include <random>
+#include <set>
+#include <utility>
 #include <vector>
 
 #include "core/map/route.h"
@@ -314,6 +316,44 @@ TEST(MonteCarloLocalizer, ResamplesWhenTheEffectiveSampleSizeDropsBelowHalf) {
   ASSERT_TRUE(stats.ok());
   EXPECT_NEAR(stats->effective_sample_size, 2000.0, 1e-6);
   EXPECT_FALSE(stats->resampled);
+}
+
+// A resampling copies the heavy particles; without the regularisation the
+// copies stay stacked on their ancestor (and the cloud can collapse onto a
+// few of them), with it every particle holds a position of its own, and the
+// cloud keeps its place.
+TEST(MonteCarloLocalizer, RegularisationSpreadsTheCopiesOfAResampling) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel();
+  MclOptions options;
+  options.mode = MclMode::kClassical;
+  const auto after_resampling = [&](const MclOptions& o) {
+    MonteCarloLocalizer filter = MakeFilter(model, o);
+    Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+    covariance(0, 0) = 15.0 * 15.0;
+    covariance(1, 1) = 1.0;
+    covariance(2, 2) = 0.01;
+    EXPECT_TRUE(filter.InitializeGaussian({100.0, 0.0, 0.0}, covariance).ok());
+    absl::StatusOr<MclUpdateStats> stats = filter.Correct(model->map().InterpolateAt(100.0));
+    EXPECT_TRUE(stats.ok() && stats->resampled);
+    return filter.Particles();
+  };
+  const auto distinct = [](const std::vector<Particle>& particles) {
+    std::set<std::pair<double, double>> positions;
+    for (const Particle& p : particles) positions.insert({p.pose.x_m, p.pose.y_m});
+    return static_cast<int>(positions.size());
+  };
+  const auto mean_x = [](const std::vector<Particle>& particles) {
+    double mean = 0.0;
+    for (const Particle& p : particles) mean += p.pose.x_m / particles.size();
+    return mean;
+  };
+  options.regularization_cell_m = 0.0;
+  const std::vector<Particle> stacked = after_resampling(options);
+  EXPECT_LT(distinct(stacked), 1000);
+  options.regularization_cell_m = 20.0;
+  const std::vector<Particle> spread = after_resampling(options);
+  EXPECT_EQ(distinct(spread), 2000);
+  EXPECT_NEAR(mean_x(spread), mean_x(stacked), 1.0);
 }
 
 // Global localisation on the three-leg route from a uniform start; the

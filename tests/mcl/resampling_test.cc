@@ -2,9 +2,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
+#include <set>
+#include <utility>
 #include <vector>
+
+#include "core/mcl/random.h"
 
 namespace flatvpr::mcl {
 namespace {
@@ -105,6 +110,78 @@ TEST(KldSampleCount, MatchesFoxsFormulaByHand) {
   EXPECT_EQ(KldSampleCount(0, 0.05, 2.326), 1);
   // Halving ε doubles n.
   EXPECT_EQ(KldSampleCount(100, 0.025, 2.326), 2693);
+}
+
+struct Moments {
+  double mx = 0.0, my = 0.0, cxx = 0.0, cxy = 0.0, cyy = 0.0;
+};
+
+Moments MomentsOf(const std::vector<double>& x, const std::vector<double>& y) {
+  Moments m;
+  const double n = static_cast<double>(x.size());
+  for (size_t i = 0; i < x.size(); ++i) m.mx += x[i] / n, m.my += y[i] / n;
+  for (size_t i = 0; i < x.size(); ++i) {
+    m.cxx += (x[i] - m.mx) * (x[i] - m.mx) / n;
+    m.cxy += (x[i] - m.mx) * (y[i] - m.my) / n;
+    m.cyy += (y[i] - m.my) * (y[i] - m.my) / n;
+  }
+  return m;
+}
+
+// `distinct` positions from N((100, 50), diag(8², 2²)), each copied
+// `copies` times (what a resampling leaves).
+void StackedCloud(int distinct, int copies, uint32_t seed, std::vector<double>* x,
+                  std::vector<double>* y) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal;
+  x->clear(), y->clear();
+  for (int i = 0; i < distinct; ++i) {
+    const double px = 100.0 + 8.0 * normal(rng), py = 50.0 + 2.0 * normal(rng);
+    for (int c = 0; c < copies; ++c) x->push_back(px), y->push_back(py);
+  }
+}
+
+TEST(RegularizeLocally, SpreadsStackedCopiesAndKeepsTheCloudsMoments) {
+  std::vector<double> x, y;
+  StackedCloud(20, 100, 3, &x, &y);
+  const Moments before = MomentsOf(x, y);
+  Rng rng(7);
+  RegularizeLocally(20.0, &rng, &x, &y);
+  std::set<std::pair<double, double>> distinct;
+  for (size_t i = 0; i < x.size(); ++i) distinct.insert({x[i], y[i]});
+  EXPECT_EQ(distinct.size(), x.size());  // no two copies left stacked
+  const Moments after = MomentsOf(x, y);
+  // The cloud (std 8 × 2 m) lies within one neighbourhood of 20 m cells: its
+  // mean is kept up to the sampling noise of 2,000 draws and its covariance
+  // grows by the kernel's h² = 2000^(−1/3) = 0.079.
+  EXPECT_NEAR(after.mx, before.mx, 0.5);
+  EXPECT_NEAR(after.my, before.my, 0.15);
+  const double inflation = 1.0 + std::pow(2000.0, -1.0 / 3.0);
+  EXPECT_NEAR(after.cxx / before.cxx, inflation, 0.06);
+  EXPECT_NEAR(after.cyy / before.cyy, inflation, 0.06);
+  EXPECT_NEAR(after.cxy, inflation * before.cxy, 0.1 * std::sqrt(before.cxx * before.cyy));
+}
+
+TEST(RegularizeLocally, KeepsDistantModesApartAndCopiesOfOnePositionInPlace) {
+  // Two clouds 500 m apart and a lone position copied 50 times, 300 m from both.
+  std::vector<double> x, y, bx, by;
+  StackedCloud(10, 50, 5, &x, &y);
+  StackedCloud(10, 50, 6, &bx, &by);
+  for (size_t i = 0; i < bx.size(); ++i) x.push_back(bx[i] + 500.0), y.push_back(by[i]);
+  for (int c = 0; c < 50; ++c) x.push_back(350.0), y.push_back(350.0);
+  const std::vector<double> x0 = x, y0 = y;
+  Rng rng(11);
+  RegularizeLocally(20.0, &rng, &x, &y);
+  for (size_t i = 0; i < 1000; ++i) {
+    // Each position stays within its own cloud (|x − centre| < 60 m: a few of its std).
+    const double centre = i < 500 ? 100.0 : 600.0;
+    EXPECT_LT(std::abs(x[i] - centre), 60.0) << i;
+    EXPECT_LT(std::abs(y[i] - 50.0), 15.0) << i;
+  }
+  for (size_t i = 1000; i < x.size(); ++i) {
+    EXPECT_EQ(x[i], x0[i]);
+    EXPECT_EQ(y[i], y0[i]);
+  }
 }
 
 }  // namespace

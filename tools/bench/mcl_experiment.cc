@@ -338,6 +338,23 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
   return adapter;
 }
 
+// <out_dir>/<configuration>_trace.csv (MclExperimentOptions::trace).
+absl::Status WriteTrace(const std::string& dir, const MclConfiguration& config) {
+  std::string csv =
+      "mode,session,step,error_m,along_error_m,truth_lateral_m,mode_std_m,mode_weight,state\n";
+  for (const MclModeResult& m : config.modes) {
+    for (const MclRun& r : m.runs) {
+      for (size_t k = 0; k < r.error_m.size(); ++k) {
+        absl::StrAppendFormat(&csv, "%s,%s,%d,%.3f,%.3f,%.3f,%.3f,%.4f,%s\n", m.mode,
+                              r.query_session, k, r.error_m[k], r.along_error_m[k],
+                              r.truth_lateral_m[k], r.mode_std_m[k], r.mode_weight[k],
+                              mcl::LocalizationStateName(r.state[k]));
+      }
+    }
+  }
+  return WriteText(absl::StrCat(dir, "/", config.name, "_trace.csv"), csv);
+}
+
 // The map a configuration localizes on: its observation model and calibration.
 struct MapModel {
   std::shared_ptr<const mcl::RouteObservationModel> model;
@@ -368,6 +385,9 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
     mcl::MclOptions mcl_options = options.paper ? mcl::MclOptions::Paper() : mcl::MclOptions();
     mcl_options.mode = mode == "classical" ? mcl::MclMode::kClassical : mcl::MclMode::kDiffusion;
     mcl_options.num_particles = options.num_particles;
+    mcl_options.kld_adaptive = options.kld_adaptive;
+    mcl_options.min_particles = options.min_particles;
+    mcl_options.max_particles = options.max_particles;
     mcl_options.seed = seed;
     if (!options.paper) {
       mcl_options.likelihood = mcl::Calibrated(mcl_options.likelihood, map.calibration);
@@ -396,6 +416,15 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
                                     estimate.pose.y_m - query.poses[f].y_m);
     run.error_m.push_back(error);
     run.converged.push_back(estimate.converged);
+    const mcl::RouteProjection at_estimate =
+        map.model->Project({estimate.pose.x_m, estimate.pose.y_m});
+    const mcl::RouteProjection at_truth =
+        map.model->Project({query.poses[f].x_m, query.poses[f].y_m});
+    run.along_error_m.push_back(at_estimate.arc_length_m - at_truth.arc_length_m);
+    run.truth_lateral_m.push_back(at_truth.distance_m);
+    run.mode_std_m.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().position_std_m());
+    run.mode_weight.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().weight);
+    run.state.push_back(estimate.state);
     if (f + 1 == steps) {
       run.final_state = absl::StrFormat(
           "%s: %d modes, top %.2f of the weight, std %.1f m; rho %.3f %s",
@@ -523,6 +552,8 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
     config.modes.push_back(std::move(result));
   }
   if (!options.out_dir.empty()) FLATVPR_RETURN_IF_ERROR(WritePlots(options.out_dir, &config));
+  if (!options.out_dir.empty() && options.trace)
+    FLATVPR_RETURN_IF_ERROR(WriteTrace(options.out_dir, config));
   return config;
 }
 
@@ -869,6 +900,15 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_option("--particles", options->num_particles, "particles N")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  cmd->add_flag("--kld", options->kld_adaptive,
+                 "KLD-adaptive particle count between --min-particles and --max-particles "
+                 "(--particles at the global start)");
+  cmd->add_option("--min-particles", options->min_particles, "KLD: fewest particles")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--max-particles", options->max_particles, "KLD: most particles")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--radius", options->radius_m, "convergence / success radius, metres")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
@@ -899,6 +939,9 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_flag("--calibrate-held-out", options->calibrate_held_out,
                 "calibrate the observations on a held-out traversal (the last query session, "
                 "then not queried) instead of the map session's own frames");
+  cmd->add_flag("--trace", options->trace,
+                 "also write <configuration>_trace.csv (per step: error, along-route error, "
+                 "the top mode's std, the state) to --out-dir");
   cmd->add_option("--modes", options->modes, "filters: classical, diffusion, route-grid")
       ->capture_default_str();
   cmd->add_option("--data", options->data_dir,

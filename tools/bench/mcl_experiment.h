@@ -37,6 +37,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/mcl/localization_state.h"
 
 namespace CLI {
 class App;
@@ -55,6 +56,11 @@ struct MclExperimentOptions {
   // Correctness radius of "converged" and "success", metres.
   double radius_m = 20.0;
   int num_particles = 2000;
+  // KLD-adaptive particle count between min_particles and max_particles
+  // (MclOptions::kld_adaptive); num_particles is then the count at the global start.
+  bool kld_adaptive = false;
+  int min_particles = 500;
+  int max_particles = 5000;
   // MclOptions::Paper() (2-D state with the odometry-integrated heading,
   // σ_obs = 0.20 Gaussian, no corridor, uniform start over the bounding box,
   // no injection) instead of the defaults with the map's calibration.
@@ -93,6 +99,10 @@ struct MclExperimentOptions {
 
   // SVG plots and summary.md go here (created when missing); empty: none.
   std::string out_dir = "out/mcl";
+  // Also write <configuration>_trace.csv per configuration in out_dir: one
+  // row per step (mode, session, error, signed along-route error, the truth's
+  // distance to the route, the top mode's std and weight, the state).
+  bool trace = false;
 
   absl::Status Validate() const;
 };
@@ -106,6 +116,11 @@ struct MclRun {
   double final_error_m = 0.0;
   double update_ms = 0.0;  // mean wall time of one update
   std::vector<bool> converged;    // the filter's own flag, per step
+  // Per step: the estimate's arc length minus the truth's (both projected on
+  // the route), the truth's distance to the route, the top mode's position
+  // std and weight, and the state.
+  std::vector<double> along_error_m, truth_lateral_m, mode_std_m, mode_weight;
+  std::vector<mcl::LocalizationState> state;
   int converged_steps = 0;        // steps it said converged
   int false_converged_steps = 0;  // ... while the error exceeded the radius
   bool final_converged = false;
