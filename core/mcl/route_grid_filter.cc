@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/map/route.h"
+#include "core/mcl/plane_cells.h"
 
 namespace flatvpr::mcl {
 namespace {
@@ -44,6 +45,9 @@ absl::Status RouteGridOptions::Validate() const {
     return absl::InvalidArgumentError(absl::StrCat(
         "route grid options: residual_ratio_near must be in [0, 1], got ", residual_ratio_near));
   }
+  if (!(std::isfinite(junction_radius_m) && junction_radius_m >= 0.0)) {
+    return OutOfRange("junction_radius_m", junction_radius_m, ">= 0");
+  }
   if (max_cells < 2) {
     return absl::InvalidArgumentError(
         absl::StrCat("route grid options: max_cells must be >= 2, got ", max_cells));
@@ -77,7 +81,138 @@ RouteGridFilter::RouteGridFilter(std::shared_ptr<const RouteObservationModel> mo
       end_m_(model_->map().polyline().end_arc_length_m()),
       num_cells_(num_cells) {
   for (const map::Anchor& anchor : model_->map().anchors()) anchor_s_m_.push_back(anchor.arc_length_m);
+  BuildJunctions();
   InitializeGlobal();
+}
+
+void RouteGridFilter::BuildJunctions() {
+  junctions_.clear();
+  const double radius = options_.junction_radius_m;
+  if (!(radius > 0.0)) return;
+  const map::Route& route = model_->map().polyline();
+  // Each cell's position, and its tangent from its neighbours' positions
+  // (the geometry's, not the vertices' interpolated headings).
+  std::vector<Pose2> at(num_cells_);
+  for (int i = 0; i < num_cells_; ++i) at[i] = route.PoseAtArcLength(arc_length_m(i, 1));
+  std::vector<double> tangent(num_cells_);
+  for (int i = 0; i < num_cells_; ++i) {
+    const Pose2& a = at[std::max(0, i - 1)];
+    const Pose2& b = at[std::min(num_cells_ - 1, i + 1)];
+    tangent[i] = std::atan2(b.y_m - a.y_m, b.x_m - a.x_m);
+  }
+  // Cells by their square of edge `radius`: the candidates of a cell lie in
+  // the 3×3 squares about its own.
+  const double inv_radius = 1.0 / radius;
+  std::vector<std::pair<uint64_t, int>> keyed(num_cells_);
+  for (int i = 0; i < num_cells_; ++i) keyed[i] = {CellKeyOf(at[i].x_m, at[i].y_m, inv_radius), i};
+  std::sort(keyed.begin(), keyed.end());
+  const int separation_cells = static_cast<int>(std::ceil(4.0 * radius / options_.cell_m));
+  const double min_alignment = std::cos(std::numbers::pi / 4.0);
+  // partners[i]: the nearest candidate of each other pass (ascending j).
+  std::vector<std::vector<int>> partners(num_cells_);
+  std::vector<std::pair<int, double>> candidates;  // (j, squared distance)
+  for (int i = 0; i < num_cells_; ++i) {
+    candidates.clear();
+    const uint64_t own = CellKeyOf(at[i].x_m, at[i].y_m, inv_radius);
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      for (int64_t dy = -1; dy <= 1; ++dy) {
+        const uint64_t key = CellKey(CellX(own) + dx, CellY(own) + dy);
+        auto it = std::lower_bound(keyed.begin(), keyed.end(), std::make_pair(key, -1));
+        for (; it != keyed.end() && it->first == key; ++it) {
+          const int j = it->second;
+          if (std::abs(j - i) < separation_cells) continue;
+          const double d2 = (at[j].x_m - at[i].x_m) * (at[j].x_m - at[i].x_m) +
+                            (at[j].y_m - at[i].y_m) * (at[j].y_m - at[i].y_m);
+          if (d2 > radius * radius) continue;
+          if (std::cos(tangent[j] - tangent[i]) < min_alignment) continue;
+          candidates.emplace_back(j, d2);
+        }
+      }
+    }
+    // Candidates by arc length; a gap of more than the separation starts
+    // another pass, whose nearest candidate is kept.
+    std::sort(candidates.begin(), candidates.end());
+    double best_d2 = 0.0;
+    for (size_t c = 0; c < candidates.size(); ++c) {
+      const auto [j, d2] = candidates[c];
+      if (c == 0 || j - candidates[c - 1].first > separation_cells) {
+        partners[i].push_back(j);
+        best_d2 = d2;
+      } else if (d2 < best_d2) {
+        partners[i].back() = j;
+        best_d2 = d2;
+      }
+    }
+  }
+  for (int i = 0; i < num_cells_; ++i) {
+    for (const int j : partners[i]) {
+      if (j <= i || std::find(partners[j].begin(), partners[j].end(), i) == partners[j].end()) {
+        continue;
+      }
+      junctions_.push_back({i, j, std::cos(tangent[j] - tangent[i]) > 0.0});
+    }
+  }
+}
+
+std::vector<PoseMode> RouteGridFilter::JoinAtJunctions(const std::vector<PoseMode>& runs,
+                                                       const std::vector<int>& run_of_bin,
+                                                       int bin_cells) const {
+  std::vector<int> parent(runs.size());
+  for (size_t m = 0; m < runs.size(); ++m) parent[m] = static_cast<int>(m);
+  const auto find = [&](int m) {
+    while (parent[m] != m) m = parent[m] = parent[parent[m]];
+    return m;
+  };
+  for (const Junction& k : junctions_) {
+    const int a = run_of_bin[k.i / bin_cells];
+    const int b = run_of_bin[k.j / bin_cells];
+    if (a < 0 || b < 0) continue;
+    const int ra = find(a), rb = find(b);
+    if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
+  }
+  // Per class: the weights add, the positions' moments combine in the plane
+  // (parallel axes), the heaviest run gives the heading and its variance.
+  std::vector<PoseMode> joined;
+  std::vector<int> index_of_root(runs.size(), -1);
+  std::vector<int> heaviest;
+  for (size_t m = 0; m < runs.size(); ++m) {
+    const int root = find(static_cast<int>(m));
+    if (index_of_root[root] < 0) {
+      index_of_root[root] = static_cast<int>(joined.size());
+      joined.emplace_back();
+      heaviest.push_back(static_cast<int>(m));
+    }
+    const int c = index_of_root[root];
+    PoseMode& mode = joined[c];
+    mode.weight += runs[m].weight;
+    mode.pose.x_m += runs[m].weight * runs[m].pose.x_m;
+    mode.pose.y_m += runs[m].weight * runs[m].pose.y_m;
+    if (runs[m].weight > runs[heaviest[c]].weight) heaviest[c] = static_cast<int>(m);
+  }
+  for (size_t c = 0; c < joined.size(); ++c) {
+    joined[c].pose.x_m /= joined[c].weight;
+    joined[c].pose.y_m /= joined[c].weight;
+    joined[c].pose.theta_rad = runs[heaviest[c]].pose.theta_rad;
+    joined[c].covariance(2, 2) = runs[heaviest[c]].covariance(2, 2);
+  }
+  for (size_t m = 0; m < runs.size(); ++m) {
+    PoseMode& mode = joined[index_of_root[find(static_cast<int>(m))]];
+    const Eigen::Vector2d d(runs[m].pose.x_m - mode.pose.x_m, runs[m].pose.y_m - mode.pose.y_m);
+    mode.covariance.topLeftCorner<2, 2>() +=
+        (runs[m].weight / mode.weight) *
+        (runs[m].covariance.topLeftCorner<2, 2>() + d * d.transpose());
+  }
+  return joined;
+}
+
+void RouteGridFilter::ShareAtJunctions() {
+  for (const Junction& k : junctions_) {
+    for (int r = 0; r < 2; ++r) {
+      double& a = p_[r][k.i];
+      double& b = p_[k.same_direction ? r : 1 - r][k.j];
+      a = b = 0.5 * (a + b);
+    }
+  }
 }
 
 void RouteGridFilter::InitializeGlobal() {
@@ -212,6 +347,7 @@ double RouteGridFilter::Move(const Pose2& odometry_increment) {
     dropped_mass += Shift(r, direction * distance / options_.cell_m);
     Blur(r, variance_cells);
   }
+  ShareAtJunctions();
   // Turns: exchange reverse_probability of each direction's mass (by cell
   // index; the two grids' offsets differ by less than a cell).
   const double q = options_.reverse_probability;
@@ -350,6 +486,7 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
     kept += bins[b].weight;
   }
   std::vector<Run> runs;
+  std::vector<int> run_of_bin(bins.size(), -1);
   bool open = false;
   for (size_t b = 0; b < bins.size(); ++b) {
     if (!in_region[b]) {
@@ -358,6 +495,7 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
     }
     if (!open) runs.emplace_back();
     open = true;
+    run_of_bin[b] = static_cast<int>(runs.size()) - 1;
     Run& run = runs.back();
     run.weight += bins[b].weight;
     run.forward += bins[b].forward;
@@ -388,6 +526,7 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
                                             : std::numbers::pi * std::numbers::pi;
     modes.push_back(mode);
   }
+  if (!junctions_.empty() && modes.size() > 1) modes = JoinAtJunctions(modes, run_of_bin, bin_cells);
   std::stable_sort(modes.begin(), modes.end(),
                    [](const PoseMode& a, const PoseMode& b) { return a.weight > b.weight; });
   SetModesAndState(std::move(modes), consistency_, options_.state, &estimate);

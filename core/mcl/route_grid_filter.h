@@ -15,9 +15,22 @@
 //   leaving the route is dropped: the robot drove off the map), the fraction
 //   moves δ_r; then the noise N(0, σ_m² + (f·Δx)²) as repeated 3-tap
 //   binomial passes (each of variance ≤ ½ cell²; the variance is exact);
-//   then a fraction reverse_probability of each direction's mass moves to
-//   the other (the robot turned), and recovery_floor of the whole mass is
-//   spread uniformly (a kidnapped robot's prior, AMCL's injection for grids).
+//   then the mass of co-located cells is shared (junctions, below); then a
+//   fraction reverse_probability of each direction's mass moves to the
+//   other (the robot turned), and recovery_floor of the whole mass is spread
+//   uniformly (a kidnapped robot's prior, AMCL's injection for grids).
+//
+// Junctions. A route may pass one place more than once: a closed loop's two
+// ends, a street driven twice. Cells of different passes at one place are
+// one physical state, and a robot there may go on along either pass (the
+// transitions at the intersections of a road network's HMM). At Create,
+// each cell is paired with the nearest cell of every other pass within
+// junction_radius_m whose tangent agrees within 45° (or is opposite: then
+// forward pairs with backward), when the two are each other's nearest
+// (mutual pairs, so that no chain smears the mass along an overlap); a
+// "pass" is a run of arc length more than 4 junction radii from the cell.
+// Each motion update averages the mass of every pair. A step longer than
+// the junction's extent (about 2·junction_radius_m) may cross it unshared.
 //
 // Observation (Correct): p(i, r) ← p(i, r)·exp(ω·ℓ_d(‖q − ẑ(s_i^r)‖²)), ℓ_d
 // and the observation weight ω of observation_likelihood.h (the robot is on
@@ -28,7 +41,8 @@
 // highest-density region (the heaviest bins that together hold 1 − 10⁻³ of
 // the mass, so that the thin uniform recovery mass is in no mode, as a
 // particle cloud of ~1,000 particles resolves no mass below 10⁻³) and runs
-// of them form one mode each, whose pose is the route's at the mode's mean
+// of them form one mode each (runs joined by a junction pair are one mode,
+// their moments combined in the plane, the heavier run's heading), whose pose is the route's at the mode's mean
 // arc length (heading the tangent, reversed when the backward direction
 // holds most of it) and whose covariance is the along-route variance in the
 // tangent's direction and the heading's circular variance (−2 ln |2f − 1|, f the forward share). The
@@ -65,6 +79,8 @@ struct RouteGridOptions {
   double reverse_probability = 1e-3;
   // Per update, the fraction of mass spread uniformly.
   double recovery_floor = 1e-4;
+  // Cells of other passes this close share their mass (junctions); 0: none.
+  double junction_radius_m = 5.0;
   // ℓ_d (the corridor fields are unused).
   LikelihoodParameters likelihood;
   // The calibration's residual_ratio_near, for the consistency check of the
@@ -122,6 +138,13 @@ class RouteGridFilter {
   // Every cell with p ≥ min_weight as a weighted pose.
   std::vector<Particle> Cells(double min_weight = 0.0) const;
   const RouteGridOptions& options() const { return options_; }
+  // The junction pairs (cell i, cell j, same direction), i < j.
+  struct Junction {
+    int i = 0;
+    int j = 0;
+    bool same_direction = true;
+  };
+  const std::vector<Junction>& junctions() const { return junctions_; }
 
  private:
   RouteGridFilter(std::shared_ptr<const RouteObservationModel> model,
@@ -134,6 +157,13 @@ class RouteGridFilter {
   double Shift(int r, double cells);
   void Blur(int r, double variance_cells);
   void Normalize();
+  void BuildJunctions();
+  // Averages the mass of every junction pair.
+  void ShareAtJunctions();
+  // The modes of `runs` (one per run of bins, in bin order), runs linked by
+  // a junction pair joined; run_of_bin: each bin's run, −1 outside the region.
+  std::vector<PoseMode> JoinAtJunctions(const std::vector<PoseMode>& runs,
+                                        const std::vector<int>& run_of_bin, int bin_cells) const;
 
   std::shared_ptr<const RouteObservationModel> model_;
   RouteGridOptions options_;
@@ -143,6 +173,7 @@ class RouteGridFilter {
   double end_m_ = 0.0;
   int num_cells_ = 0;
   std::vector<double> anchor_s_m_;
+  std::vector<Junction> junctions_;
   // p[0] forward, p[1] backward; offset_[r] is δ_r.
   std::vector<double> p_[2];
   double offset_[2] = {0.0, 0.0};

@@ -346,3 +346,114 @@ TEST(LocalizationState, TwoSeparatedClustersAreAmbiguousOneIsLocalized) {
 
 }  // namespace
 }  // namespace flatvpr::mcl
+
+namespace flatvpr::mcl {
+namespace {
+
+// A route that drives one street twice in the same direction: (0, 0) → (100, 0),
+// a loop north (100, 50) → (50, 50) → (50, 0), then east again to (150, 0). The
+// stretch x ∈ [50, 100] is s ∈ [50, 100] on the first pass and s ∈ [250, 300] on
+// the second; 350 m in all, anchors every 10 m with random unit descriptors.
+std::shared_ptr<const RouteObservationModel> MakeRevisitModel(uint32_t seed) {
+  std::vector<Pose2> vertices = {{0, 0, 0},          {100, 0, M_PI / 2}, {100, 50, M_PI},
+                                 {50, 50, -M_PI / 2}, {50, 0, 0},         {150, 0, 0}};
+  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
+  EXPECT_TRUE(route.ok()) << route.status();
+  std::vector<map::Anchor> anchors;
+  for (int k = 0; k <= 35; ++k) anchors.push_back({k, route->PoseAtArcLength(10.0 * k), 10.0 * k});
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), kDim);
+  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
+  z.rowwise().normalize();
+  // One place looks the same from both passes (anchors 25..30 are 5..10).
+  for (int k = 25; k <= 30; ++k) z.row(k) = z.row(k - 20);
+  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
+  EXPECT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(*std::move(map));
+  EXPECT_TRUE(model.ok()) << model.status();
+  return std::make_shared<const RouteObservationModel>(*std::move(model));
+}
+
+TEST(RouteGridFilter, JunctionsPairTheCellsOfAStreetDrivenTwice) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeRevisitModel(5);
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model);
+  ASSERT_TRUE(filter.ok()) << filter.status();
+  // Mutual nearest cells: (i, i + 200) along the shared stretch, a cell of
+  // each pass once at most; nothing on the loop or the ends.
+  ASSERT_GE(filter->junctions().size(), 40u);
+  std::vector<int> seen(filter->num_cells(), 0);
+  for (const RouteGridFilter::Junction& k : filter->junctions()) {
+    SCOPED_TRACE(::testing::Message() << k.i << " ~ " << k.j);
+    EXPECT_GE(k.i, 45);
+    EXPECT_LE(k.i, 105);
+    EXPECT_EQ(k.j - k.i, 200);
+    EXPECT_TRUE(k.same_direction);
+    EXPECT_EQ(++seen[k.i], 1);
+    EXPECT_EQ(++seen[k.j], 1);
+  }
+  RouteGridOptions off;
+  off.junction_radius_m = 0.0;
+  absl::StatusOr<RouteGridFilter> without = RouteGridFilter::Create(model, off);
+  ASSERT_TRUE(without.ok());
+  EXPECT_TRUE(without->junctions().empty());
+}
+
+// The robot drives the first pass to x = 100, then straight on east to x = 140,
+// where only the second pass goes (the first turns north at x = 100). With
+// junctions the belief crosses to the second pass on the shared stretch and
+// follows the robot at every step; without, it follows the first pass's turn
+// north and is wrong until the observations rebuild it from the recovery mass.
+TEST(RouteGridFilter, TheBeliefFollowsTheRobotFromOnePassToAnother) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeRevisitModel(9);
+  const map::SparseMap& map = model->map();
+  std::vector<double> s;
+  for (double x = 10.0; x <= 140.0 + 1e-9; x += 1.0) s.push_back(x <= 100.0 ? x : x + 200.0);
+  const auto worst_error_past_the_turn = [&](const RouteGridOptions& options) {
+    absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+    EXPECT_TRUE(filter.ok());
+    Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+    covariance(0, 0) = 4.0, covariance(1, 1) = 1.0, covariance(2, 2) = 0.01;
+    EXPECT_TRUE(filter->InitializeGaussian({10.0, 0.0, 0.0}, covariance).ok());
+    std::mt19937 rng(3);
+    std::normal_distribution<float> noise(0.0f, 0.25f);
+    double worst = 0.0;
+    for (size_t k = 1; k < s.size(); ++k) {
+      Eigen::VectorXf z = map.InterpolateAt(s[k]);
+      for (int d = 0; d < z.size(); ++d) z[d] += noise(rng);
+      absl::StatusOr<RouteGridUpdateStats> stats = filter->Update({1.0, 0.0, 0.0}, z);
+      EXPECT_TRUE(stats.ok());
+      const double x = 10.0 + static_cast<double>(k);
+      if (x > 100.0) worst = std::max(worst, Error(stats->estimate, {x, 0.0, 0.0}));
+    }
+    return worst;
+  };
+  RouteGridOptions options;
+  options.likelihood.sigma_obs = 0.25;
+  options.likelihood.dof = kDim;
+  options.likelihood.correlation_length_m = 10.0;  // a metre's frame is a tenth of the evidence
+  EXPECT_LT(worst_error_past_the_turn(options), 3.0);
+  options.junction_radius_m = 0.0;
+  EXPECT_GT(worst_error_past_the_turn(options), 10.0);
+}
+
+// On the shared stretch the two passes hold one place: one mode, not two.
+TEST(RouteGridFilter, CoLocatedPassesAreOneMode) {
+  const std::shared_ptr<const RouteObservationModel> model = MakeRevisitModel(11);
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model);
+  ASSERT_TRUE(filter.ok());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  covariance(0, 0) = 9.0, covariance(1, 1) = 1.0, covariance(2, 2) = 0.01;
+  ASSERT_TRUE(filter->InitializeGaussian({60.0, 0.0, 0.0}, covariance).ok());
+  // Drive 15 m east with no information: the mass spreads onto the second pass.
+  for (int k = 0; k < 15; ++k) ASSERT_TRUE(filter->Predict({1.0, 0.0, 0.0}).ok());
+  const LocalizationEstimate estimate = filter->Estimate();
+  EXPECT_GT(filter->probability(275, 1), 0.1 * filter->probability(75, 1));
+  ASSERT_FALSE(estimate.modes.empty());
+  EXPECT_GT(estimate.modes.front().weight, 0.99);
+  EXPECT_LT(Error(estimate, {75.0, 0.0, 0.0}), 2.0);
+  EXPECT_LT(estimate.modes.front().position_std_m(), 6.0);
+}
+
+}  // namespace
+}  // namespace flatvpr::mcl
