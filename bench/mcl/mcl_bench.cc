@@ -15,6 +15,7 @@
 //   build/bench/mcl/bench_mcl --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <memory>
 #include <utility>
 #include <vector>
@@ -25,6 +26,8 @@
 #include "core/map/sparse_map.h"
 #include "core/mcl/monte_carlo_localizer.h"
 #include "core/mcl/observation_likelihood.h"
+#include "core/mcl/random.h"
+#include "core/mcl/resampling.h"
 #include "core/mcl/route_grid_filter.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/query/spatial_index.h"
@@ -60,13 +63,17 @@ const Fixture& GetFixture() {
   return *fixture;
 }
 
-// range(0): 0 classical, 1 diffusion; range(1): 0 global start, 1 tracking.
+// range(0): 0 classical, 1 diffusion; range(1): 0 global start, 1 tracking;
+// range(2): 1 the defaults, 0 without the local regularisation after each
+// resampling (its cost: the kernel itself, and particles that no longer share
+// positions).
 void BM_Update(benchmark::State& state) {
   const Fixture& fixture = GetFixture();
   MclOptions options;
   options.mode = state.range(0) == 0 ? MclMode::kClassical : MclMode::kDiffusion;
   options.likelihood = Calibrated(options.likelihood, fixture.calibration);
   options.residual_ratio_near = fixture.calibration.residual_ratio_near;
+  if (state.range(2) == 0) options.regularization_cell_m = 0.0;
   MonteCarloLocalizer filter = *MonteCarloLocalizer::Create(fixture.model, options);
   const Session& session = fixture.session;
   const auto start = [&] {
@@ -100,9 +107,30 @@ void BM_Update(benchmark::State& state) {
                               fixture.model->map().polyline().num_vertices(), " vertices"));
 }
 BENCHMARK(BM_Update)
-    ->ArgsProduct({{0, 1}, {0, 1}})
-    ->ArgNames({"diffusion", "tracking"})
+    ->ArgsProduct({{0, 1}, {0, 1}, {0, 1}})
+    ->ArgNames({"diffusion", "tracking", "reg"})
     ->Unit(benchmark::kMicrosecond);
+
+// The local kernel regularisation after a resampling (resampling.h), 2,000
+// positions: a tracking cloud (std 5 × 1 m, stacked 10 copies deep, as a
+// resampling leaves it) and a global one (spread over 5 km of a street grid).
+void BM_RegularizeLocally(benchmark::State& state) {
+  Rng rng(7);
+  std::vector<double> x0(2000), y0(2000);
+  for (int i = 0; i < 2000; i += 10) {
+    const double px = state.range(0) == 0 ? 5.0 * rng.Normal() : rng.Uniform(0.0, 1000.0);
+    const double py = state.range(0) == 0 ? rng.Normal() : 200.0 * std::floor(rng.Uniform(0.0, 5.0));
+    for (int c = 0; c < 10; ++c) x0[i + c] = px, y0[i + c] = py;
+  }
+  std::vector<double> x, y;
+  for (auto _ : state) {
+    x = x0, y = y0;
+    RegularizeLocally(20.0, &rng, &x, &y);
+    benchmark::DoNotOptimize(x.data());
+  }
+  state.SetLabel(state.range(0) == 0 ? "tracking cloud" : "global cloud");
+}
+BENCHMARK(BM_RegularizeLocally)->Arg(0)->Arg(1)->ArgName("global")->Unit(benchmark::kMicrosecond);
 
 // One route-grid update (Predict + Correct, 1 m cells × 2 directions over
 // 5 km); range(0): 0 global start, 1 tracking (a prior at the true pose).

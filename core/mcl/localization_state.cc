@@ -109,8 +109,14 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
     mode.weight += w;
     mode.pose.x_m += w * points[i].pose.x_m;
     mode.pose.y_m += w * points[i].pose.y_m;
-    sum_cos[component[i]] += w * std::cos(points[i].pose.theta_rad);
-    sum_sin[component[i]] += w * std::sin(points[i].pose.theta_rad);
+    if (has_heading) {
+      // θ in a local, so that the compiler may compute both in one sincos.
+      const double theta = points[i].pose.theta_rad;
+      const double c = std::cos(theta);
+      const double s = std::sin(theta);
+      sum_cos[component[i]] += w * c;
+      sum_sin[component[i]] += w * s;
+    }
   }
   for (int m = 0; m < num_modes; ++m) {
     PoseMode& mode = modes[m];
