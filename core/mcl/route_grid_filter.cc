@@ -124,7 +124,7 @@ void RouteGridFilter::BuildJunctions() {
           const double d2 = (at[j].x_m - at[i].x_m) * (at[j].x_m - at[i].x_m) +
                             (at[j].y_m - at[i].y_m) * (at[j].y_m - at[i].y_m);
           if (d2 > radius * radius) continue;
-          if (std::cos(tangent[j] - tangent[i]) < min_alignment) continue;
+          if (std::abs(std::cos(tangent[j] - tangent[i])) < min_alignment) continue;
           candidates.emplace_back(j, d2);
         }
       }
@@ -387,6 +387,20 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::Vecto
       const double t =
           std::clamp((s - anchor_s_m_[j]) / (anchor_s_m_[j + 1] - anchor_s_m_[j]), 0.0, 1.0);
       residual_sq[i] = std::max(0.0, terms->a[j] - 2.0 * t * terms->b[j] + t * t * terms->c[j]);
+    }
+  }
+  // The map's views face its direction of travel. A cell facing the other
+  // way is seen with the view of another pass that drove its way at that
+  // place (an opposite junction); without one the map has no view of what
+  // it faces, and the observation tells it nothing: e is the route's mean.
+  double* forward_e = log_likelihood_.data();
+  double* backward_e = log_likelihood_.data() + num_cells_;
+  if (options_.heading_aware_views) {
+    std::fill(backward_e, backward_e + num_cells_, model_->MeanSquaredResidual(*terms));
+    for (const Junction& k : junctions_) {
+      if (k.same_direction) continue;
+      backward_e[k.j] = forward_e[k.i];
+      backward_e[k.i] = forward_e[k.j];
     }
   }
   likelihood_.DescriptorInPlace(log_likelihood_);

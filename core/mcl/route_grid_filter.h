@@ -20,21 +20,32 @@
 //   other (the robot turned), and recovery_floor of the whole mass is spread
 //   uniformly (a kidnapped robot's prior, AMCL's injection for grids).
 //
-// Junctions. A route may pass one place more than once: a closed loop's two
-// ends, a street driven twice. Cells of different passes at one place are
-// one physical state, and a robot there may go on along either pass (the
+// Junctions. A route may pass one place more than once: a street driven
+// twice, either way. Cells of different passes at one place are one
+// physical state, and a robot there may go on along either pass (the
 // transitions at the intersections of a road network's HMM). At Create,
 // each cell is paired with the nearest cell of every other pass within
-// junction_radius_m whose tangent agrees within 45° (or is opposite: then
-// forward pairs with backward), when the two are each other's nearest
-// (mutual pairs, so that no chain smears the mass along an overlap); a
-// "pass" is a run of arc length more than 4 junction radii from the cell.
-// Each motion update averages the mass of every pair. A step longer than
-// the junction's extent (about 2·junction_radius_m) may cross it unshared.
+// junction_radius_m whose tangent agrees within 45° (same direction:
+// forward pairs with forward) or is opposite within 45° (forward pairs with
+// backward), when the two are each other's nearest (mutual pairs, so that
+// no chain smears the mass along an overlap); a "pass" is a run of arc
+// length more than 4 junction radii from the cell. Tangents come from the
+// cells' positions. Each motion update averages the mass of every pair;
+// paired states are seen with one view (above), so the sharing drains
+// neither. A step longer than the junction's extent (about
+// 2·junction_radius_m) may cross it unshared; passes that cross at an angle
+// (an intersection) are not joined.
 //
-// Observation (Correct): p(i, r) ← p(i, r)·exp(ω·ℓ_d(‖q − ẑ(s_i^r)‖²)), ℓ_d
-// and the observation weight ω of observation_likelihood.h (the robot is on
-// the route: no corridor term), then normalisation.
+// Observation (Correct): p(i, r) ← p(i, r)·exp(ω·ℓ_d(e(i, r))), ℓ_d and the
+// observation weight ω of observation_likelihood.h (the robot is on the
+// route: no corridor term), then normalisation. The map's views face its
+// direction of travel: a forward cell is seen with its own, e = ‖q − ẑ(s_i)‖².
+// A backward cell faces the other way; with heading_aware_views it takes
+// the view of a pass that drove its way at its place (an opposite junction,
+// below), and where there is none the map has no view of what it faces:
+// e is the route's mean squared residual, an observation that tells it
+// nothing. (MCL's particles are seen with the nearest segment's view,
+// whatever their heading.)
 //
 // Estimate: modes along the route, O(cells + bins·log bins): the mass of
 // both directions in bins of ~mode_cell_m of arc length; the bins of the
@@ -81,6 +92,10 @@ struct RouteGridOptions {
   double recovery_floor = 1e-4;
   // Cells of other passes this close share their mass (junctions); 0: none.
   double junction_radius_m = 5.0;
+  // Backward cells (facing against the map's direction of travel) take the
+  // view of an opposite pass at their place, or none (an uninformative
+  // observation); false: every cell is seen with its own pass's view.
+  bool heading_aware_views = true;
   // ℓ_d (the corridor fields are unused).
   LikelihoodParameters likelihood;
   // The calibration's residual_ratio_near, for the consistency check of the

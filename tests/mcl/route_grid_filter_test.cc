@@ -73,23 +73,30 @@ TEST(ObservationLikelihood, StudentTBoundsTheWeightOfOneBadFrame) {
   EXPECT_EQ(plain.DescriptorSlope(0.3), slope);
 }
 
-TEST(RouteGridFilter, OneObservationEqualsTheBruteForceBayesUpdate) {
+// Uniform prior: p(i, r) ∝ exp(ℓ_d(e(i, r))), ẑ evaluated directly. Forward
+// cells face the map's views: e = ‖q − ẑ(s_i)‖². Backward cells on a route
+// with no pass driven the other way have no view: e is the route's mean
+// (heading-aware views), or, without them, their own pass's ‖q − ẑ(s_i)‖².
+void ExpectBruteForceBayesUpdate(bool heading_aware_views) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(5);
   RouteGridOptions options;
   options.likelihood.sigma_obs = 0.1;
   options.likelihood.dof = kDim;
+  options.heading_aware_views = heading_aware_views;
   absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
   ASSERT_TRUE(filter.ok()) << filter.status();
+  ASSERT_TRUE(filter->junctions().empty());
   const Eigen::VectorXf q = model->map().InterpolateAt(123.0);
   ASSERT_TRUE(filter->Correct(q).ok());
-  // Uniform prior: p(i, r) ∝ exp(ℓ_d(‖q − ẑ(s_i)‖²)), ẑ evaluated directly.
+  const double mean_e = model->MeanSquaredResidual(*model->PrepareObservation(q));
   const ObservationLikelihood likelihood(options.likelihood, kDim);
   std::vector<double> expected;
   double total = 0.0;
   for (int r : {1, -1}) {
     for (int i = 0; i < filter->num_cells(); ++i) {
       const Eigen::VectorXf z = model->map().InterpolateAt(filter->arc_length_m(i, r));
-      expected.push_back(std::exp(likelihood.Descriptor((q - z).squaredNorm())));
+      const double e = r < 0 && heading_aware_views ? mean_e : (q - z).squaredNorm();
+      expected.push_back(std::exp(likelihood.Descriptor(e)));
       total += expected.back();
     }
   }
@@ -100,6 +107,11 @@ TEST(RouteGridFilter, OneObservationEqualsTheBruteForceBayesUpdate) {
           << "cell " << i << " direction " << r;
     }
   }
+}
+
+TEST(RouteGridFilter, OneObservationEqualsTheBruteForceBayesUpdate) {
+  ExpectBruteForceBayesUpdate(/*heading_aware_views=*/true);
+  ExpectBruteForceBayesUpdate(/*heading_aware_views=*/false);
 }
 
 TEST(RouteGridFilter, MotionShiftsEachDirectionExactly) {
@@ -435,6 +447,52 @@ TEST(RouteGridFilter, TheBeliefFollowsTheRobotFromOnePassToAnother) {
   EXPECT_LT(worst_error_past_the_turn(options), 3.0);
   options.junction_radius_m = 0.0;
   EXPECT_GT(worst_error_past_the_turn(options), 10.0);
+}
+
+// Out and back on one street: east along y = 0 to x = 100, then west along
+// y = 3 (cell j = 203 − i is at the x of cell i). The passes face opposite
+// ways, so a backward cell of one pass faces where the other pass's forward
+// view looks: it is seen with that view.
+TEST(RouteGridFilter, ABackwardCellTakesTheViewOfThePassDrivenItsWay) {
+  std::vector<Pose2> vertices = {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}};
+  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
+  ASSERT_TRUE(route.ok());
+  std::vector<map::Anchor> anchors;
+  for (int k = 0; k <= 20; ++k) {
+    const double s = std::min(route->end_arc_length_m(), 10.3 * k);
+    anchors.push_back({k, route->PoseAtArcLength(s), s});
+  }
+  std::mt19937 rng(4);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), kDim);
+  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
+  z.rowwise().normalize();
+  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
+  ASSERT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<RouteObservationModel> created = RouteObservationModel::Create(*std::move(map));
+  ASSERT_TRUE(created.ok());
+  const auto model = std::make_shared<const RouteObservationModel>(*std::move(created));
+  RouteGridOptions options;
+  options.likelihood.sigma_obs = 0.1;
+  options.likelihood.dof = kDim;
+  absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+  ASSERT_TRUE(filter.ok());
+  ASSERT_GE(filter->junctions().size(), 50u);
+  for (const RouteGridFilter::Junction& k : filter->junctions()) {
+    EXPECT_FALSE(k.same_direction);
+    EXPECT_NEAR(k.i + k.j, 203, 1);
+  }
+  const int i0 = 40;
+  int j0 = -1;
+  for (const RouteGridFilter::Junction& k : filter->junctions()) j0 = k.i == i0 ? k.j : j0;
+  ASSERT_GE(j0, 0);
+  ASSERT_TRUE(filter->Correct(model->map().InterpolateAt(filter->arc_length_m(i0, 1))).ok());
+  // The same physical state, one view: equal probabilities; and they hold the most.
+  EXPECT_EQ(filter->probability(j0, -1), filter->probability(i0, 1));
+  EXPECT_EQ(filter->probability(i0, -1), filter->probability(j0, 1));
+  EXPECT_GT(filter->probability(i0, 1), 10.0 * filter->probability(i0, -1));
+  // A backward cell with no pass driven its way (the hairpin's) has no view.
+  EXPECT_EQ(filter->probability(101, -1), filter->probability(102, -1));
 }
 
 // On the shared stretch the two passes hold one place: one mode, not two.
