@@ -22,6 +22,7 @@
 #include "client/cli_commands.h"
 #include "client/client.h"
 #include "client/grpc_status.h"
+#include "client/percentile.h"
 #include "client/target.h"
 #include "core/io/npy.h"
 
@@ -53,14 +54,6 @@ struct WorkerResult {
   int64_t errors = 0;
   grpc::Status first_error;
 };
-
-double Percentile(std::vector<double>& sorted, double q) {
-  if (sorted.empty()) return 0.0;
-  // Nearest rank: the smallest value with at least q of the samples at or below it.
-  const double rank = std::ceil(q * static_cast<double>(sorted.size()));
-  const size_t index = rank < 1 ? 0 : static_cast<size_t>(rank) - 1;
-  return sorted[std::min(index, sorted.size() - 1)];
-}
 
 }  // namespace
 

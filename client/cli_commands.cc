@@ -17,6 +17,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/time/time.h"
 #include "client/client.h"
+#include "client/percentile.h"
 #include "client/pose_graph_files.h"
 #include "client/progress_bar.h"
 #include "client/session_files.h"
@@ -1085,6 +1086,8 @@ struct LocalizeRun {
   std::vector<int> num_modes;
   double seconds = 0.0;  // wall time of the stream's messages
   int messages = 0;
+  // Each observation's round trip (its update and answer), ascending.
+  std::vector<double> observe_sorted_ms;
 };
 
 const char* LocalizationStateText(v1::LocalizationState state) {
@@ -1140,9 +1143,12 @@ absl::StatusOr<LocalizeRun> ReplaySession(Client& client, const LocalizeOptions&
       if (!moved.ok()) return moved.status();
       ++run.messages;
     }
+    const auto sent = std::chrono::steady_clock::now();
     absl::StatusOr<v1::LocalizeResponse> seen =
         (*stream)->Observe(session.descriptors.row(i).transpose(), i);
     if (!seen.ok()) return seen.status();
+    run.observe_sorted_ms.push_back(
+        1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - sent).count());
     ++run.messages;
     const Pose2& truth = session.poses[i];
     run.error_m.push_back(
@@ -1156,6 +1162,7 @@ absl::StatusOr<LocalizeRun> ReplaySession(Client& client, const LocalizeOptions&
   }
   if (absl::Status finished = (*stream)->Finish(); !finished.ok()) return finished;
   run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - began).count();
+  std::sort(run.observe_sorted_ms.begin(), run.observe_sorted_ms.end());
   return run;
 }
 
@@ -1291,7 +1298,9 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
                              {"false_converged_steps", false_converged},
                              {"success", run.error_m.back() <= options.radius_m},
                              {"seconds", run.seconds},
-                             {"messages", run.messages}});
+                             {"messages", run.messages},
+                             {"observe_round_trip_ms_p50", Percentile(run.observe_sorted_ms, 0.5)},
+                             {"observe_round_trip_ms_p95", Percentile(run.observe_sorted_ms, 0.95)}});
     }
     PrintJson(out);
     return LocalizeVerdict(runs, options.radius_m);
@@ -1313,9 +1322,9 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
     }
     std::printf("\n");
   }
-  std::printf("\n%-10s %18s %14s %13s %8s %11s %16s %16s\n", "mode", "steps to converge",
+  std::printf("\n%-10s %18s %14s %13s %8s %11s %16s %14s %20s\n", "mode", "steps to converge",
               "final error", "mean error", "success", "final state", "false converged",
-              "per message");
+              "per message", "observe p50 / p95");
   for (const LocalizeRun& run : runs) {
     const int converge = StepsToConverge(run.error_m, options.radius_m);
     double mean = 0.0;
@@ -1325,15 +1334,18 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
       false_converged += run.converged[k] && run.error_m[k] > options.radius_m ? 1 : 0;
     }
     mean /= static_cast<double>(run.error_m.size());
-    std::printf("%-10s %18s %12.1f m %11.1f m %8s %11s %10d steps %13.3f ms\n", run.mode.c_str(),
-                converge < 0 ? "never" : absl::StrCat(converge).c_str(), run.error_m.back(), mean,
-                run.error_m.back() <= options.radius_m ? "yes" : "no",
+    std::printf("%-10s %18s %12.1f m %11.1f m %8s %11s %10d steps %11.3f ms %8.3f / %.3f ms\n",
+                run.mode.c_str(), converge < 0 ? "never" : absl::StrCat(converge).c_str(),
+                run.error_m.back(), mean, run.error_m.back() <= options.radius_m ? "yes" : "no",
                 LocalizationStateText(run.state.back()), false_converged,
-                1e3 * run.seconds / std::max(1, run.messages));
+                1e3 * run.seconds / std::max(1, run.messages), Percentile(run.observe_sorted_ms, 0.5),
+                Percentile(run.observe_sorted_ms, 0.95));
   }
   std::printf("(steps to converge: the error stays within %.0f m from that step on; success: the "
               "final error within it; final state: what the filter says of itself; false "
-              "converged: steps it said localized while more than %.0f m off)\n",
+              "converged: steps it said localized while more than %.0f m off; per message: the "
+              "stream's wall time over its messages; observe: the round trip of one observation, "
+              "its update and its answer)\n",
               options.radius_m, options.radius_m);
   if (!options.svg_path.empty()) std::printf("error vs frame -> %s\n", options.svg_path.c_str());
   return LocalizeVerdict(runs, options.radius_m);

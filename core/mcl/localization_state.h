@@ -18,7 +18,10 @@
 // State.
 //   kLocalized  the heaviest mode holds ≥ min_mode_weight of the weight, its
 //               position std (sqrt of the trace) is ≤ converged_std_m, and
-//               the observations are consistent;
+//               the observations are consistent. The default 10 m puts
+//               the mode's 2σ within 20 m (about 95 % along a route,
+//               where the spread is along it): a claim of "within 20 m"
+//               that the belief itself supports, not one σ of it;
 //   kAmbiguous  otherwise, when two or more modes hold ≥ 5 % each;
 //   kLost       otherwise (a spread or a single inconsistent belief).
 #ifndef FLATVPR_CORE_MCL_LOCALIZATION_STATE_H_
@@ -51,7 +54,7 @@ enum class LocalizationState { kLocalized, kAmbiguous, kLost };
 const char* LocalizationStateName(LocalizationState state);
 
 struct StateOptions {
-  double converged_std_m = 20.0;
+  double converged_std_m = 10.0;
   double min_mode_weight = 0.9;
   double mode_cell_m = 20.0;
   int max_modes = 5;  // modes reported
