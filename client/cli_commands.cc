@@ -15,6 +15,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "absl/time/time.h"
 #include "client/client.h"
 #include "client/percentile.h"
@@ -472,6 +473,20 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
                 static_cast<long long>(map->map_id()), static_cast<long long>(map->adapter_id()),
                 map->num_anchors(), static_cast<long long>(map->storage_bytes()),
                 map->metrics().compression_ratio());
+    const v1::LocalizationCalibration& calibration = map->parameters().localization();
+    if (calibration.num_frames() > 0) {
+      std::printf("localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m, on %d frames "
+                  "of session%s %s\n",
+                  calibration.sigma_obs(), calibration.dof(), calibration.corridor_sigma_m(),
+                  calibration.num_frames(), calibration.session_ids_size() == 1 ? "" : "s",
+                  absl::StrJoin(calibration.session_ids(), ", ").c_str());
+    }
+    if (calibration.includes_adapter_training_frames()) {
+      std::printf("warning: the calibration includes frames adapter %lld was trained on, which it "
+                  "fits better than another traversal: localization on this map will be "
+                  "over-confident; rebuild with --calibration-session naming another traversal\n",
+                  static_cast<long long>(map->adapter_id()));
+    }
     PrintEmTable(map->metrics());
   }
   return absl::OkStatus();

@@ -767,6 +767,14 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
     for (const int64_t id : calibration->other_session_ids) {
       build.mutable_localization()->add_session_ids(id);
     }
+    absl::StatusOr<storage::AdapterInfo> adapter_info = state->repository->GetAdapter(adapter_id);
+    if (adapter_info.ok()) {
+      for (const int64_t id : build.localization().session_ids()) {
+        for (const storage::SessionId trained : adapter_info->training_session_ids) {
+          if (trained.value == id) build.mutable_localization()->set_includes_adapter_training_frames(true);
+        }
+      }
+    }
   }
   contents.build_parameters_json = ToStoredJson(build);
   contents.provenance_json = provenance.dump();

@@ -232,6 +232,10 @@ TEST_F(LocalizeTest, ACalibrationOnAnotherTraversalIsStoredAndUsed) {
   EXPECT_EQ(in_session.session_ids(0), session_ids_[0]);
   ASSERT_EQ(across.session_ids_size(), 1);
   EXPECT_EQ(across.session_ids(0), session_ids_[2]);
+  // The adapter was trained on the map's own session: its own calibration
+  // includes training frames, and says so; another traversal's does not.
+  EXPECT_TRUE(in_session.includes_adapter_training_frames());
+  EXPECT_FALSE(across.includes_adapter_training_frames());
   // Another season's frames sit farther from the map than its own.
   EXPECT_GT(across.residual_sq_near(), in_session.residual_sq_near());
   EXPECT_GT(across.residual_ratio_near(), in_session.residual_ratio_near());
