@@ -81,6 +81,10 @@ absl::Status MclOptions::Validate() const {
     return absl::InvalidArgumentError(absl::StrCat(
         "mcl options: resample_threshold must be in [0, 1], got ", resample_threshold));
   }
+  if (!(std::isfinite(view_radius_m) && view_radius_m >= 0.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mcl options: view_radius_m must be finite and >= 0, got ", view_radius_m));
+  }
   if (!(std::isfinite(regularization_cell_m) && regularization_cell_m >= 0.0)) {
     return absl::InvalidArgumentError(absl::StrCat(
         "mcl options: regularization_cell_m must be finite and >= 0, got ", regularization_cell_m));
@@ -153,7 +157,11 @@ MonteCarloLocalizer::MonteCarloLocalizer(std::shared_ptr<const RouteObservationM
 void MonteCarloLocalizer::Resize(int n) {
   x_m_.resize(n);
   y_m_.resize(n);
-  if (options_.estimate_heading) theta_rad_.resize(n);
+  if (options_.estimate_heading) {
+    theta_rad_.resize(n);
+    cos_theta_.resize(n);
+    sin_theta_.resize(n);
+  }
   log_weight_.assign(n, -std::log(static_cast<double>(n)));
   weight_.assign(n, 1.0 / n);
 }
@@ -163,7 +171,7 @@ void MonteCarloLocalizer::DrawGlobalParticle(int i) {
     x_m_[i] = rng_.Uniform(extent_min_m_.x(), extent_max_m_.x());
     y_m_[i] = rng_.Uniform(extent_min_m_.y(), extent_max_m_.y());
     if (options_.estimate_heading) {
-      theta_rad_[i] = map::NormalizeAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi));
+      SetParticleHeading(i, map::NormalizeAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi)));
     }
     return;
   }
@@ -180,9 +188,15 @@ void MonteCarloLocalizer::DrawGlobalParticle(int i) {
   y_m_[i] = on_route.y_m + std::cos(on_route.theta_rad) * lateral;
   if (options_.estimate_heading) {
     const double reverse = rng_.Uniform() < 0.5 ? std::numbers::pi : 0.0;
-    theta_rad_[i] = map::NormalizeAngle(on_route.theta_rad + reverse +
-                                        options_.heading_init_noise_rad * rng_.Normal());
+    SetParticleHeading(i, map::NormalizeAngle(on_route.theta_rad + reverse +
+                                              options_.heading_init_noise_rad * rng_.Normal()));
   }
+}
+
+void MonteCarloLocalizer::SetParticleHeading(int i, double theta_rad) {
+  theta_rad_[i] = theta_rad;
+  cos_theta_[i] = std::cos(theta_rad);
+  sin_theta_[i] = std::sin(theta_rad);
 }
 
 void MonteCarloLocalizer::InitializeGlobal(double heading_rad) {
@@ -221,7 +235,7 @@ absl::Status MonteCarloLocalizer::InitializeGaussian(const Pose2& mean,
     const Eigen::VectorXd delta = root * xi;
     x_m_[i] = mean.x_m + delta[0];
     y_m_[i] = mean.y_m + delta[1];
-    if (options_.estimate_heading) theta_rad_[i] = map::NormalizeAngle(mean.theta_rad + delta[2]);
+    if (options_.estimate_heading) SetParticleHeading(i, map::NormalizeAngle(mean.theta_rad + delta[2]));
   }
   heading_rad_ = map::NormalizeAngle(mean.theta_rad);
   log_w_slow_ = log_w_fast_ = kNegativeInfinity;
@@ -258,12 +272,12 @@ void MonteCarloLocalizer::Move(const Pose2& odometry_increment) {
     for (int i = 0; i < n; ++i) {
       const double mx = dx + sigma * rng_.Normal();
       const double my = dy + sigma * rng_.Normal();
-      const double c = std::cos(theta_rad_[i]);
-      const double s = std::sin(theta_rad_[i]);
+      const double c = cos_theta_[i];
+      const double s = sin_theta_[i];
       x_m_[i] += c * mx - s * my;
       y_m_[i] += s * mx + c * my;
-      theta_rad_[i] = map::NormalizeAngle(theta_rad_[i] + odometry_increment.theta_rad +
-                                          sigma_theta * rng_.Normal());
+      SetParticleHeading(i, map::NormalizeAngle(theta_rad_[i] + odometry_increment.theta_rad +
+                                                sigma_theta * rng_.Normal()));
     }
   } else {
     // The noise is isotropic, so it is added in the map frame directly.
@@ -280,14 +294,32 @@ void MonteCarloLocalizer::Move(const Pose2& odometry_increment) {
   travelled_m_ += std::hypot(dx, dy);
 }
 
+Eigen::Vector2d MonteCarloLocalizer::Heading(int i, const Eigen::Vector2d& shared) const {
+  return options_.estimate_heading ? Eigen::Vector2d(cos_theta_[i], sin_theta_[i]) : shared;
+}
+
+Eigen::Vector2d MonteCarloLocalizer::SharedHeading() const {
+  return options_.estimate_heading ? Eigen::Vector2d::Zero()
+                                   : Eigen::Vector2d(std::cos(heading_rad_), std::sin(heading_rad_));
+}
+
+PositionResidual MonteCarloLocalizer::Evaluate(const ObservationTerms& terms,
+                                               const Eigen::Vector2d& position, bool gradients,
+                                               const Eigen::Vector2d& heading) const {
+  if (!options_.heading_aware_views) return model_->Evaluate(terms, position, gradients);
+  return model_->Evaluate(terms, position, gradients, heading, options_.view_radius_m);
+}
+
 void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double weight) {
   const int n = num_particles();
   const double eta = options_.langevin_step_size;
   const double noise = std::sqrt(2.0 * eta) * options_.langevin_noise_std;
+  const Eigen::Vector2d shared = SharedHeading();
   for (int i = 0; i < n; ++i) {
     Eigen::Vector2d position(x_m_[i], y_m_[i]);
+    const Eigen::Vector2d heading = Heading(i, shared);
     for (int m = 0; m < options_.langevin_steps; ++m) {
-      const PositionResidual r = model_->Evaluate(terms, position, /*gradients=*/true);
+      const PositionResidual r = Evaluate(terms, position, /*gradients=*/true, heading);
       const double descriptor_slope = likelihood_.DescriptorSlope(r.residual_sq);
       double corridor_slope = 0.0;
       (void)likelihood_.Corridor(r.lateral_sq_m2, &corridor_slope);
@@ -302,11 +334,12 @@ void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double we
 }
 
 double MonteCarloLocalizer::Weight(const ObservationTerms& terms, double weight) {
+  const Eigen::Vector2d shared = SharedHeading();
   const int n = num_particles();
   double max_log_weight = kNegativeInfinity;
   for (int i = 0; i < n; ++i) {
     const PositionResidual r =
-        model_->Evaluate(terms, Eigen::Vector2d(x_m_[i], y_m_[i]), /*gradients=*/false);
+        Evaluate(terms, Eigen::Vector2d(x_m_[i], y_m_[i]), /*gradients=*/false, Heading(i, shared));
     log_weight_[i] +=
         weight * (likelihood_.Descriptor(r.residual_sq) + likelihood_.Corridor(r.lateral_sq_m2));
     max_log_weight = std::max(max_log_weight, log_weight_[i]);
@@ -364,16 +397,28 @@ int MonteCarloLocalizer::Resample() {
   }
   scratch_x_.resize(new_count);
   scratch_y_.resize(new_count);
-  if (options_.estimate_heading) scratch_theta_.resize(new_count);
+  if (options_.estimate_heading) {
+    scratch_theta_.resize(new_count);
+    scratch_cos_.resize(new_count);
+    scratch_sin_.resize(new_count);
+  }
   for (int m = 0; m < new_count; ++m) {
     const int i = indices_[m];
     scratch_x_[m] = x_m_[i];
     scratch_y_[m] = y_m_[i];
-    if (options_.estimate_heading) scratch_theta_[m] = theta_rad_[i];
+    if (options_.estimate_heading) {
+      scratch_theta_[m] = theta_rad_[i];
+      scratch_cos_[m] = cos_theta_[i];
+      scratch_sin_[m] = sin_theta_[i];
+    }
   }
   x_m_.swap(scratch_x_);
   y_m_.swap(scratch_y_);
-  if (options_.estimate_heading) theta_rad_.swap(scratch_theta_);
+  if (options_.estimate_heading) {
+    theta_rad_.swap(scratch_theta_);
+    cos_theta_.swap(scratch_cos_);
+    sin_theta_.swap(scratch_sin_);
+  }
   log_weight_.assign(new_count, -std::log(static_cast<double>(new_count)));
   weight_.assign(new_count, 1.0 / new_count);
   if (options_.regularization_cell_m > 0.0) {

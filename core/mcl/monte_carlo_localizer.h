@@ -118,6 +118,16 @@ struct MclOptions {
   // state (0: no check).
   double residual_ratio_near = 0.0;
 
+  // Heading-aware views (RouteObservationModel::Evaluate with a heading): a
+  // particle is seen with the view of the nearest segment that runs its way
+  // (within view_radius_m beyond the nearest of all), else the observation
+  // tells it nothing; with a shared heading ψ, ψ is every particle's. Off by
+  // default: the route grid gains from it, MCL did not (more false
+  // "converged" steps on the synthetic world, 2 → 54 for diffusion;
+  // docs/RESULTS.md), so MCL sees a particle with its nearest segment's view.
+  bool heading_aware_views = false;
+  double view_radius_m = 5.0;
+
   // --- Diffusion MCL (mode kDiffusion). ---
   // M: Langevin steps per observation.
   int langevin_steps = 3;
@@ -237,12 +247,21 @@ class MonteCarloLocalizer {
   // Steps of Correct.
   // `weight`: the observation's ObservationWeight.
   void LangevinSteps(const ObservationTerms& terms, double weight);
+  // Particle i's heading as a unit vector; `shared` (SharedHeading()) is ψ's,
+  // every particle's without estimate_heading.
+  Eigen::Vector2d Heading(int i, const Eigen::Vector2d& shared) const;
+  Eigen::Vector2d SharedHeading() const;
+  // The model's Evaluate, heading-aware when the options say so.
+  PositionResidual Evaluate(const ObservationTerms& terms, const Eigen::Vector2d& position,
+                            bool gradients, const Eigen::Vector2d& heading) const;
   double Weight(const ObservationTerms& terms, double weight);  // returns log_mean_likelihood
   void UpdateRecoveryAverages(double log_mean_likelihood);
   int Resample();  // returns the number of injected particles
 
   void Resize(int n);
   void DrawGlobalParticle(int i);
+  // θ_i and its cosine and sine.
+  void SetParticleHeading(int i, double theta_rad);
 
   std::shared_ptr<const RouteObservationModel> model_;
   MclOptions options_;
@@ -259,6 +278,9 @@ class MonteCarloLocalizer {
   std::vector<double> x_m_;
   std::vector<double> y_m_;
   std::vector<double> theta_rad_;
+  // cos θ_i, sin θ_i of theta_rad_ (kept with it: Move rotates by them, the
+  // heading-aware views compare them with the route's direction).
+  std::vector<double> cos_theta_, sin_theta_;
   std::vector<double> log_weight_;  // normalised: log Σ exp = 0
   std::vector<double> weight_;      // exp(log_weight_)
 
@@ -268,7 +290,7 @@ class MonteCarloLocalizer {
 
   // Scratch buffers, kept to avoid allocation per update.
   std::vector<int> indices_;
-  std::vector<double> scratch_x_, scratch_y_, scratch_theta_;
+  std::vector<double> scratch_x_, scratch_y_, scratch_theta_, scratch_cos_, scratch_sin_;
   std::vector<uint64_t> bin_keys_;
 };
 

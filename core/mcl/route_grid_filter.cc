@@ -396,7 +396,7 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::Vecto
   double* forward_e = log_likelihood_.data();
   double* backward_e = log_likelihood_.data() + num_cells_;
   if (options_.heading_aware_views) {
-    std::fill(backward_e, backward_e + num_cells_, model_->MeanSquaredResidual(*terms));
+    std::fill(backward_e, backward_e + num_cells_, terms->mean_residual_sq);
     for (const Junction& k : junctions_) {
       if (k.same_direction) continue;
       backward_e[k.j] = forward_e[k.i];

@@ -197,6 +197,50 @@ void RouteObservationModel::ProjectInto(double x, double y, int* segment, double
   *distance_sq = best;
 }
 
+void RouteObservationModel::ProjectWithViewInto(double x, double y, double hx, double hy,
+                                                int* segment, double* u, double* distance_sq,
+                                                int* view_segment, double* view_u,
+                                                double* view_distance_sq) const {
+  const double fx = (x - grid_origin_m_.x()) * inv_grid_cell_;
+  const double fy = (y - grid_origin_m_.y()) * inv_grid_cell_;
+  double best = std::numeric_limits<double>::infinity(), best_view = best;
+  int best_segment = 0, best_view_segment = -1;
+  double best_u = 0.0, best_view_u = 0.0;
+  const auto consider = [&](int k, double x0, double y0, double ex, double ey, double inv_l2) {
+    const double dx = x - x0;
+    const double dy = y - y0;
+    const double along = std::clamp((dx * ex + dy * ey) * inv_l2, 0.0, 1.0);
+    const double rx = dx - along * ex;
+    const double ry = dy - along * ey;
+    const double d2 = rx * rx + ry * ry;
+    // Strictly smaller: ties keep the lower segment id (candidates are sorted).
+    if (d2 < best) best = d2, best_segment = k, best_u = along;
+    if (ex * hx + ey * hy >= 0.0 && d2 < best_view) {
+      best_view = d2, best_view_segment = k, best_view_u = along;
+    }
+  };
+  if (fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_) {
+    const size_t cell = static_cast<size_t>(fy) * grid_nx_ + static_cast<size_t>(fx);
+    const Candidate* candidate = cell_candidates_.data() + cell_begin_[cell];
+    const Candidate* const end = cell_candidates_.data() + cell_begin_[cell + 1];
+    for (; candidate != end; ++candidate) {
+      consider(candidate->segment, candidate->x0, candidate->y0, candidate->ex, candidate->ey,
+               candidate->inv_length_sq);
+    }
+  } else {
+    for (int k = 0; k < static_cast<int>(segments_.size()); ++k) {
+      const PolylineSegment& s = segments_[k];
+      consider(k, s.x0, s.y0, s.ex, s.ey, s.inv_length_sq);
+    }
+  }
+  *segment = best_segment;
+  *u = best_u;
+  *distance_sq = best;
+  *view_segment = best_view_segment;
+  *view_u = best_view_u;
+  *view_distance_sq = best_view;
+}
+
 RouteObservationModel::AnchorCoordinate RouteObservationModel::AnchorAt(
     const PolylineSegment& segment, double s_m) const {
   const int last_segment = static_cast<int>(anchor_s_m_.size()) - 2;
@@ -275,6 +319,7 @@ absl::StatusOr<ObservationTerms> RouteObservationModel::PrepareObservation(
     terms.a[j] = r.squaredNorm();
     terms.b[j] = r.dot(anchor_deltas_.row(j));
   }
+  terms.mean_residual_sq = MeanSquaredResidual(terms);
   return terms;
 }
 
@@ -286,6 +331,20 @@ double RouteObservationModel::SquaredResidual(const ObservationTerms& terms,
   return residual.residual_sq;
 }
 
+void RouteObservationModel::DescriptorTerms(const ObservationTerms& terms, int k, double u,
+                                            bool gradients, PositionResidual* out) const {
+  const PolylineSegment& segment = segments_[k];
+  const AnchorCoordinate anchor = AnchorAt(segment, segment.s0_m + u * segment.ds_m);
+  const int j = anchor.segment;
+  const double t = anchor.t;
+  out->residual_sq = std::max(0.0, terms.a[j] - 2.0 * t * terms.b[j] + t * t * terms.c[j]);
+  if (gradients && u > 0.0 && u < 1.0) {
+    const double scale =
+        2.0 * (t * terms.c[j] - terms.b[j]) * anchor.dt_ds * segment.ds_m * segment.inv_length_sq;
+    out->residual_gradient = scale * Eigen::Vector2d(segment.ex, segment.ey);
+  }
+}
+
 PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
                                                  const Eigen::Vector2d& position_m,
                                                  bool gradients) const {
@@ -293,17 +352,32 @@ PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
   double u = 0.0;
   PositionResidual out;
   ProjectInto(position_m.x(), position_m.y(), &k, &u, &out.lateral_sq_m2);
-  const PolylineSegment& segment = segments_[k];
-  const AnchorCoordinate anchor = AnchorAt(segment, segment.s0_m + u * segment.ds_m);
-  const int j = anchor.segment;
-  const double t = anchor.t;
-  out.residual_sq = std::max(0.0, terms.a[j] - 2.0 * t * terms.b[j] + t * t * terms.c[j]);
+  DescriptorTerms(terms, k, u, gradients, &out);
   if (gradients) {
-    if (u > 0.0 && u < 1.0) {
-      const double scale =
-          2.0 * (t * terms.c[j] - terms.b[j]) * anchor.dt_ds * segment.ds_m * segment.inv_length_sq;
-      out.residual_gradient = scale * Eigen::Vector2d(segment.ex, segment.ey);
-    }
+    const PolylineSegment& segment = segments_[k];
+    out.lateral_gradient = 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
+                                                 position_m.y() - (segment.y0 + u * segment.ey));
+  }
+  return out;
+}
+
+PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
+                                                 const Eigen::Vector2d& position_m, bool gradients,
+                                                 const Eigen::Vector2d& heading,
+                                                 double view_radius_m) const {
+  int k = 0, view = -1;
+  double u = 0.0, view_u = 0.0, view_d2 = 0.0;
+  PositionResidual out;
+  ProjectWithViewInto(position_m.x(), position_m.y(), heading.x(), heading.y(), &k, &u,
+                      &out.lateral_sq_m2, &view, &view_u, &view_d2);
+  const double reach = std::sqrt(out.lateral_sq_m2) + view_radius_m;
+  if (view >= 0 && view_d2 <= reach * reach) {
+    DescriptorTerms(terms, view, view_u, gradients, &out);
+  } else {
+    out.residual_sq = terms.mean_residual_sq;
+  }
+  if (gradients) {
+    const PolylineSegment& segment = segments_[k];
     out.lateral_gradient = 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
                                                  position_m.y() - (segment.y0 + u * segment.ey));
   }

@@ -83,6 +83,7 @@ struct ObservationTerms {
   std::vector<double> a;  // ‖q − z_A‖²
   std::vector<double> b;  // (q − z_A)·(z_B − z_A)
   std::vector<double> c;  // ‖z_B − z_A‖²
+  double mean_residual_sq = 0.0;  // MeanSquaredResidual: an uninformative e
 };
 
 class RouteObservationModel {
@@ -119,6 +120,16 @@ class RouteObservationModel {
   // `gradients`.
   PositionResidual Evaluate(const ObservationTerms& terms, const Eigen::Vector2d& position_m,
                             bool gradients) const;
+  // The same for a robot facing `heading` (a unit vector). The map's views
+  // face its direction of travel, so the descriptor term comes from the
+  // nearest segment that runs within 90° of the heading, when that lies
+  // within `view_radius_m` beyond the nearest segment of all (another pass
+  // of the same street, driven the robot's way); otherwise the map has no
+  // view of what the robot faces and e is terms.mean_residual_sq, with zero
+  // gradient. The lateral term is the nearest segment's, as above.
+  PositionResidual Evaluate(const ObservationTerms& terms, const Eigen::Vector2d& position_m,
+                            bool gradients, const Eigen::Vector2d& heading,
+                            double view_radius_m) const;
 
   // The mean of ‖z_obs − ẑ(s)‖² over the anchors' extent (closed form per
   // anchor segment: a − b + c/3, weighted by the segment's length): how well
@@ -160,6 +171,14 @@ class RouteObservationModel {
   // Squared distance from (x, y) to segment k and the clamped u.
   double SegmentDistanceSq(int k, double x, double y, double* u) const;
   void ProjectInto(double x, double y, int* segment, double* u, double* distance_sq) const;
+  // ProjectInto, and in the same pass the nearest segment whose direction
+  // has a non-negative dot product with (hx, hy) (*view_segment −1: none).
+  void ProjectWithViewInto(double x, double y, double hx, double hy, int* segment, double* u,
+                           double* distance_sq, int* view_segment, double* view_u,
+                           double* view_distance_sq) const;
+  // The descriptor terms of the point u along polyline segment k.
+  void DescriptorTerms(const ObservationTerms& terms, int k, double u, bool gradients,
+                       PositionResidual* out) const;
   AnchorCoordinate AnchorAt(const PolylineSegment& segment, double s_m) const;
 
   map::SparseMap map_;

@@ -108,6 +108,8 @@ TEST(MclOptions, ValidateRejectsEachBadField) {
          o.alpha_fast = 2.0;
        }},
       {"converged_std_m", [](MclOptions& o) { o.state.converged_std_m = 0.0; }},
+      {"view_radius_m", [](MclOptions& o) { o.view_radius_m = -1.0; }},
+      {"regularization_cell_m", [](MclOptions& o) { o.regularization_cell_m = -1.0; }},
   };
   for (const auto& [field, breaks] : cases) {
     MclOptions options = MclOptions::Paper();

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <vector>
 
 #include "tests/mcl/test_route.h"
 
@@ -219,6 +220,53 @@ TEST(RouteObservationModel, ObservationWithNanOrInfinityIsInvalid) {
   EXPECT_EQ(model.PrepareObservation(z).status().code(), absl::StatusCode::kInvalidArgument);
   z[3] = std::numeric_limits<float>::infinity();
   EXPECT_EQ(model.PrepareObservation(z).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Out and back on one street: east along y = 0 to x = 100, west along y = 3.
+// Facing east on the street, a robot is seen with the eastbound pass's view;
+// facing west, with the westbound's; facing west where only the eastbound
+// pass runs (the far side of the hairpin is 3 m away, but beyond x = 100
+// there is nothing), the map has no view: the route's mean residual.
+TEST(RouteObservationModel, HeadingAwareEvaluateTakesTheViewOfAPassRunningTheRobotsWay) {
+  std::vector<Pose2> vertices = {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI},
+                                 {0, 60, M_PI / 2}};
+  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
+  ASSERT_TRUE(route.ok());
+  std::vector<map::Anchor> anchors;
+  const double length = route->end_arc_length_m();
+  for (int k = 0; k <= 26; ++k) {
+    const double s = std::min(length, 10.0 * k);
+    anchors.push_back({k, route->PoseAtArcLength(s), s});
+  }
+  std::mt19937 rng(8);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), 16);
+  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
+  z.rowwise().normalize();
+  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
+  ASSERT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(*std::move(map));
+  ASSERT_TRUE(model.ok());
+  const Eigen::VectorXf q = model->map().InterpolateAt(40.0);
+  const ObservationTerms terms = *model->PrepareObservation(q);
+  const Eigen::Vector2d east(1.0, 0.0), west(-1.0, 0.0), north(0.0, 1.0);
+  // On the eastbound pass at x = 40 (s = 40); the westbound one (s = 163) is 3 m north.
+  const Eigen::Vector2d here(40.0, 0.5);
+  const double e_east = model->SquaredResidualAtArcLength(terms, 40.0);
+  const double e_west = model->SquaredResidualAtArcLength(terms, 163.0);
+  EXPECT_NEAR(model->Evaluate(terms, here, false, east, 5.0).residual_sq, e_east, 1e-9);
+  EXPECT_NEAR(model->Evaluate(terms, here, false, west, 5.0).residual_sq, e_west, 1e-9);
+  // The lateral term is the nearest segment's in every case.
+  EXPECT_NEAR(model->Evaluate(terms, here, false, west, 5.0).lateral_sq_m2, 0.25, 1e-9);
+  // Heading-blind: the nearest segment's view.
+  EXPECT_NEAR(model->Evaluate(terms, here, false).residual_sq, e_east, 1e-9);
+  // Facing south on the last leg (x = 0, northbound only): no view, no gradient.
+  const PositionResidual none = model->Evaluate(terms, {0.5, 30.0}, true, -north, 5.0);
+  EXPECT_EQ(none.residual_sq, terms.mean_residual_sq);
+  EXPECT_EQ(none.residual_gradient, Eigen::Vector2d::Zero());
+  EXPECT_NEAR(terms.mean_residual_sq, model->MeanSquaredResidual(terms), 1e-12);
+  // A pass the robot's way farther than the radius beyond the nearest is not its view.
+  EXPECT_EQ(model->Evaluate(terms, here, false, west, 1.0).residual_sq, terms.mean_residual_sq);
 }
 
 }  // namespace

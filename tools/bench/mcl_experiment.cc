@@ -373,6 +373,7 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
     mcl::RouteGridOptions grid;
     grid.likelihood = mcl::Calibrated(grid.likelihood, map.calibration);
     grid.residual_ratio_near = map.calibration.residual_ratio_near;
+    if (options.grid_heading_blind_views) grid.heading_aware_views = false;
     FLATVPR_ASSIGN_OR_RETURN(grid_filter, mcl::RouteGridFilter::Create(map.model, grid));
     step = [&](int f) -> absl::StatusOr<mcl::LocalizationEstimate> {
       const Eigen::VectorXf z = adapted.row(f).transpose();
@@ -386,6 +387,7 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
     mcl_options.mode = mode == "classical" ? mcl::MclMode::kClassical : mcl::MclMode::kDiffusion;
     mcl_options.num_particles = options.num_particles;
     mcl_options.kld_adaptive = options.kld_adaptive;
+    if (options.mcl_heading_aware_views) mcl_options.heading_aware_views = true;
     mcl_options.min_particles = options.min_particles;
     mcl_options.max_particles = options.max_particles;
     mcl_options.seed = seed;
@@ -900,6 +902,10 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
   cmd->add_option("--particles", options->num_particles, "particles N")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  cmd->add_flag("--grid-heading-blind-views", options->grid_heading_blind_views,
+                 "the route grid sees every cell with its own pass's view, whatever its direction");
+  cmd->add_flag("--mcl-heading-aware-views", options->mcl_heading_aware_views,
+                 "MCL sees a particle with the view of a segment that runs its way, or none");
   cmd->add_flag("--kld", options->kld_adaptive,
                  "KLD-adaptive particle count between --min-particles and --max-particles "
                  "(--particles at the global start)");

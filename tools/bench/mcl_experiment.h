@@ -58,6 +58,12 @@ struct MclExperimentOptions {
   int num_particles = 2000;
   // KLD-adaptive particle count between min_particles and max_particles
   // (MclOptions::kld_adaptive); num_particles is then the count at the global start.
+  // The route grid sees every cell with its own pass's view whatever its
+  // direction (RouteGridOptions::heading_aware_views false), and MCL a
+  // particle with the view of a segment that runs its way, or none
+  // (MclOptions::heading_aware_views true): each the other way from its default.
+  bool grid_heading_blind_views = false;
+  bool mcl_heading_aware_views = false;
   bool kld_adaptive = false;
   int min_particles = 500;
   int max_particles = 5000;
