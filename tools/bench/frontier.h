@@ -47,12 +47,14 @@ struct FrontierOptions {
   // Adapter, trainer, τ and k_max, polyline tolerance, the metric;
   // anchor_spacing_m is the spacing of the adapter the coded maps use.
   SeasonTableOptions table;
-  std::vector<int> pq_bytes = {4, 8, 16, 32, 64, 128};
+  // 2 bytes too (below the 4–128): on a world where coarse codes
+  // rank best, PQ2/OPQ2 is what a user would pick at the smallest budgets.
+  std::vector<int> pq_bytes = {2, 4, 8, 16, 32, 64, 128};
   bool faiss = true;                                            // PQ and OPQ rows
   std::vector<double> anchor_spacings_m = {25, 50, 100, 200, 400};
   std::vector<double> coarse_spacings_m = {0, 100};  // 0: no coarse map
   std::vector<double> knot_spacings_m = {2, 4, 8};
-  std::vector<int> knot_bytes = {4, 8, 16, 32, 64};
+  std::vector<int> knot_bytes = {2, 4, 8, 16, 32, 64};
   // Rows whose label contains one of these also get the sequence columns.
   std::vector<std::string> sequence_rows = {"dense raw", "PQ16", "OPQ16"};
   // Besides those, the best coded and best FlatVPR row at about 1 % of dense.
