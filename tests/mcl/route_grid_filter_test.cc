@@ -17,6 +17,7 @@ namespace {
 
 using testing::Drive;
 using testing::MakeDrive;
+using testing::MakeMapAlong;
 using testing::MakeThreeLegMap;
 
 constexpr int kDim = 32;
@@ -367,22 +368,13 @@ namespace {
 // stretch x ∈ [50, 100] is s ∈ [50, 100] on the first pass and s ∈ [250, 300] on
 // the second; 350 m in all, anchors every 10 m with random unit descriptors.
 std::shared_ptr<const RouteObservationModel> MakeRevisitModel(uint32_t seed) {
-  std::vector<Pose2> vertices = {{0, 0, 0},          {100, 0, M_PI / 2}, {100, 50, M_PI},
-                                 {50, 50, -M_PI / 2}, {50, 0, 0},         {150, 0, 0}};
-  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
-  EXPECT_TRUE(route.ok()) << route.status();
-  std::vector<map::Anchor> anchors;
-  for (int k = 0; k <= 35; ++k) anchors.push_back({k, route->PoseAtArcLength(10.0 * k), 10.0 * k});
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> normal;
-  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), kDim);
-  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
-  z.rowwise().normalize();
   // One place looks the same from both passes (anchors 25..30 are 5..10).
-  for (int k = 25; k <= 30; ++k) z.row(k) = z.row(k - 20);
-  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
-  EXPECT_TRUE(map.ok()) << map.status();
-  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(*std::move(map));
+  const auto same_place_same_view = [](DescriptorMatrix* z) {
+    for (int k = 25; k <= 30; ++k) z->row(k) = z->row(k - 20);
+  };
+  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(MakeMapAlong(
+      {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 50, M_PI}, {50, 50, -M_PI / 2}, {50, 0, 0}, {150, 0, 0}},
+      10.0, kDim, seed, same_place_same_view));
   EXPECT_TRUE(model.ok()) << model.status();
   return std::make_shared<const RouteObservationModel>(*std::move(model));
 }
@@ -454,22 +446,8 @@ TEST(RouteGridFilter, TheBeliefFollowsTheRobotFromOnePassToAnother) {
 // ways, so a backward cell of one pass faces where the other pass's forward
 // view looks: it is seen with that view.
 TEST(RouteGridFilter, ABackwardCellTakesTheViewOfThePassDrivenItsWay) {
-  std::vector<Pose2> vertices = {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}};
-  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
-  ASSERT_TRUE(route.ok());
-  std::vector<map::Anchor> anchors;
-  for (int k = 0; k <= 20; ++k) {
-    const double s = std::min(route->end_arc_length_m(), 10.3 * k);
-    anchors.push_back({k, route->PoseAtArcLength(s), s});
-  }
-  std::mt19937 rng(4);
-  std::normal_distribution<float> normal;
-  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), kDim);
-  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
-  z.rowwise().normalize();
-  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
-  ASSERT_TRUE(map.ok()) << map.status();
-  absl::StatusOr<RouteObservationModel> created = RouteObservationModel::Create(*std::move(map));
+  absl::StatusOr<RouteObservationModel> created = RouteObservationModel::Create(
+      MakeMapAlong({{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}}, 10.3, kDim, 4));
   ASSERT_TRUE(created.ok());
   const auto model = std::make_shared<const RouteObservationModel>(*std::move(created));
   RouteGridOptions options;

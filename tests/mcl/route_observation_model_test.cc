@@ -228,24 +228,8 @@ TEST(RouteObservationModel, ObservationWithNanOrInfinityIsInvalid) {
 // pass runs (the far side of the hairpin is 3 m away, but beyond x = 100
 // there is nothing), the map has no view: the route's mean residual.
 TEST(RouteObservationModel, HeadingAwareEvaluateTakesTheViewOfAPassRunningTheRobotsWay) {
-  std::vector<Pose2> vertices = {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI},
-                                 {0, 60, M_PI / 2}};
-  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
-  ASSERT_TRUE(route.ok());
-  std::vector<map::Anchor> anchors;
-  const double length = route->end_arc_length_m();
-  for (int k = 0; k <= 26; ++k) {
-    const double s = std::min(length, 10.0 * k);
-    anchors.push_back({k, route->PoseAtArcLength(s), s});
-  }
-  std::mt19937 rng(8);
-  std::normal_distribution<float> normal;
-  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), 16);
-  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
-  z.rowwise().normalize();
-  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
-  ASSERT_TRUE(map.ok()) << map.status();
-  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(*std::move(map));
+  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(testing::MakeMapAlong(
+      {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}, {0, 60, M_PI / 2}}, 10.0, 16, 8));
   ASSERT_TRUE(model.ok());
   const Eigen::VectorXf q = model->map().InterpolateAt(40.0);
   const ObservationTerms terms = *model->PrepareObservation(q);

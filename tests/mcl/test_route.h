@@ -49,6 +49,33 @@ inline map::SparseMap MakeThreeLegMap(int dim, uint32_t seed, double anchor_spac
   return *std::move(map);
 }
 
+// A map along the polyline through `vertices`: anchors every
+// `anchor_spacing_m` (and at the end), seeded random unit descriptors of
+// `dim`, which `edit` may change before the map is made (e.g. to give two
+// passes of one place the same appearance).
+inline map::SparseMap MakeMapAlong(const std::vector<Pose2>& vertices, double anchor_spacing_m,
+                                   int dim, uint32_t seed,
+                                   void (*edit)(DescriptorMatrix*) = nullptr) {
+  absl::StatusOr<map::Route> route = map::Route::Create(vertices, map::ArcLengths(vertices));
+  EXPECT_TRUE(route.ok()) << route.status();
+  std::vector<map::Anchor> anchors;
+  const double length = route->end_arc_length_m();
+  const int count = static_cast<int>(std::ceil(length / anchor_spacing_m - 1e-9));
+  for (int k = 0; k <= count; ++k) {
+    const double s = std::min(length, k * anchor_spacing_m);
+    anchors.push_back({k, route->PoseAtArcLength(s), s});
+  }
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal;
+  DescriptorMatrix z(static_cast<Eigen::Index>(anchors.size()), dim);
+  for (Eigen::Index i = 0; i < z.size(); ++i) z.data()[i] = normal(rng);
+  z.rowwise().normalize();
+  if (edit != nullptr) edit(&z);
+  absl::StatusOr<map::SparseMap> map = map::SparseMap::Create(anchors, z, *std::move(route));
+  EXPECT_TRUE(map.ok()) << map.status();
+  return *std::move(map);
+}
+
 // A drive along the map's route every `step_m`: true poses (heading along
 // the next step), exact odometry in the previous frame, and observations
 // ẑ(s) + N(0, noise²) per dimension.
