@@ -860,7 +860,8 @@ absl::StatusOr<MclExperimentResult> RunMclExperiment(const MclExperimentOptions&
   std::ostringstream text;
   text << absl::StrFormat(
       "Global localization: N = %d particles; %s; route-grid: RouteGridOptions defaults (1 m "
-      "cells x 2 directions) with the map's calibration; maps: Δ = %.0f m fitted float16 "
+      "cells x 2 directions, junctions within 5 m, heading-aware views) with the map's "
+      "calibration; maps: Δ = %.0f m fitted float16 "
       "anchors; at most %d steps per run; filter seed %d + query index; radius %.0f m; "
       "\"converged\" is the filter's own state (localized).\n\n",
       options.num_particles,
@@ -869,7 +870,9 @@ absl::StatusOr<MclExperimentResult> RunMclExperiment(const MclExperimentOptions&
                       "the bounding box, no corridor, no injection)"
                     : "MCL: MclOptions defaults (3-D state, start along the route, Student-t "
                       "ν = 5 likelihood and corridor from the map's calibration, injection "
-                      "0.001/0.1, diffusion M = 3, η = 0.05, σ_diff = 0.01)",
+                      "0.001/0.1, regularised resampling over 20 m cells, diffusion M = 3, "
+                      "η = 0.05, σ_diff = 0.01; localized: top mode ≥ 90 %, std ≤ 10 m, "
+                      "consistent)",
       options.anchor_spacing_m, options.max_steps, static_cast<int>(options.seed),
       options.radius_m);
   PrintMclTables(result, options.radius_m, text);
