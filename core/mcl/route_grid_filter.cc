@@ -376,9 +376,12 @@ absl::StatusOr<RouteGridUpdateStats> RouteGridFilter::Correct(const Eigen::Vecto
   const double weight = likelihood_.ObservationWeight(travelled_m_);
   travelled_m_ = 0.0;
   const int last_segment = static_cast<int>(anchor_s_m_.size()) - 2;
-  // e of every cell, then ℓ_d of all of them at once (vectorised).
+  // e of every cell, then ℓ_d of all of them at once (vectorised). With
+  // heading-aware views the backward cells' own views are never used (they
+  // are set below), so only the forward cells' are computed.
   log_likelihood_.resize(2 * static_cast<Eigen::Index>(num_cells_));
-  for (int r = 0; r < 2; ++r) {
+  const int own_view_directions = options_.heading_aware_views ? 1 : 2;
+  for (int r = 0; r < own_view_directions; ++r) {
     double* residual_sq = log_likelihood_.data() + static_cast<size_t>(r) * num_cells_;
     int j = 0;  // anchor segment, moving with s (the cells are in increasing s)
     for (int i = 0; i < num_cells_; ++i) {

@@ -31,7 +31,7 @@
 // no chain smears the mass along an overlap); a "pass" is a run of arc
 // length more than 4 junction radii from the cell. Tangents come from the
 // cells' positions. Each motion update averages the mass of every pair;
-// paired states are seen with one view (above), so the sharing drains
+// paired states are seen with one view (Observation, below), so the sharing drains
 // neither. A step longer than the junction's extent (about
 // 2·junction_radius_m) may cross it unshared; passes that cross at an angle
 // (an intersection) are not joined.
@@ -42,7 +42,7 @@
 // direction of travel: a forward cell is seen with its own, e = ‖q − ẑ(s_i)‖².
 // A backward cell faces the other way; with heading_aware_views it takes
 // the view of a pass that drove its way at its place (an opposite junction,
-// below), and where there is none the map has no view of what it faces:
+// above), and where there is none the map has no view of what it faces:
 // e is the route's mean squared residual, an observation that tells it
 // nothing. (MCL's particles are seen with the nearest segment's view,
 // whatever their heading.)
