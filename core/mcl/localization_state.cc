@@ -61,7 +61,7 @@ absl::Status StateOptions::Validate() const {
 }
 
 std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode_cell_m,
-                                bool has_heading) {
+                                bool has_heading, const HeadingVectors& headings) {
   const int n = static_cast<int>(points.size());
   if (n == 0) return {};
   const double inv_cell = 1.0 / mode_cell_m;
@@ -112,8 +112,9 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
     if (has_heading) {
       // θ in a local, so that the compiler may compute both in one sincos.
       const double theta = points[i].pose.theta_rad;
-      const double c = std::cos(theta);
-      const double s = std::sin(theta);
+      const bool given = !headings.cos_theta.empty();
+      const double c = given ? headings.cos_theta[i] : std::cos(theta);
+      const double s = given ? headings.sin_theta[i] : std::sin(theta);
       sum_cos[component[i]] += w * c;
       sum_sin[component[i]] += w * s;
     }
@@ -178,7 +179,8 @@ LocalizationState AssessState(const std::vector<PoseMode>& modes, bool consisten
 
 LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, bool has_heading,
                                         const ConsistencyMonitor& consistency,
-                                        const StateOptions& options) {
+                                        const StateOptions& options,
+                                        const HeadingVectors& headings) {
   LocalizationEstimate estimate;
   double mean_x = 0.0;
   double mean_y = 0.0;
@@ -192,8 +194,8 @@ LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, boo
                           (p.pose.y_m - mean_y) * (p.pose.y_m - mean_y));
   }
   estimate.cloud_std_m = std::sqrt(spread);
-  SetModesAndState(FindModes(points, options.mode_cell_m, has_heading), consistency, options,
-                   &estimate);
+  SetModesAndState(FindModes(points, options.mode_cell_m, has_heading, headings), consistency,
+                   options, &estimate);
   return estimate;
 }
 

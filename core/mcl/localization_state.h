@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
+#include "absl/types/span.h"
 #include "core/common/types.h"
 
 namespace flatvpr::mcl {
@@ -65,11 +66,19 @@ struct StateOptions {
   absl::Status Validate() const;
 };
 
+// The headings' cosines and sines of a set of points, one per point, when
+// their owner already has them (MCL keeps them with its particles); empty:
+// computed here.
+struct HeadingVectors {
+  absl::Span<const double> cos_theta;
+  absl::Span<const double> sin_theta;
+};
+
 // The modes of `points`, heaviest first (all of them; weights need not sum
 // to 1). `has_heading`: headings enter the means and covariances (else their
 // θ terms are 0 and the heading is the first point's).
 std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode_cell_m,
-                                bool has_heading);
+                                bool has_heading, const HeadingVectors& headings = {});
 
 class ConsistencyMonitor {
  public:
@@ -106,7 +115,8 @@ struct LocalizationEstimate {
 // FindModes, the heaviest mode, AssessState.
 LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, bool has_heading,
                                         const ConsistencyMonitor& consistency,
-                                        const StateOptions& options);
+                                        const StateOptions& options,
+                                        const HeadingVectors& headings = {});
 
 // Fills *estimate from `modes` (heaviest first, weights summing to 1 over
 // the whole belief): the count, the heaviest max_modes, the top mode's pose

@@ -478,7 +478,8 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry
 }
 
 MclEstimate MonteCarloLocalizer::Estimate() const {
-  return EstimateFromPoints(Particles(), options_.estimate_heading, consistency_, options_.state);
+  return EstimateFromPoints(Particles(), options_.estimate_heading, consistency_, options_.state,
+                            {cos_theta_, sin_theta_});
 }
 
 std::vector<Particle> MonteCarloLocalizer::Particles() const {
