@@ -345,6 +345,13 @@ void RouteObservationModel::DescriptorTerms(const ObservationTerms& terms, int k
   }
 }
 
+Eigen::Vector2d RouteObservationModel::LateralGradient(int k, double u,
+                                                       const Eigen::Vector2d& position_m) const {
+  const PolylineSegment& segment = segments_[k];
+  return 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
+                               position_m.y() - (segment.y0 + u * segment.ey));
+}
+
 PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
                                                  const Eigen::Vector2d& position_m,
                                                  bool gradients) const {
@@ -353,11 +360,7 @@ PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
   PositionResidual out;
   ProjectInto(position_m.x(), position_m.y(), &k, &u, &out.lateral_sq_m2);
   DescriptorTerms(terms, k, u, gradients, &out);
-  if (gradients) {
-    const PolylineSegment& segment = segments_[k];
-    out.lateral_gradient = 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
-                                                 position_m.y() - (segment.y0 + u * segment.ey));
-  }
+  if (gradients) out.lateral_gradient = LateralGradient(k, u, position_m);
   return out;
 }
 
@@ -376,11 +379,7 @@ PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
   } else {
     out.residual_sq = terms.mean_residual_sq;
   }
-  if (gradients) {
-    const PolylineSegment& segment = segments_[k];
-    out.lateral_gradient = 2.0 * Eigen::Vector2d(position_m.x() - (segment.x0 + u * segment.ex),
-                                                 position_m.y() - (segment.y0 + u * segment.ey));
-  }
+  if (gradients) out.lateral_gradient = LateralGradient(k, u, position_m);
   return out;
 }
 

@@ -179,6 +179,8 @@ class RouteObservationModel {
   // The descriptor terms of the point u along polyline segment k.
   void DescriptorTerms(const ObservationTerms& terms, int k, double u, bool gradients,
                        PositionResidual* out) const;
+  // ∇_x d⊥² = 2(x − p), p the point u along polyline segment k.
+  Eigen::Vector2d LateralGradient(int k, double u, const Eigen::Vector2d& position_m) const;
   AnchorCoordinate AnchorAt(const PolylineSegment& segment, double s_m) const;
 
   map::SparseMap map_;
