@@ -156,56 +156,13 @@ double RouteObservationModel::SegmentDistanceSq(int k, double x, double y, doubl
   return rx * rx + ry * ry;
 }
 
-void RouteObservationModel::ProjectInto(double x, double y, int* segment, double* u,
-                                        double* distance_sq) const {
+template <bool kView>
+void RouteObservationModel::ProjectNearest(double x, double y, double hx, double hy,
+                                           Nearest* nearest, Nearest* view) const {
   const double fx = (x - grid_origin_m_.x()) * inv_grid_cell_;
   const double fy = (y - grid_origin_m_.y()) * inv_grid_cell_;
-  double best = std::numeric_limits<double>::infinity();
-  int best_segment = 0;
-  double best_u = 0.0;
-  if (fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_) {
-    const size_t cell = static_cast<size_t>(fy) * grid_nx_ + static_cast<size_t>(fx);
-    const Candidate* candidate = cell_candidates_.data() + cell_begin_[cell];
-    const Candidate* const end = cell_candidates_.data() + cell_begin_[cell + 1];
-    for (; candidate != end; ++candidate) {
-      const double dx = x - candidate->x0;
-      const double dy = y - candidate->y0;
-      const double along = std::clamp(
-          (dx * candidate->ex + dy * candidate->ey) * candidate->inv_length_sq, 0.0, 1.0);
-      const double rx = dx - along * candidate->ex;
-      const double ry = dy - along * candidate->ey;
-      const double d2 = rx * rx + ry * ry;
-      // Strictly smaller: ties keep the lower segment id (candidates are sorted).
-      const bool closer = d2 < best;
-      best = closer ? d2 : best;
-      best_segment = closer ? candidate->segment : best_segment;
-      best_u = closer ? along : best_u;
-    }
-  } else {
-    for (int k = 0; k < static_cast<int>(segments_.size()); ++k) {
-      double along = 0.0;
-      const double d2 = SegmentDistanceSq(k, x, y, &along);
-      if (d2 < best) {
-        best = d2;
-        best_segment = k;
-        best_u = along;
-      }
-    }
-  }
-  *segment = best_segment;
-  *u = best_u;
-  *distance_sq = best;
-}
-
-void RouteObservationModel::ProjectWithViewInto(double x, double y, double hx, double hy,
-                                                int* segment, double* u, double* distance_sq,
-                                                int* view_segment, double* view_u,
-                                                double* view_distance_sq) const {
-  const double fx = (x - grid_origin_m_.x()) * inv_grid_cell_;
-  const double fy = (y - grid_origin_m_.y()) * inv_grid_cell_;
-  double best = std::numeric_limits<double>::infinity(), best_view = best;
-  int best_segment = 0, best_view_segment = -1;
-  double best_u = 0.0, best_view_u = 0.0;
+  Nearest best, best_view;
+  best.segment = 0;  // as ever, when no candidate is nearer than infinity
   const auto consider = [&](int k, double x0, double y0, double ex, double ey, double inv_l2) {
     const double dx = x - x0;
     const double dy = y - y0;
@@ -214,9 +171,12 @@ void RouteObservationModel::ProjectWithViewInto(double x, double y, double hx, d
     const double ry = dy - along * ey;
     const double d2 = rx * rx + ry * ry;
     // Strictly smaller: ties keep the lower segment id (candidates are sorted).
-    if (d2 < best) best = d2, best_segment = k, best_u = along;
-    if (ex * hx + ey * hy >= 0.0 && d2 < best_view) {
-      best_view = d2, best_view_segment = k, best_view_u = along;
+    const bool closer = d2 < best.distance_sq;
+    best.distance_sq = closer ? d2 : best.distance_sq;
+    best.segment = closer ? k : best.segment;
+    best.u = closer ? along : best.u;
+    if constexpr (kView) {
+      if (ex * hx + ey * hy >= 0.0 && d2 < best_view.distance_sq) best_view = {k, along, d2};
     }
   };
   if (fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_) {
@@ -233,12 +193,17 @@ void RouteObservationModel::ProjectWithViewInto(double x, double y, double hx, d
       consider(k, s.x0, s.y0, s.ex, s.ey, s.inv_length_sq);
     }
   }
-  *segment = best_segment;
-  *u = best_u;
-  *distance_sq = best;
-  *view_segment = best_view_segment;
-  *view_u = best_view_u;
-  *view_distance_sq = best_view;
+  *nearest = best;
+  if constexpr (kView) *view = best_view;
+}
+
+void RouteObservationModel::ProjectInto(double x, double y, int* segment, double* u,
+                                        double* distance_sq) const {
+  Nearest nearest;
+  ProjectNearest<false>(x, y, 0.0, 0.0, &nearest, nullptr);
+  *segment = nearest.segment;
+  *u = nearest.u;
+  *distance_sq = nearest.distance_sq;
 }
 
 RouteObservationModel::AnchorCoordinate RouteObservationModel::AnchorAt(
@@ -368,18 +333,17 @@ PositionResidual RouteObservationModel::Evaluate(const ObservationTerms& terms,
                                                  const Eigen::Vector2d& position_m, bool gradients,
                                                  const Eigen::Vector2d& heading,
                                                  double view_radius_m) const {
-  int k = 0, view = -1;
-  double u = 0.0, view_u = 0.0, view_d2 = 0.0;
+  Nearest nearest, view;
+  ProjectNearest<true>(position_m.x(), position_m.y(), heading.x(), heading.y(), &nearest, &view);
   PositionResidual out;
-  ProjectWithViewInto(position_m.x(), position_m.y(), heading.x(), heading.y(), &k, &u,
-                      &out.lateral_sq_m2, &view, &view_u, &view_d2);
-  const double reach = std::sqrt(out.lateral_sq_m2) + view_radius_m;
-  if (view >= 0 && view_d2 <= reach * reach) {
-    DescriptorTerms(terms, view, view_u, gradients, &out);
+  out.lateral_sq_m2 = nearest.distance_sq;
+  const double reach = std::sqrt(nearest.distance_sq) + view_radius_m;
+  if (view.segment >= 0 && view.distance_sq <= reach * reach) {
+    DescriptorTerms(terms, view.segment, view.u, gradients, &out);
   } else {
     out.residual_sq = terms.mean_residual_sq;
   }
-  if (gradients) out.lateral_gradient = LateralGradient(k, u, position_m);
+  if (gradients) out.lateral_gradient = LateralGradient(nearest.segment, nearest.u, position_m);
   return out;
 }
 

@@ -34,6 +34,7 @@
 #define FLATVPR_CORE_MCL_ROUTE_OBSERVATION_MODEL_H_
 
 #include <Eigen/Core>
+#include <limits>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -171,11 +172,19 @@ class RouteObservationModel {
   // Squared distance from (x, y) to segment k and the clamped u.
   double SegmentDistanceSq(int k, double x, double y, double* u) const;
   void ProjectInto(double x, double y, int* segment, double* u, double* distance_sq) const;
-  // ProjectInto, and in the same pass the nearest segment whose direction
-  // has a non-negative dot product with (hx, hy) (*view_segment −1: none).
-  void ProjectWithViewInto(double x, double y, double hx, double hy, int* segment, double* u,
-                           double* distance_sq, int* view_segment, double* view_u,
-                           double* view_distance_sq) const;
+  // A nearest point of the polyline: its segment (−1: none), u along it, the
+  // squared distance.
+  struct Nearest {
+    int segment = -1;
+    double u = 0.0;
+    double distance_sq = std::numeric_limits<double>::infinity();
+  };
+  // The nearest segment to (x, y) into *nearest (one pass over the grid
+  // cell's candidates); with kView, in the same pass, the nearest whose
+  // direction has a non-negative dot product with (hx, hy) into *view.
+  template <bool kView>
+  void ProjectNearest(double x, double y, double hx, double hy, Nearest* nearest,
+                      Nearest* view) const;
   // The descriptor terms of the point u along polyline segment k.
   void DescriptorTerms(const ObservationTerms& terms, int k, double u, bool gradients,
                        PositionResidual* out) const;
