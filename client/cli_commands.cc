@@ -475,9 +475,10 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
                 map->metrics().compression_ratio());
     const v1::LocalizationCalibration& calibration = map->parameters().localization();
     if (calibration.num_frames() > 0) {
-      std::printf("localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m, on %d frames "
-                  "of session%s %s\n",
+      std::printf("localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m (%.0f %% off "
+                  "it), on %d frames of session%s %s\n",
                   calibration.sigma_obs(), calibration.dof(), calibration.corridor_sigma_m(),
+                  100.0 * calibration.corridor_outlier_fraction(),
                   calibration.num_frames(), calibration.session_ids_size() == 1 ? "" : "s",
                   absl::StrJoin(calibration.session_ids(), ", ").c_str());
     }

@@ -76,6 +76,10 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
     options.likelihood.corridor_sigma_m = start.corridor_sigma_m();
     setup.corridor_sigma_given = true;
   }
+  if (start.has_corridor_outlier_fraction()) {
+    options.likelihood.corridor_outlier_fraction = start.corridor_outlier_fraction();
+    setup.corridor_outlier_given = true;
+  }
   if (start.has_corridor_half_width_m()) {
     options.likelihood.corridor_half_width_m = start.corridor_half_width_m();
   }
@@ -169,6 +173,9 @@ void ApplyCalibration(const mcl::ObservationCalibration& calibration, LocalizeSe
     likelihood.dof = calibration.dof;
   }
   if (!setup->corridor_sigma_given) likelihood.corridor_sigma_m = calibration.corridor_sigma_m;
+  if (!setup->corridor_sigma_given && !setup->corridor_outlier_given) {
+    likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction;
+  }
   likelihood.correlation_length_m = calibration.correlation_length_m;
   setup->options.residual_ratio_near = calibration.residual_ratio_near;
 }
@@ -187,6 +194,7 @@ void CalibrationToProto(const mcl::ObservationCalibration& calibration,
   out->set_sigma_obs(calibration.sigma_obs);
   out->set_dof(calibration.dof);
   out->set_corridor_sigma_m(calibration.corridor_sigma_m);
+  out->set_corridor_outlier_fraction(calibration.corridor_outlier_fraction);
   out->set_correlation_length_m(calibration.correlation_length_m);
   out->set_residual_sq_near(calibration.residual_sq_near);
   out->set_residual_ratio_near(calibration.residual_ratio_near);
@@ -199,6 +207,7 @@ std::optional<mcl::ObservationCalibration> CalibrationFromProto(
   out.sigma_obs = calibration.sigma_obs();
   out.dof = calibration.dof();
   out.corridor_sigma_m = calibration.corridor_sigma_m();
+  out.corridor_outlier_fraction = calibration.corridor_outlier_fraction();
   out.correlation_length_m = calibration.correlation_length_m();
   out.residual_sq_near = calibration.residual_sq_near();
   out.residual_ratio_near = calibration.residual_ratio_near();
@@ -208,6 +217,7 @@ std::optional<mcl::ObservationCalibration> CalibrationFromProto(
   check.sigma_obs = out.sigma_obs;
   check.dof = out.dof;
   check.corridor_sigma_m = out.corridor_sigma_m;
+  check.corridor_outlier_fraction = out.corridor_outlier_fraction;
   check.correlation_length_m = out.correlation_length_m;
   if (out.num_frames <= 0 || !check.Validate().ok() ||
       !(out.residual_ratio_near >= 0.0 && out.residual_ratio_near <= 1.0)) {

@@ -48,6 +48,7 @@ struct LocalizeSetup {
   bool calibrated = true;
   bool sigma_obs_given = false;
   bool corridor_sigma_given = false;
+  bool corridor_outlier_given = false;
   // Uniform over the map's extent with shared heading `heading_rad`, or
   // Gaussian around `prior_mean` with `prior_covariance`.
   bool gaussian_prior = false;

@@ -66,7 +66,8 @@ const Fixture& GetFixture() {
 // range(0): 0 classical, 1 diffusion; range(1): 0 global start, 1 tracking;
 // range(2): 1 the defaults, 0 without the local regularisation after each
 // resampling (its cost: the kernel itself, and particles that no longer share
-// positions).
+// positions); range(3): 1 the corridor mixture with ε = 0.11 (NCLT's
+// calibration; the map session here fits ε = 0, the Gaussian corridor).
 void BM_Update(benchmark::State& state) {
   const Fixture& fixture = GetFixture();
   MclOptions options;
@@ -74,6 +75,7 @@ void BM_Update(benchmark::State& state) {
   options.likelihood = Calibrated(options.likelihood, fixture.calibration);
   options.residual_ratio_near = fixture.calibration.residual_ratio_near;
   if (state.range(2) == 0) options.regularization_cell_m = 0.0;
+  if (state.range(3) == 1) options.likelihood.corridor_outlier_fraction = 0.11;
   MonteCarloLocalizer filter = *MonteCarloLocalizer::Create(fixture.model, options);
   const Session& session = fixture.session;
   const auto start = [&] {
@@ -107,8 +109,8 @@ void BM_Update(benchmark::State& state) {
                               fixture.model->map().polyline().num_vertices(), " vertices"));
 }
 BENCHMARK(BM_Update)
-    ->ArgsProduct({{0, 1}, {0, 1}, {0, 1}})
-    ->ArgNames({"diffusion", "tracking", "reg"})
+    ->ArgsProduct({{0, 1}, {0, 1}, {0, 1}, {0, 1}})
+    ->ArgNames({"diffusion", "tracking", "reg", "mixture"})
     ->Unit(benchmark::kMicrosecond);
 
 // The local kernel regularisation after a resampling (resampling.h), 2,000

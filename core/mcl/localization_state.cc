@@ -69,7 +69,13 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
   for (int i = 0; i < n; ++i) {
     key[i] = CellKeyOf(points[i].pose.x_m, points[i].pose.y_m, inv_cell);
   }
-  std::vector<uint64_t> cells = key;
+  // The distinct cells. Resampling leaves copies of one particle next to each
+  // other, so runs of equal keys are dropped before the sort.
+  std::vector<uint64_t> cells;
+  cells.reserve(n);
+  for (int i = 0; i < n; ++i) {
+    if (i == 0 || key[i] != key[i - 1]) cells.push_back(key[i]);
+  }
   std::sort(cells.begin(), cells.end());
   cells.erase(std::unique(cells.begin(), cells.end()), cells.end());
   const int num_cells = static_cast<int>(cells.size());
@@ -94,9 +100,12 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
   std::vector<int> component(n);
   std::vector<int> index_of_root(num_cells, -1);
   int num_modes = 0;
+  int cell = 0;
   for (int i = 0; i < n; ++i) {
-    const int cell = static_cast<int>(std::lower_bound(cells.begin(), cells.end(), key[i]) -
-                                      cells.begin());
+    if (i == 0 || key[i] != key[i - 1]) {
+      cell = static_cast<int>(std::lower_bound(cells.begin(), cells.end(), key[i]) -
+                              cells.begin());
+    }
     const int root = Find(parent, cell);
     if (index_of_root[root] < 0) index_of_root[root] = num_modes++;
     component[i] = index_of_root[root];
@@ -164,12 +173,13 @@ bool ConsistencyMonitor::consistent() const {
 }
 
 LocalizationState AssessState(const std::vector<PoseMode>& modes, bool consistent,
-                              const StateOptions& options) {
+                              double route_distance_m, const StateOptions& options) {
   if (modes.empty()) return LocalizationState::kLost;
   constexpr double total = 1.0;
   const PoseMode& top = modes.front();
   if (consistent && top.weight >= options.min_mode_weight * total &&
-      top.position_std_m() <= options.converged_std_m) {
+      top.position_std_m() <= options.converged_std_m &&
+      (!options.check_route_distance || route_distance_m <= options.converged_std_m)) {
     return LocalizationState::kLocalized;
   }
   int significant = 0;
@@ -210,7 +220,8 @@ void SetModesAndState(std::vector<PoseMode> modes, const ConsistencyMonitor& con
   estimate->modes = std::move(modes);
   estimate->observations_consistent = consistency.consistent();
   estimate->mean_residual_ratio = consistency.average();
-  estimate->state = AssessState(estimate->modes, estimate->observations_consistent, options);
+  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
+                                estimate->route_distance_m, options);
   estimate->converged = estimate->state == LocalizationState::kLocalized;
 }
 
@@ -220,7 +231,16 @@ void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_a
   consistency->Observe(residual_sq_at_estimate, mean_residual_sq_along_route);
   estimate->observations_consistent = consistency->consistent();
   estimate->mean_residual_ratio = consistency->average();
-  estimate->state = AssessState(estimate->modes, estimate->observations_consistent, options);
+  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
+                                estimate->route_distance_m, options);
+  estimate->converged = estimate->state == LocalizationState::kLocalized;
+}
+
+void SetRouteDistance(double route_distance_m, const StateOptions& options,
+                      LocalizationEstimate* estimate) {
+  estimate->route_distance_m = route_distance_m;
+  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
+                                estimate->route_distance_m, options);
   estimate->converged = estimate->state == LocalizationState::kLocalized;
 }
 

@@ -17,11 +17,18 @@
 //
 // State.
 //   kLocalized  the heaviest mode holds ≥ min_mode_weight of the weight, its
-//               position std (sqrt of the trace) is ≤ converged_std_m, and
-//               the observations are consistent. The default 10 m puts
+//               position std (sqrt of the trace) is ≤ converged_std_m, its
+//               mean is within converged_std_m of the route, and the
+//               observations are consistent. The default 10 m puts
 //               the mode's 2σ within 20 m (about 95 % along a route,
 //               where the spread is along it): a claim of "within 20 m"
-//               that the belief itself supports, not one σ of it;
+//               that the belief itself supports, not one σ of it. The
+//               route distance: a route map's observations depend on the
+//               place's projection onto the route alone, so they cannot
+//               tell an estimate d⊥ to one side from its mirror image d⊥ to
+//               the other, 2·d⊥ away; only the motion and the corridor
+//               prior pick the side. Within converged_std_m both lie in the
+//               claim's 20 m;
 //   kAmbiguous  otherwise, when two or more modes hold ≥ 5 % each;
 //   kLost       otherwise (a spread or a single inconsistent belief).
 #ifndef FLATVPR_CORE_MCL_LOCALIZATION_STATE_H_
@@ -56,6 +63,10 @@ const char* LocalizationStateName(LocalizationState state);
 
 struct StateOptions {
   double converged_std_m = 10.0;
+  // Localized also needs the estimate within converged_std_m of the route
+  // (the mirror ambiguity above); false: the cloud's std alone (the paper's
+  // MCL, MclOptions::Paper).
+  bool check_route_distance = true;
   double min_mode_weight = 0.9;
   double mode_cell_m = 20.0;
   int max_modes = 5;  // modes reported
@@ -107,6 +118,7 @@ struct LocalizationEstimate {
   std::vector<PoseMode> modes;  // heaviest first, at most StateOptions::max_modes
   int num_modes = 0;            // before truncation
   double cloud_std_m = 0.0;     // position std of the whole belief
+  double route_distance_m = 0.0;  // the estimate's distance from the route (SetRouteDistance)
   bool observations_consistent = true;
   double mean_residual_ratio = 0.0;  // the consistency average ρ̄
 };
@@ -131,10 +143,15 @@ void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_a
                        const StateOptions& options, ConsistencyMonitor* consistency,
                        LocalizationEstimate* estimate);
 
+// Sets the estimate's distance from the route and brings its state and
+// converged flag up to date.
+void SetRouteDistance(double route_distance_m, const StateOptions& options,
+                      LocalizationEstimate* estimate);
+
 // The state of a belief whose weights sum to 1, from its heaviest modes
-// (FindModes, possibly truncated).
+// (FindModes, possibly truncated) and the top mode's distance from the route.
 LocalizationState AssessState(const std::vector<PoseMode>& modes, bool consistent,
-                              const StateOptions& options);
+                              double route_distance_m, const StateOptions& options);
 
 }  // namespace flatvpr::mcl
 

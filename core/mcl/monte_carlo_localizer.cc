@@ -129,6 +129,7 @@ MclOptions MclOptions::Paper() {
   options.alpha_slow = 0.0;
   options.alpha_fast = 0.0;
   options.regularization_cell_m = 0.0;
+  options.state.check_route_distance = false;
   return options;
 }
 
@@ -321,8 +322,7 @@ void MonteCarloLocalizer::LangevinSteps(const ObservationTerms& terms, double we
     for (int m = 0; m < options_.langevin_steps; ++m) {
       const PositionResidual r = Evaluate(terms, position, /*gradients=*/true, heading);
       const double descriptor_slope = likelihood_.DescriptorSlope(r.residual_sq);
-      double corridor_slope = 0.0;
-      (void)likelihood_.Corridor(r.lateral_sq_m2, &corridor_slope);
+      const double corridor_slope = likelihood_.CorridorSlope(r.lateral_sq_m2);
       position += (eta * weight) * (descriptor_slope * r.residual_gradient +
                                     corridor_slope * r.lateral_gradient);
       position.x() += noise * rng_.Normal();
@@ -478,8 +478,11 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry
 }
 
 MclEstimate MonteCarloLocalizer::Estimate() const {
-  return EstimateFromPoints(Particles(), options_.estimate_heading, consistency_, options_.state,
-                            {cos_theta_, sin_theta_});
+  MclEstimate estimate = EstimateFromPoints(Particles(), options_.estimate_heading, consistency_,
+                                            options_.state, {cos_theta_, sin_theta_});
+  SetRouteDistance(model_->Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)).distance_m,
+                   options_.state, &estimate);
+  return estimate;
 }
 
 std::vector<Particle> MonteCarloLocalizer::Particles() const {

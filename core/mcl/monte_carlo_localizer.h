@@ -174,7 +174,8 @@ struct MclOptions {
 
   // The paper's configuration (Supplementary B): 2-D state with the shared
   // heading, Gaussian likelihood σ_obs = 0.20, no corridor, uniform start
-  // over the bounding box, no injection.
+  // over the bounding box, no injection, "localized" from the cloud's std
+  // alone (no route-distance check).
   static MclOptions Paper();
 
   // InvalidArgument naming the first field out of range.

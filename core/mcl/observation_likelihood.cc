@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 #include "absl/strings/str_cat.h"
 
@@ -11,6 +12,50 @@ namespace {
 absl::Status OutOfRange(const char* field, double value, const char* range) {
   return absl::InvalidArgumentError(
       absl::StrCat("likelihood parameters: ", field, " must be finite and ", range, ", got ", value));
+}
+
+// The corridor mixture (1 − ε)·half-normal(σ) + ε·uniform[0, w] fitted to
+// d⊥ by EM, σ held at least `floor_m`: the E-step gives each frame the
+// half-normal's share r of its density, the M-step σ² = Σ r·d² / Σ r and
+// ε = 1 − mean r; ε is 0 when it amounts to less than one frame.
+struct CorridorFit {
+  double sigma_m = 0.0;
+  double outlier_fraction = 0.0;
+};
+
+CorridorFit FitCorridor(const std::vector<double>& lateral_m, double half_width_m,
+                        double floor_m) {
+  constexpr int kIterations = 200;
+  constexpr double kTolerance = 1e-9;
+  double sum_sq = 0.0;
+  for (const double d : lateral_m) sum_sq += d * d;
+  CorridorFit fit;
+  fit.sigma_m = std::max(floor_m, std::sqrt(sum_sq / lateral_m.size()));
+  fit.outlier_fraction = 0.1;
+  const double uniform_density = 1.0 / half_width_m;
+  const double half_normal = 2.0 / std::sqrt(2.0 * std::numbers::pi);
+  for (int iteration = 0; iteration < kIterations; ++iteration) {
+    double sum_r = 0.0, sum_r_sq = 0.0;
+    for (const double d : lateral_m) {
+      const double z = d / fit.sigma_m;
+      const double core =
+          (1.0 - fit.outlier_fraction) * half_normal / fit.sigma_m * std::exp(-0.5 * z * z);
+      const double r = core / (core + fit.outlier_fraction * uniform_density);
+      sum_r += r;
+      sum_r_sq += r * d * d;
+    }
+    const CorridorFit previous = fit;
+    fit.outlier_fraction = std::min(1.0 - 1e-6, 1.0 - sum_r / lateral_m.size());
+    fit.sigma_m = sum_r > 0.0 ? std::max(floor_m, std::sqrt(sum_r_sq / sum_r)) : previous.sigma_m;
+    if (std::abs(fit.sigma_m - previous.sigma_m) < kTolerance &&
+        std::abs(fit.outlier_fraction - previous.outlier_fraction) < kTolerance) {
+      break;
+    }
+  }
+  // Less than one frame's worth of detours is no evidence of any: the
+  // Gaussian corridor (EM only approaches the boundary ε = 0).
+  if (fit.outlier_fraction * lateral_m.size() < 1.0) fit.outlier_fraction = 0.0;
+  return fit;
 }
 
 }  // namespace
@@ -25,6 +70,10 @@ absl::Status LikelihoodParameters::Validate() const {
   }
   if (!(std::isfinite(corridor_sigma_m) && corridor_sigma_m >= 0.0)) {
     return OutOfRange("corridor_sigma_m", corridor_sigma_m, ">= 0");
+  }
+  if (!(std::isfinite(corridor_outlier_fraction) && corridor_outlier_fraction >= 0.0 &&
+        corridor_outlier_fraction < 1.0)) {
+    return OutOfRange("corridor_outlier_fraction", corridor_outlier_fraction, "in [0, 1)");
   }
   if (!(std::isfinite(corridor_half_width_m) && corridor_half_width_m > 0.0)) {
     return OutOfRange("corridor_half_width_m", corridor_half_width_m, "> 0");
@@ -50,6 +99,13 @@ ObservationLikelihood::ObservationLikelihood(const LikelihoodParameters& paramet
         1.0 / (2.0 * parameters.corridor_sigma_m * parameters.corridor_sigma_m);
   }
   half_width_sq_ = parameters.corridor_half_width_m * parameters.corridor_half_width_m;
+  if (parameters.corridor_sigma_m > 0.0 && parameters.corridor_outlier_fraction > 0.0) {
+    const double epsilon = parameters.corridor_outlier_fraction;
+    corridor_core_ = (1.0 - epsilon) * 2.0 /
+                     (parameters.corridor_sigma_m * std::sqrt(2.0 * std::numbers::pi));
+    corridor_outlier_ = epsilon / parameters.corridor_half_width_m;
+    corridor_log_at_zero_ = std::log(corridor_core_ + corridor_outlier_);
+  }
 }
 
 double ObservationLikelihood::Descriptor(double residual_sq, double* slope) const {
@@ -82,10 +138,28 @@ double ObservationLikelihood::ObservationWeight(double travelled_m) const {
 }
 
 double ObservationLikelihood::Corridor(double lateral_sq_m2, double* slope) const {
-  if (slope != nullptr) *slope = -inv_two_corridor_sq_;
-  if (inv_two_corridor_sq_ == 0.0) return 0.0;
   const double penalty = lateral_sq_m2 > half_width_sq_ ? kOffMapLogPenalty : 0.0;
-  return -lateral_sq_m2 * inv_two_corridor_sq_ - penalty;
+  if (corridor_outlier_ == 0.0) {
+    if (slope != nullptr) *slope = -inv_two_corridor_sq_;
+    if (inv_two_corridor_sq_ == 0.0) return 0.0;
+    return -lateral_sq_m2 * inv_two_corridor_sq_ - penalty;
+  }
+  const double core = corridor_core_ * std::exp(-lateral_sq_m2 * inv_two_corridor_sq_);
+  const double mixture = core + corridor_outlier_;
+  // d/d(d²) of log(core·exp(−d²/(2σ²)) + outlier): the core's share of the slope.
+  if (slope != nullptr) *slope = -inv_two_corridor_sq_ * core / mixture;
+  return std::log(mixture) - corridor_log_at_zero_ - penalty;
+}
+
+double ObservationLikelihood::CorridorSlope(double lateral_sq_m2) const {
+  if (corridor_outlier_ == 0.0) return -inv_two_corridor_sq_;
+  // The core's share core·e^(−x) / (core·e^(−x) + outlier) = 1 / (1 + (outlier/core)·e^x).
+  // In single precision (a third of the update's cost otherwise; the slope
+  // only steers the Langevin steps); e^x overflows to infinity, slope 0, far
+  // from the route, where the mixture is flat.
+  const float x = static_cast<float>(lateral_sq_m2 * inv_two_corridor_sq_);
+  return -inv_two_corridor_sq_ /
+         (1.0 + corridor_outlier_ / corridor_core_ * static_cast<double>(std::exp(x)));
 }
 
 absl::StatusOr<ObservationCalibration> CalibrateObservations(
@@ -101,7 +175,8 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
   if (!(options.max_correlation_length_m > 0.0)) {
     return absl::InvalidArgumentError("calibration options: max_correlation_length_m must be > 0");
   }
-  double sum_e = 0.0, sum_e_sq = 0.0, sum_ratio = 0.0, sum_lateral_sq = 0.0;
+  double sum_e = 0.0, sum_e_sq = 0.0, sum_ratio = 0.0;
+  std::vector<double> lateral_m;  // the frames' d⊥
   int count = 0;
   // Autocorrelation of the residual vectors by lag in frames, summed over
   // the traversals, and the distance those lags span.
@@ -142,7 +217,7 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
       sum_e += e;
       sum_e_sq += e * e;
       sum_ratio += route_mean > 0.0 ? e / route_mean : 1.0;
-      sum_lateral_sq += projection.distance_m * projection.distance_m;
+      lateral_m.push_back(projection.distance_m);
       ++count;
     }
     const int used = static_cast<int>(rows.size());
@@ -182,8 +257,10 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
   ObservationCalibration calibration;
   calibration.dof = 2.0 * mean * mean / variance;
   calibration.sigma_obs = std::sqrt(variance / (2.0 * mean));
-  calibration.corridor_sigma_m =
-      std::max(options.corridor_floor_m, std::sqrt(sum_lateral_sq / count));
+  const CorridorFit corridor =
+      FitCorridor(lateral_m, options.max_lateral_m, options.corridor_floor_m);
+  calibration.corridor_sigma_m = corridor.sigma_m;
+  calibration.corridor_outlier_fraction = corridor.outlier_fraction;
   calibration.residual_sq_near = mean;
   calibration.residual_ratio_near = sum_ratio / count;
   // L_c: the first lag whose autocorrelation is below 1/e.
@@ -205,6 +282,7 @@ LikelihoodParameters Calibrated(LikelihoodParameters parameters,
   parameters.sigma_obs = calibration.sigma_obs;
   parameters.dof = calibration.dof;
   parameters.corridor_sigma_m = calibration.corridor_sigma_m;
+  parameters.corridor_outlier_fraction = calibration.corridor_outlier_fraction;
   parameters.correlation_length_m = calibration.correlation_length_m;
   return parameters;
 }

@@ -15,11 +15,16 @@
 //               whose ν → ∞ limit (ν = 0 here) is the Gaussian −e / (2σ²).
 //               One frame whose e is large everywhere (an occlusion) moves
 //               the log weights by ~((ν + k)/2)·Δe/e, not Δe/(2σ²).
-//   corridor    d⊥ = distance from x to the route polyline:
-//                 ℓ_c(d⊥) = −d⊥² / (2σ_c²) − (d⊥ > w ? kOffMapLogPenalty : 0),
-//               σ_c the route corridor's spread, w its half-width: a particle
-//               beyond w is off the map (AMCL's likelihood field treats unknown
-//               space so). σ_c = 0 turns the corridor off.
+//   corridor    d⊥ = distance from x to the route polyline, a mixture of a
+//               half-normal of spread σ_c (a robot on the route) and, with
+//               weight ε, a uniform over [0, w] (a robot that has left it for
+//               a parallel path or a detour, which the data show):
+//                 ℓ_c(d⊥) = log((1 − ε)·h(d⊥) + ε/w) − log((1 − ε)·h(0) + ε/w)
+//                           − (d⊥ > w ? kOffMapLogPenalty : 0),
+//               h(d) = 2·exp(−d²/(2σ_c²)) / (σ_c·√(2π)); ε = 0 is the Gaussian
+//               −d⊥²/(2σ_c²). w is the half-width: a particle beyond it is
+//               off the map (AMCL's likelihood field treats unknown space so).
+//               σ_c = 0 turns the corridor off.
 //
 // Calibration (CalibrateObservations), per map at build time, from the
 // adapted frames of traversals of the route (the source session; several
@@ -32,8 +37,9 @@
 //
 //   k = 2·mean(e)² / var(e),   σ² = var(e) / (2·mean(e))
 //
-// (exact for e = σ²·χ²_k: mean kσ², variance 2kσ⁴), and σ_c = the RMS of
-// the frames' d⊥, at least corridor_floor_m.
+// (exact for e = σ²·χ²_k: mean kσ², variance 2kσ⁴). σ_c and ε are the
+// maximum-likelihood fit (EM) of the corridor mixture to the frames' d⊥ (at
+// most w), σ_c at least corridor_floor_m.
 //
 // Correlated observations. Frames a metre apart see nearly the same residual
 // (a season's appearance change persists along the route), so treating each
@@ -70,6 +76,9 @@ struct LikelihoodParameters {
   double student_t_nu = 5.0;
   // σ_c, metres; 0 turns the corridor term off.
   double corridor_sigma_m = 2.0;
+  // ε in [0, 1): the weight of the corridor's uniform component; 0 is the
+  // Gaussian corridor.
+  double corridor_outlier_fraction = 0.0;
   // w, metres (with a corridor).
   double corridor_half_width_m = 25.0;
   // L_c, metres; 0: every observation counts fully.
@@ -95,6 +104,8 @@ class ObservationLikelihood {
   // ℓ_c(d⊥) from d⊥², and dℓ_c/d(d⊥²) into *slope when not null (0 without
   // a corridor).
   double Corridor(double lateral_sq_m2, double* slope = nullptr) const;
+  // dℓ_c/d(d⊥²) alone (no logarithm, for the Langevin score).
+  double CorridorSlope(double lateral_sq_m2) const;
 
   // The weight of an observation made `travelled_m` after the previous one
   // (infinity for the first): min(1, travelled / L_c), 1 without L_c.
@@ -112,6 +123,10 @@ class ObservationLikelihood {
   double inv_nu_sigma_sq_ = 0.0;    // 1/(νσ²)
   double inv_two_corridor_sq_ = 0.0;  // 1/(2σ_c²), 0 without a corridor
   double half_width_sq_ = 0.0;
+  // With ε > 0: ℓ_c = log(core·exp(−d²/(2σ_c²)) + outlier) − log_at_zero.
+  double corridor_core_ = 1.0;     // (1 − ε)·2/(σ_c·√(2π))
+  double corridor_outlier_ = 0.0;  // ε / w
+  double corridor_log_at_zero_ = 0.0;
 };
 
 // What a map's data says about its observations (see the header comment).
@@ -119,6 +134,7 @@ struct ObservationCalibration {
   double sigma_obs = 0.0;         // σ
   double dof = 0.0;               // k
   double corridor_sigma_m = 0.0;  // σ_c (with the floor)
+  double corridor_outlier_fraction = 0.0;  // ε
   double residual_sq_near = 0.0;  // mean e at the frames' own places
   // Mean of e at the frame's place over e's mean along the route.
   double residual_ratio_near = 0.0;
@@ -151,7 +167,7 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
     const CalibrationOptions& options = {});
 
-// `parameters` with σ, k, σ_c and L_c of `calibration` (ν and w unchanged).
+// `parameters` with σ, k, σ_c, ε and L_c of `calibration` (ν and w unchanged).
 LikelihoodParameters Calibrated(LikelihoodParameters parameters,
                                 const ObservationCalibration& calibration);
 

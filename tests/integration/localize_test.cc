@@ -125,6 +125,8 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
   EXPECT_GT(calibration.sigma_obs(), 0.0);
   EXPECT_GT(calibration.dof(), 1.0);
   EXPECT_GE(calibration.corridor_sigma_m(), 2.0);
+  EXPECT_GE(calibration.corridor_outlier_fraction(), 0.0);
+  EXPECT_LT(calibration.corridor_outlier_fraction(), 1.0);
   EXPECT_GT(calibration.correlation_length_m(), 0.0);
   EXPECT_GT(calibration.residual_ratio_near(), 0.0);
   EXPECT_LT(calibration.residual_ratio_near(), 1.0);
@@ -153,6 +155,7 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
     options.likelihood.sigma_obs = calibration.sigma_obs();
     options.likelihood.dof = calibration.dof();
     options.likelihood.corridor_sigma_m = calibration.corridor_sigma_m();
+    options.likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction();
     options.likelihood.correlation_length_m = calibration.correlation_length_m();
     options.residual_ratio_near = calibration.residual_ratio_near();
     absl::StatusOr<mcl::MonteCarloLocalizer> local = mcl::MonteCarloLocalizer::Create(shared, options);
@@ -272,6 +275,7 @@ TEST_F(LocalizeTest, RouteGridStreamEqualsTheCoreFilterOnTheExportedMap) {
   options.likelihood.sigma_obs = calibration.sigma_obs();
   options.likelihood.dof = calibration.dof();
   options.likelihood.corridor_sigma_m = calibration.corridor_sigma_m();
+  options.likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction();
   options.likelihood.correlation_length_m = calibration.correlation_length_m();
   options.residual_ratio_near = calibration.residual_ratio_near();
   absl::StatusOr<mcl::RouteGridFilter> local = mcl::RouteGridFilter::Create(shared, options);
@@ -393,6 +397,10 @@ TEST_F(LocalizeTest, MalformedMessagesEndOnlyTheirOwnStream) {
   v1::LocalizeStart bad_sigma = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
   bad_sigma.set_sigma_obs(-1.0);
   expect_start_fails(bad_sigma, absl::StatusCode::kInvalidArgument, "sigma_obs");
+  v1::LocalizeStart bad_outliers = Start(v1::LOCALIZATION_MODE_DIFFUSION, 1);
+  bad_outliers.set_corridor_outlier_fraction(1.0);
+  expect_start_fails(bad_outliers, absl::StatusCode::kInvalidArgument,
+                     "corridor_outlier_fraction");
   v1::LocalizeStart short_prior = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
   short_prior.mutable_prior()->add_covariance(1.0);
   expect_start_fails(short_prior, absl::StatusCode::kInvalidArgument, "9 values");

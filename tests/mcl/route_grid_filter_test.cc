@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <memory>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -50,6 +51,66 @@ TEST(ObservationCalibration, RecoversTheNoiseOfAKnownNoiseRoute) {
   EXPECT_EQ(calibration->corridor_sigma_m, 2.0);
   EXPECT_LE(calibration->correlation_length_m, 1.5);
   EXPECT_LT(calibration->residual_ratio_near, 0.5);
+}
+
+TEST(ObservationCalibration, FitsTheCorridorMixtureOfARouteWithDetours) {
+  // 85 % of the frames N(0, 3²) to the side of the route, 15 % anywhere
+  // within 25 m of it: the EM fit recovers σ_c and ε.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
+  const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 0.25, 0.05, 4);
+  const int frames = static_cast<int>(drive.poses.size());
+  DescriptorMatrix rows(frames, kDim);
+  std::vector<Pose2> poses = drive.poses;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> core(0.0, 3.0);
+  std::uniform_real_distribution<double> detour(-25.0, 25.0);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int k = 0; k < frames; ++k) {
+    rows.row(k) = drive.observations[k];
+    const double offset = unit(rng) < 0.15 ? detour(rng) : core(rng);
+    poses[k].x_m -= std::sin(poses[k].theta_rad) * offset;
+    poses[k].y_m += std::cos(poses[k].theta_rad) * offset;
+  }
+  auto calibration = CalibrateObservations(*model, {{&poses, &rows}});
+  ASSERT_TRUE(calibration.ok()) << calibration.status();
+  EXPECT_NEAR(calibration->corridor_sigma_m, 3.0, 0.3);
+  EXPECT_NEAR(calibration->corridor_outlier_fraction, 0.15, 0.04);
+  // The frames on the route fit no uniform share.
+  auto on_route = CalibrateObservations(*model, {{&drive.poses, &rows}});
+  ASSERT_TRUE(on_route.ok()) << on_route.status();
+  EXPECT_LT(on_route->corridor_outlier_fraction, 1e-3);
+}
+
+TEST(ObservationLikelihood, TheMixtureCorridorIsGaussianNearTheRouteAndFlatFarFromIt) {
+  LikelihoodParameters gaussian;
+  gaussian.corridor_sigma_m = 3.0;
+  gaussian.corridor_half_width_m = 25.0;
+  LikelihoodParameters mixture = gaussian;
+  mixture.corridor_outlier_fraction = 0.1;
+  const ObservationLikelihood g(gaussian, kDim), m(mixture, kDim);
+  EXPECT_DOUBLE_EQ(m.Corridor(0.0), 0.0);
+  // Near the route the uniform share barely matters.
+  EXPECT_NEAR(m.Corridor(1.0), g.Corridor(1.0), 0.01);
+  // Far from it the mixture's floor: log(ε/w / ((1 − ε)·h(0) + ε/w)).
+  const double core = 0.9 * 2.0 / (3.0 * std::sqrt(2.0 * std::numbers::pi));
+  const double floor = std::log((0.1 / 25.0) / (core + 0.1 / 25.0));
+  EXPECT_NEAR(m.Corridor(20.0 * 20.0), floor, 1e-6);
+  EXPECT_LT(g.Corridor(20.0 * 20.0), floor - 15.0);
+  // Off the map, both pay the penalty.
+  EXPECT_NEAR(m.Corridor(26.0 * 26.0), floor - kOffMapLogPenalty, 1e-6);
+  // The slope is the derivative in d².
+  for (const double d : {0.5, 3.0, 6.0, 12.0}) {
+    double slope = 0.0;
+    (void)m.Corridor(d * d, &slope);
+    const double h = 1e-4;
+    const double numeric = (m.Corridor(d * d + h) - m.Corridor(d * d - h)) / (2.0 * h);
+    EXPECT_NEAR(slope, numeric, 1e-6) << d;
+    // CorridorSlope in single precision.
+    EXPECT_NEAR(m.CorridorSlope(d * d), slope, 1e-6 * std::abs(slope)) << d;
+  }
+  // ε outside [0, 1) is refused.
+  mixture.corridor_outlier_fraction = 1.0;
+  EXPECT_EQ(mixture.Validate().code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST(ObservationLikelihood, StudentTBoundsTheWeightOfOneBadFrame) {
@@ -350,11 +411,17 @@ TEST(LocalizationState, TwoSeparatedClustersAreAmbiguousOneIsLocalized) {
   EXPECT_NEAR(modes[0].pose.x_m, 4.95, 1e-9);
   EXPECT_NEAR(modes[1].pose.x_m, 504.95, 1e-9);
   const StateOptions options;
-  EXPECT_EQ(AssessState(modes, true, options), LocalizationState::kAmbiguous);
+  EXPECT_EQ(AssessState(modes, true, 0.0, options), LocalizationState::kAmbiguous);
   std::vector<PoseMode> one = {modes[0]};
   one[0].weight = 1.0;
-  EXPECT_EQ(AssessState(one, true, options), LocalizationState::kLocalized);
-  EXPECT_EQ(AssessState(one, false, options), LocalizationState::kLost);
+  EXPECT_EQ(AssessState(one, true, 0.0, options), LocalizationState::kLocalized);
+  EXPECT_EQ(AssessState(one, false, 0.0, options), LocalizationState::kLost);
+  // Farther from the route than converged_std_m: its mirror image across the
+  // route (which the observations cannot tell apart) is outside the claim.
+  EXPECT_EQ(AssessState(one, true, options.converged_std_m, options),
+            LocalizationState::kLocalized);
+  EXPECT_EQ(AssessState(one, true, options.converged_std_m + 0.1, options),
+            LocalizationState::kLost);
 }
 
 }  // namespace

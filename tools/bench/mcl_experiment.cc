@@ -341,13 +341,15 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
 // <out_dir>/<configuration>_trace.csv (MclExperimentOptions::trace).
 absl::Status WriteTrace(const std::string& dir, const MclConfiguration& config) {
   std::string csv =
-      "mode,session,step,error_m,along_error_m,truth_lateral_m,mode_std_m,mode_weight,state\n";
+      "mode,session,step,error_m,along_error_m,truth_lateral_m,estimate_lateral_m,mode_std_m,mode_weight,"
+      "residual_ratio,state\n";
   for (const MclModeResult& m : config.modes) {
     for (const MclRun& r : m.runs) {
       for (size_t k = 0; k < r.error_m.size(); ++k) {
-        absl::StrAppendFormat(&csv, "%s,%s,%d,%.3f,%.3f,%.3f,%.3f,%.4f,%s\n", m.mode,
+        absl::StrAppendFormat(&csv, "%s,%s,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.4f,%.4f,%s\n", m.mode,
                               r.query_session, k, r.error_m[k], r.along_error_m[k],
-                              r.truth_lateral_m[k], r.mode_std_m[k], r.mode_weight[k],
+                              r.truth_lateral_m[k], r.estimate_lateral_m[k], r.mode_std_m[k],
+                              r.mode_weight[k], r.residual_ratio[k],
                               mcl::LocalizationStateName(r.state[k]));
       }
     }
@@ -374,6 +376,7 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
     grid.likelihood = mcl::Calibrated(grid.likelihood, map.calibration);
     grid.residual_ratio_near = map.calibration.residual_ratio_near;
     if (options.grid_heading_blind_views) grid.heading_aware_views = false;
+    grid.motion_noise_fraction = options.grid_motion_noise_fraction;
     FLATVPR_ASSIGN_OR_RETURN(grid_filter, mcl::RouteGridFilter::Create(map.model, grid));
     step = [&](int f) -> absl::StatusOr<mcl::LocalizationEstimate> {
       const Eigen::VectorXf z = adapted.row(f).transpose();
@@ -424,6 +427,8 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
         map.model->Project({query.poses[f].x_m, query.poses[f].y_m});
     run.along_error_m.push_back(at_estimate.arc_length_m - at_truth.arc_length_m);
     run.truth_lateral_m.push_back(at_truth.distance_m);
+    run.estimate_lateral_m.push_back(at_estimate.distance_m);
+    run.residual_ratio.push_back(estimate.mean_residual_ratio);
     run.mode_std_m.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().position_std_m());
     run.mode_weight.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().weight);
     run.state.push_back(estimate.state);
@@ -522,8 +527,10 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
                            mcl::CalibrateObservations(
                                *map.model, {{&calibration_traversal.poses, &calibration_adapted}}));
   config.calibration = absl::StrFormat(
-      "σ_obs %.4f, k %.1f, σ_c %.2f m, L_c %.0f m, e near %.4f, ρ near %.3f (%d frames of %s)",
+      "σ_obs %.4f, k %.1f, σ_c %.2f m, ε_c %.3g, L_c %.0f m, e near %.4f, ρ near %.3f (%d frames "
+      "of %s)",
       map.calibration.sigma_obs, map.calibration.dof, map.calibration.corridor_sigma_m,
+      map.calibration.corridor_outlier_fraction,
       map.calibration.correlation_length_m, map.calibration.residual_sq_near,
       map.calibration.residual_ratio_near,
       map.calibration.num_frames, calibration_traversal.name);
@@ -907,6 +914,10 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
       ->capture_default_str();
   cmd->add_flag("--grid-heading-blind-views", options->grid_heading_blind_views,
                  "the route grid sees every cell with its own pass's view, whatever its direction");
+  cmd->add_option("--grid-motion-noise-fraction", options->grid_motion_noise_fraction,
+                  "the route grid's motion noise per metre driven (f)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_flag("--mcl-heading-aware-views", options->mcl_heading_aware_views,
                  "MCL sees a particle with the view of a segment that runs its way, or none");
   cmd->add_flag("--kld", options->kld_adaptive,

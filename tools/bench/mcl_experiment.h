@@ -38,6 +38,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/mcl/localization_state.h"
+#include "core/mcl/route_grid_filter.h"
 
 namespace CLI {
 class App;
@@ -63,6 +64,8 @@ struct MclExperimentOptions {
   // particle with the view of a segment that runs its way, or none
   // (MclOptions::heading_aware_views true): each the other way from its default.
   bool grid_heading_blind_views = false;
+  // The route grid's motion noise fraction f (RouteGridOptions).
+  double grid_motion_noise_fraction = mcl::RouteGridOptions().motion_noise_fraction;
   bool mcl_heading_aware_views = false;
   bool kld_adaptive = false;
   int min_particles = 500;
@@ -125,7 +128,8 @@ struct MclRun {
   // Per step: the estimate's arc length minus the truth's (both projected on
   // the route), the truth's distance to the route, the top mode's position
   // std and weight, and the state.
-  std::vector<double> along_error_m, truth_lateral_m, mode_std_m, mode_weight;
+  std::vector<double> along_error_m, truth_lateral_m, estimate_lateral_m, mode_std_m, mode_weight;
+  std::vector<double> residual_ratio;  // the consistency average ρ̄
   std::vector<mcl::LocalizationState> state;
   int converged_steps = 0;        // steps it said converged
   int false_converged_steps = 0;  // ... while the error exceeded the radius
