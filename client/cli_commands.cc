@@ -476,9 +476,10 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
     const v1::LocalizationCalibration& calibration = map->parameters().localization();
     if (calibration.num_frames() > 0) {
       std::printf("localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m (%.0f %% off "
-                  "it), on %d frames of session%s %s\n",
+                  "it), turns %.3f rad (%.0f %% off), on %d frames of session%s %s\n",
                   calibration.sigma_obs(), calibration.dof(), calibration.corridor_sigma_m(),
-                  100.0 * calibration.corridor_outlier_fraction(),
+                  100.0 * calibration.corridor_outlier_fraction(), calibration.turn_sigma_rad(),
+                  100.0 * calibration.turn_outlier_fraction(),
                   calibration.num_frames(), calibration.session_ids_size() == 1 ? "" : "s",
                   absl::StrJoin(calibration.session_ids(), ", ").c_str());
     }

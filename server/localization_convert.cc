@@ -177,6 +177,8 @@ void ApplyCalibration(const mcl::ObservationCalibration& calibration, LocalizeSe
     likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction;
   }
   likelihood.correlation_length_m = calibration.correlation_length_m;
+  likelihood.turn_sigma_rad = calibration.turn_sigma_rad;
+  likelihood.turn_outlier_fraction = calibration.turn_outlier_fraction;
   setup->options.residual_ratio_near = calibration.residual_ratio_near;
 }
 
@@ -186,6 +188,7 @@ mcl::RouteGridOptions RouteGridOptionsOf(const LocalizeSetup& setup) {
   grid.residual_ratio_near = setup.options.residual_ratio_near;
   grid.state = setup.options.state;
   grid.motion_noise_std_m = setup.options.motion_noise_std_m;
+  grid.heading_noise_std_rad = setup.options.heading_noise_std_rad;
   return grid;
 }
 
@@ -195,6 +198,8 @@ void CalibrationToProto(const mcl::ObservationCalibration& calibration,
   out->set_dof(calibration.dof);
   out->set_corridor_sigma_m(calibration.corridor_sigma_m);
   out->set_corridor_outlier_fraction(calibration.corridor_outlier_fraction);
+  out->set_turn_sigma_rad(calibration.turn_sigma_rad);
+  out->set_turn_outlier_fraction(calibration.turn_outlier_fraction);
   out->set_correlation_length_m(calibration.correlation_length_m);
   out->set_residual_sq_near(calibration.residual_sq_near);
   out->set_residual_ratio_near(calibration.residual_ratio_near);
@@ -208,6 +213,8 @@ std::optional<mcl::ObservationCalibration> CalibrationFromProto(
   out.dof = calibration.dof();
   out.corridor_sigma_m = calibration.corridor_sigma_m();
   out.corridor_outlier_fraction = calibration.corridor_outlier_fraction();
+  out.turn_sigma_rad = calibration.turn_sigma_rad();
+  out.turn_outlier_fraction = calibration.turn_outlier_fraction();
   out.correlation_length_m = calibration.correlation_length_m();
   out.residual_sq_near = calibration.residual_sq_near();
   out.residual_ratio_near = calibration.residual_ratio_near();
@@ -218,6 +225,8 @@ std::optional<mcl::ObservationCalibration> CalibrationFromProto(
   check.dof = out.dof;
   check.corridor_sigma_m = out.corridor_sigma_m;
   check.corridor_outlier_fraction = out.corridor_outlier_fraction;
+  check.turn_sigma_rad = out.turn_sigma_rad;
+  check.turn_outlier_fraction = out.turn_outlier_fraction;
   check.correlation_length_m = out.correlation_length_m;
   if (out.num_frames <= 0 || !check.Validate().ok() ||
       !(out.residual_ratio_near >= 0.0 && out.residual_ratio_near <= 1.0)) {

@@ -14,47 +14,48 @@ absl::Status OutOfRange(const char* field, double value, const char* range) {
       absl::StrCat("likelihood parameters: ", field, " must be finite and ", range, ", got ", value));
 }
 
-// The corridor mixture (1 − ε)·half-normal(σ) + ε·uniform[0, w] fitted to
-// d⊥ by EM, σ held at least `floor_m`: the E-step gives each frame the
-// half-normal's share r of its density, the M-step σ² = Σ r·d² / Σ r and
-// ε = 1 − mean r; ε is 0 when it amounts to less than one frame.
-struct CorridorFit {
-  double sigma_m = 0.0;
+// The mixture (1 − ε)·half-normal(σ) + ε·uniform[0, w] fitted to values
+// d ≥ 0 (the corridor's d⊥, the turn term's u) by EM, σ held at least
+// `floor`: the E-step gives each value the half-normal's share r of its
+// density, the M-step σ² = Σ r·d² / Σ r and ε = 1 − mean r; ε is 0 when it
+// amounts to less than one value.
+struct MixtureFit {
+  double sigma = 0.0;
   double outlier_fraction = 0.0;
 };
 
-CorridorFit FitCorridor(const std::vector<double>& lateral_m, double half_width_m,
-                        double floor_m) {
+MixtureFit FitHalfNormalAndUniform(const std::vector<double>& values, double width,
+                                   double floor) {
   constexpr int kIterations = 200;
   constexpr double kTolerance = 1e-9;
   double sum_sq = 0.0;
-  for (const double d : lateral_m) sum_sq += d * d;
-  CorridorFit fit;
-  fit.sigma_m = std::max(floor_m, std::sqrt(sum_sq / lateral_m.size()));
+  for (const double d : values) sum_sq += d * d;
+  MixtureFit fit;
+  fit.sigma = std::max(floor, std::sqrt(sum_sq / values.size()));
   fit.outlier_fraction = 0.1;
-  const double uniform_density = 1.0 / half_width_m;
+  const double uniform_density = 1.0 / width;
   const double half_normal = 2.0 / std::sqrt(2.0 * std::numbers::pi);
   for (int iteration = 0; iteration < kIterations; ++iteration) {
     double sum_r = 0.0, sum_r_sq = 0.0;
-    for (const double d : lateral_m) {
-      const double z = d / fit.sigma_m;
+    for (const double d : values) {
+      const double z = d / fit.sigma;
       const double core =
-          (1.0 - fit.outlier_fraction) * half_normal / fit.sigma_m * std::exp(-0.5 * z * z);
+          (1.0 - fit.outlier_fraction) * half_normal / fit.sigma * std::exp(-0.5 * z * z);
       const double r = core / (core + fit.outlier_fraction * uniform_density);
       sum_r += r;
       sum_r_sq += r * d * d;
     }
-    const CorridorFit previous = fit;
-    fit.outlier_fraction = std::min(1.0 - 1e-6, 1.0 - sum_r / lateral_m.size());
-    fit.sigma_m = sum_r > 0.0 ? std::max(floor_m, std::sqrt(sum_r_sq / sum_r)) : previous.sigma_m;
-    if (std::abs(fit.sigma_m - previous.sigma_m) < kTolerance &&
+    const MixtureFit previous = fit;
+    fit.outlier_fraction = std::min(1.0 - 1e-6, 1.0 - sum_r / values.size());
+    fit.sigma = sum_r > 0.0 ? std::max(floor, std::sqrt(sum_r_sq / sum_r)) : previous.sigma;
+    if (std::abs(fit.sigma - previous.sigma) < kTolerance &&
         std::abs(fit.outlier_fraction - previous.outlier_fraction) < kTolerance) {
       break;
     }
   }
   // Less than one frame's worth of detours is no evidence of any: the
   // Gaussian corridor (EM only approaches the boundary ε = 0).
-  if (fit.outlier_fraction * lateral_m.size() < 1.0) fit.outlier_fraction = 0.0;
+  if (fit.outlier_fraction * values.size() < 1.0) fit.outlier_fraction = 0.0;
   return fit;
 }
 
@@ -74,6 +75,13 @@ absl::Status LikelihoodParameters::Validate() const {
   if (!(std::isfinite(corridor_outlier_fraction) && corridor_outlier_fraction >= 0.0 &&
         corridor_outlier_fraction < 1.0)) {
     return OutOfRange("corridor_outlier_fraction", corridor_outlier_fraction, "in [0, 1)");
+  }
+  if (!(std::isfinite(turn_sigma_rad) && turn_sigma_rad >= 0.0)) {
+    return OutOfRange("turn_sigma_rad", turn_sigma_rad, ">= 0");
+  }
+  if (!(std::isfinite(turn_outlier_fraction) && turn_outlier_fraction >= 0.0 &&
+        turn_outlier_fraction < 1.0)) {
+    return OutOfRange("turn_outlier_fraction", turn_outlier_fraction, "in [0, 1)");
   }
   if (!(std::isfinite(corridor_half_width_m) && corridor_half_width_m > 0.0)) {
     return OutOfRange("corridor_half_width_m", corridor_half_width_m, "> 0");
@@ -106,6 +114,35 @@ ObservationLikelihood::ObservationLikelihood(const LikelihoodParameters& paramet
     corridor_outlier_ = epsilon / parameters.corridor_half_width_m;
     corridor_log_at_zero_ = std::log(corridor_core_ + corridor_outlier_);
   }
+  if (parameters.turn_sigma_rad > 0.0) {
+    const double epsilon = parameters.turn_outlier_fraction;
+    turn_core_ =
+        (1.0 - epsilon) * 2.0 / (parameters.turn_sigma_rad * std::sqrt(2.0 * std::numbers::pi));
+    turn_outlier_ = epsilon / std::numbers::pi;
+    turn_at_zero_ = turn_core_ + turn_outlier_;
+    inv_two_turn_sq_ = 1.0 / (2.0 * parameters.turn_sigma_rad * parameters.turn_sigma_rad);
+  }
+}
+
+double TurnTangent(const map::Route& route, double s_m) {
+  const Pose2 a = route.PoseAtArcLength(std::max(route.start_arc_length_m(), s_m - kTurnWindowM));
+  const Pose2 b = route.PoseAtArcLength(std::min(route.end_arc_length_m(), s_m + kTurnWindowM));
+  return std::atan2(b.y_m - a.y_m, b.x_m - a.x_m);
+}
+
+double ObservationLikelihood::TurnFactor(double mismatch_rad) const {
+  if (turn_core_ == 0.0) return 1.0;
+  const double u = map::NormalizeAngle(mismatch_rad);
+  return (turn_core_ * std::exp(-u * u * inv_two_turn_sq_) + turn_outlier_) / turn_at_zero_;
+}
+
+void ObservationLikelihood::TurnFactorInPlace(Eigen::Ref<Eigen::ArrayXd> mismatch_rad) const {
+  if (turn_core_ == 0.0) {
+    mismatch_rad.setOnes();
+    return;
+  }
+  mismatch_rad = ((-inv_two_turn_sq_ * mismatch_rad.square()).exp() * turn_core_ + turn_outlier_) /
+                 turn_at_zero_;
 }
 
 double ObservationLikelihood::Descriptor(double residual_sq, double* slope) const {
@@ -176,7 +213,8 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     return absl::InvalidArgumentError("calibration options: max_correlation_length_m must be > 0");
   }
   double sum_e = 0.0, sum_e_sq = 0.0, sum_ratio = 0.0;
-  std::vector<double> lateral_m;  // the frames' d⊥
+  std::vector<double> lateral_m;          // the frames' d⊥
+  std::vector<double> turn_mismatch_rad;  // u of consecutive frames (the turn term)
   int count = 0;
   // Autocorrelation of the residual vectors by lag in frames, summed over
   // the traversals, and the distance those lags span.
@@ -221,6 +259,20 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
       ++count;
     }
     const int used = static_cast<int>(rows.size());
+    // The turn term's u of consecutive frames on the map.
+    const map::Route& route = model.map().polyline();
+    for (int k = 1; k < used; ++k) {
+      const Pose2& from = (*traversal.poses)[rows[k - 1]];
+      const Pose2& to = (*traversal.poses)[rows[k]];
+      const double driven = std::hypot(to.x_m - from.x_m, to.y_m - from.y_m);
+      if (std::abs(std::abs(frame_s[k] - frame_s[k - 1]) - driven) > options.max_lateral_m) {
+        continue;  // the projections jumped between passes
+      }
+      const double route_turn =
+          map::NormalizeAngle(TurnTangent(route, frame_s[k]) - TurnTangent(route, frame_s[k - 1]));
+      const double robot_turn = map::NormalizeAngle(to.theta_rad - from.theta_rad);
+      turn_mismatch_rad.push_back(std::abs(map::NormalizeAngle(robot_turn - route_turn)));
+    }
     if (used < 2) continue;
     DescriptorMatrix residual(used, model.descriptor_dim());
     const DescriptorMatrix predicted = model.map().ReconstructAt(frame_s);
@@ -257,10 +309,16 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
   ObservationCalibration calibration;
   calibration.dof = 2.0 * mean * mean / variance;
   calibration.sigma_obs = std::sqrt(variance / (2.0 * mean));
-  const CorridorFit corridor =
-      FitCorridor(lateral_m, options.max_lateral_m, options.corridor_floor_m);
-  calibration.corridor_sigma_m = corridor.sigma_m;
+  const MixtureFit corridor =
+      FitHalfNormalAndUniform(lateral_m, options.max_lateral_m, options.corridor_floor_m);
+  calibration.corridor_sigma_m = corridor.sigma;
   calibration.corridor_outlier_fraction = corridor.outlier_fraction;
+  if (turn_mismatch_rad.size() >= 8) {
+    const MixtureFit turn = FitHalfNormalAndUniform(turn_mismatch_rad, std::numbers::pi,
+                                                    options.turn_floor_rad);
+    calibration.turn_sigma_rad = turn.sigma;
+    calibration.turn_outlier_fraction = turn.outlier_fraction;
+  }
   calibration.residual_sq_near = mean;
   calibration.residual_ratio_near = sum_ratio / count;
   // L_c: the first lag whose autocorrelation is below 1/e.
@@ -283,6 +341,8 @@ LikelihoodParameters Calibrated(LikelihoodParameters parameters,
   parameters.dof = calibration.dof;
   parameters.corridor_sigma_m = calibration.corridor_sigma_m;
   parameters.corridor_outlier_fraction = calibration.corridor_outlier_fraction;
+  parameters.turn_sigma_rad = calibration.turn_sigma_rad;
+  parameters.turn_outlier_fraction = calibration.turn_outlier_fraction;
   parameters.correlation_length_m = calibration.correlation_length_m;
   return parameters;
 }

@@ -25,6 +25,17 @@
 //               −d⊥²/(2σ_c²). w is the half-width: a particle beyond it is
 //               off the map (AMCL's likelihood field treats unknown space so).
 //               σ_c = 0 turns the corridor off.
+//   turn        (the route grid's motion; MCL's particles carry their own
+//               headings) the odometry's heading change Δθ over a step that
+//               moved the robot from s to s' against the route's turn
+//               Δτ = τ(s') − τ(s), τ the tangent of the chord from s − W to
+//               s + W (W = kTurnWindowM: a turn spread over a robot's own
+//               turning, not a polyline vertex's kink): u = |Δθ − Δτ| is a
+//               mixture of a half-normal of spread σ_θ (a robot following
+//               the route) and, with weight ε_θ, a uniform over [0, π] (one
+//               that cuts a corner or leaves the route),
+//                 ℓ_θ(u) = log((1 − ε_θ)·h_θ(u) + ε_θ/π) − log((1 − ε_θ)·h_θ(0) + ε_θ/π).
+//               σ_θ = 0 turns it off.
 //
 // Calibration (CalibrateObservations), per map at build time, from the
 // adapted frames of traversals of the route (the source session; several
@@ -39,7 +50,11 @@
 //
 // (exact for e = σ²·χ²_k: mean kσ², variance 2kσ⁴). σ_c and ε are the
 // maximum-likelihood fit (EM) of the corridor mixture to the frames' d⊥ (at
-// most w), σ_c at least corridor_floor_m.
+// most w), σ_c at least corridor_floor_m; σ_θ and ε_θ the same fit (a
+// uniform over [0, π]) to u of consecutive frames, σ_θ at least
+// turn_floor_rad (pairs whose projections moved along the route by more
+// than max_lateral_m beyond the distance between them, a jump between
+// passes, are not used).
 //
 // Correlated observations. Frames a metre apart see nearly the same residual
 // (a season's appearance change persists along the route), so treating each
@@ -68,6 +83,13 @@ namespace flatvpr::mcl {
 // Log-likelihood subtracted from a particle beyond the corridor half-width.
 inline constexpr double kOffMapLogPenalty = 50.0;
 
+// W of the turn term, metres.
+inline constexpr double kTurnWindowM = 5.0;
+
+// τ(s): the direction of the chord of `route` from s − W to s + W (clamped
+// to the route's ends).
+double TurnTangent(const map::Route& route, double s_m);
+
 struct LikelihoodParameters {
   double sigma_obs = 0.20;  // σ
   // k; 0 means the descriptor dimension D.
@@ -81,6 +103,9 @@ struct LikelihoodParameters {
   double corridor_outlier_fraction = 0.0;
   // w, metres (with a corridor).
   double corridor_half_width_m = 25.0;
+  // σ_θ, radians; 0 turns the turn term off. ε_θ in [0, 1).
+  double turn_sigma_rad = 0.0;
+  double turn_outlier_fraction = 0.0;
   // L_c, metres; 0: every observation counts fully.
   double correlation_length_m = 0.0;
 
@@ -106,6 +131,13 @@ class ObservationLikelihood {
   double Corridor(double lateral_sq_m2, double* slope = nullptr) const;
   // dℓ_c/d(d⊥²) alone (no logarithm, for the Langevin score).
   double CorridorSlope(double lateral_sq_m2) const;
+  // exp(ℓ_θ(Δθ − Δτ)), the factor of a step's turn mismatch (1 without the term).
+  double TurnFactor(double mismatch_rad) const;
+  // TurnFactor of every value of `mismatch_rad` (each within [−π, π]), in
+  // place, vectorised (the route grid weighs ~10⁴ cells per update); equal
+  // to TurnFactor to rounding.
+  void TurnFactorInPlace(Eigen::Ref<Eigen::ArrayXd> mismatch_rad) const;
+  bool has_turn() const { return turn_core_ > 0.0; }
 
   // The weight of an observation made `travelled_m` after the previous one
   // (infinity for the first): min(1, travelled / L_c), 1 without L_c.
@@ -127,6 +159,11 @@ class ObservationLikelihood {
   double corridor_core_ = 1.0;     // (1 − ε)·2/(σ_c·√(2π))
   double corridor_outlier_ = 0.0;  // ε / w
   double corridor_log_at_zero_ = 0.0;
+  // ℓ_θ: factor = (turn_core·exp(−u²/(2σ_θ²)) + turn_outlier) / turn_at_zero.
+  double turn_core_ = 0.0;
+  double turn_outlier_ = 0.0;
+  double turn_at_zero_ = 1.0;
+  double inv_two_turn_sq_ = 0.0;
 };
 
 // What a map's data says about its observations (see the header comment).
@@ -135,6 +172,8 @@ struct ObservationCalibration {
   double dof = 0.0;               // k
   double corridor_sigma_m = 0.0;  // σ_c (with the floor)
   double corridor_outlier_fraction = 0.0;  // ε
+  double turn_sigma_rad = 0.0;             // σ_θ (0: too few pairs to fit)
+  double turn_outlier_fraction = 0.0;      // ε_θ
   double residual_sq_near = 0.0;  // mean e at the frames' own places
   // Mean of e at the frame's place over e's mean along the route.
   double residual_ratio_near = 0.0;
@@ -150,6 +189,8 @@ struct CalibrationTraversal {
 
 struct CalibrationOptions {
   double corridor_floor_m = 2.0;
+  // σ_θ at least this: a heading's precision over a step.
+  double turn_floor_rad = 0.02;
   // Frames used per traversal at most (evenly spaced).
   int max_frames_per_traversal = 4000;
   // Frames farther from the route are off the map (another traversal may
@@ -167,7 +208,8 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     const RouteObservationModel& model, const std::vector<CalibrationTraversal>& traversals,
     const CalibrationOptions& options = {});
 
-// `parameters` with σ, k, σ_c, ε and L_c of `calibration` (ν and w unchanged).
+// `parameters` with σ, k, σ_c, ε, σ_θ, ε_θ and L_c of `calibration` (ν, w
+// unchanged).
 LikelihoodParameters Calibrated(LikelihoodParameters parameters,
                                 const ObservationCalibration& calibration);
 

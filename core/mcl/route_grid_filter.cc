@@ -13,6 +13,16 @@
 namespace flatvpr::mcl {
 namespace {
 
+// The turn term's σ with the odometry's own heading noise added (the map's
+// σ_θ is measured on poses).
+LikelihoodParameters WithOdometryHeadingNoise(LikelihoodParameters parameters,
+                                              double heading_noise_std_rad) {
+  if (parameters.turn_sigma_rad > 0.0) {
+    parameters.turn_sigma_rad = std::hypot(parameters.turn_sigma_rad, heading_noise_std_rad);
+  }
+  return parameters;
+}
+
 // The mass outside the highest-density region that forms the modes.
 constexpr double kOutsideModesMass = 1e-3;
 
@@ -34,6 +44,9 @@ absl::Status RouteGridOptions::Validate() const {
   }
   if (!(std::isfinite(motion_noise_fraction) && motion_noise_fraction >= 0.0)) {
     return OutOfRange("motion_noise_fraction", motion_noise_fraction, ">= 0");
+  }
+  if (!(std::isfinite(heading_noise_std_rad) && heading_noise_std_rad >= 0.0)) {
+    return OutOfRange("heading_noise_std_rad", heading_noise_std_rad, ">= 0");
   }
   if (!(reverse_probability >= 0.0 && reverse_probability <= 0.5)) {
     return OutOfRange("reverse_probability", reverse_probability, "in [0, 0.5]");
@@ -75,14 +88,50 @@ RouteGridFilter::RouteGridFilter(std::shared_ptr<const RouteObservationModel> mo
                                  const RouteGridOptions& options, int num_cells)
     : model_(std::move(model)),
       options_(options),
-      likelihood_(options.likelihood, model_->descriptor_dim()),
+      likelihood_(WithOdometryHeadingNoise(options.likelihood, options.heading_noise_std_rad),
+                  model_->descriptor_dim()),
       consistency_(options.residual_ratio_near, options.state.consistency_window),
       start_m_(model_->map().polyline().start_arc_length_m()),
       end_m_(model_->map().polyline().end_arc_length_m()),
       num_cells_(num_cells) {
   for (const map::Anchor& anchor : model_->map().anchors()) anchor_s_m_.push_back(anchor.arc_length_m);
   BuildJunctions();
+  BuildTurnTangents();
   InitializeGlobal();
+}
+
+void RouteGridFilter::BuildTurnTangents() {
+  turn_tangent_.clear();
+  if (!likelihood_.has_turn()) return;
+  const map::Route& route = model_->map().polyline();
+  turn_tangent_.resize(num_cells_);
+  for (int i = 0; i < num_cells_; ++i) turn_tangent_[i] = TurnTangent(route, arc_length_m(i, 1));
+}
+
+void RouteGridFilter::MatchTurns(int r, int shift_cells, double turn_rad) {
+  if (turn_tangent_.empty()) return;
+  const int begin = std::max(0, shift_cells);
+  const int end = std::min(num_cells_, num_cells_ + shift_cells);
+  if (end <= begin) return;
+  if (route_turn_.empty() || shift_cells != turn_shift_) {
+    route_turn_.assign(num_cells_, 0.0);
+    for (int i = begin; i < end; ++i) {
+      route_turn_[i] = map::NormalizeAngle(turn_tangent_[i] - turn_tangent_[i - shift_cells]);
+    }
+    turn_shift_ = shift_cells;
+  }
+  const double turn = map::NormalizeAngle(turn_rad);
+  turn_factor_.resize(end - begin);
+  for (int i = begin; i < end; ++i) {
+    // Both angles in (−π, π]: one correction brings the difference there.
+    double u = turn - route_turn_[i];
+    if (u > std::numbers::pi) u -= 2.0 * std::numbers::pi;
+    if (u < -std::numbers::pi) u += 2.0 * std::numbers::pi;
+    turn_factor_[i - begin] = u;
+  }
+  likelihood_.TurnFactorInPlace(turn_factor_);
+  std::vector<double>& p = p_[r];
+  for (int i = begin; i < end; ++i) p[i] *= turn_factor_[i - begin];
 }
 
 void RouteGridFilter::BuildJunctions() {
@@ -344,7 +393,11 @@ double RouteGridFilter::Move(const Pose2& odometry_increment) {
   const double variance_cells = (sigma / options_.cell_m) * (sigma / options_.cell_m);
   for (int r = 0; r < 2; ++r) {
     const double direction = r == 0 ? 1.0 : -1.0;
+    // The cells the mass moves by (Shift's whole part), for the turn term.
+    const int whole =
+        static_cast<int>(std::floor(offset_[r] + direction * distance / options_.cell_m));
     dropped_mass += Shift(r, direction * distance / options_.cell_m);
+    MatchTurns(r, whole, odometry_increment.theta_rad);
     Blur(r, variance_cells);
   }
   ShareAtJunctions();

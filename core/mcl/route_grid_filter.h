@@ -13,7 +13,12 @@
 // Motion (Predict), odometry (Δx, Δy, Δθ) in the robot frame, forward Δx:
 //   s ← s + r·Δx: the integer part of r·Δx/cell_m shifts the cells (mass
 //   leaving the route is dropped: the robot drove off the map), the fraction
-//   moves δ_r; then the noise N(0, σ_m² + (f·Δx)²) as repeated 3-tap
+//   moves δ_r; then, with the turn term (observation_likelihood.h; the
+//   map's calibration), each cell's mass is weighted by exp(ℓ_θ(Δθ − Δτ)),
+//   Δτ the route's turn between the cell it came from and the cell it is
+//   in: the odometry's heading change locates the robot at the corners
+//   that turn its way, which descriptors that change slowly along a street
+//   cannot; then the noise N(0, σ_m² + (f·Δx)²) as repeated 3-tap
 //   binomial passes (each of variance ≤ ½ cell²; the variance is exact);
 //   then the mass of co-located cells is shared (junctions, below); then a
 //   fraction reverse_probability of each direction's mass moves to the
@@ -86,6 +91,10 @@ struct RouteGridOptions {
   // offsets and the polyline's simplification).
   double motion_noise_std_m = 0.10;
   double motion_noise_fraction = 0.05;
+  // The odometry's heading noise per increment, radians (MclOptions'
+  // heading_noise_std_rad): the turn term's σ is hypot(σ_θ, this), since
+  // the map's σ_θ is measured on poses, not on odometry.
+  double heading_noise_std_rad = 0.02;
   // Per update, the fraction of mass that switches direction.
   double reverse_probability = 1e-3;
   // Per update, the fraction of mass spread uniformly.
@@ -96,7 +105,7 @@ struct RouteGridOptions {
   // view of an opposite pass at their place, or none (an uninformative
   // observation); false: every cell is seen with its own pass's view.
   bool heading_aware_views = true;
-  // ℓ_d (the corridor fields are unused).
+  // ℓ_d and the turn term ℓ_θ (the corridor fields are unused).
   LikelihoodParameters likelihood;
   // The calibration's residual_ratio_near, for the consistency check of the
   // state (0: no check).
@@ -189,6 +198,14 @@ class RouteGridFilter {
   int num_cells_ = 0;
   std::vector<double> anchor_s_m_;
   std::vector<Junction> junctions_;
+  std::vector<double> turn_tangent_;  // τ of each cell (with the turn term)
+  // MatchTurns: Δτ of every cell for a shift of turn_shift_ cells (kept
+  // while the shift repeats), and the factors of one step.
+  std::vector<double> route_turn_;
+  int turn_shift_ = 0;
+  Eigen::ArrayXd turn_factor_;
+  void BuildTurnTangents();
+  void MatchTurns(int r, int shift_cells, double turn_rad);
   // p[0] forward, p[1] backward; offset_[r] is δ_r.
   std::vector<double> p_[2];
   double offset_[2] = {0.0, 0.0};

@@ -127,6 +127,7 @@ TEST_F(LocalizeTest, StreamAnswersEqualTheCoreFilterOnTheExportedMap) {
   EXPECT_GE(calibration.corridor_sigma_m(), 2.0);
   EXPECT_GE(calibration.corridor_outlier_fraction(), 0.0);
   EXPECT_LT(calibration.corridor_outlier_fraction(), 1.0);
+  EXPECT_GT(calibration.turn_sigma_rad(), 0.0);
   EXPECT_GT(calibration.correlation_length_m(), 0.0);
   EXPECT_GT(calibration.residual_ratio_near(), 0.0);
   EXPECT_LT(calibration.residual_ratio_near(), 1.0);
@@ -276,6 +277,8 @@ TEST_F(LocalizeTest, RouteGridStreamEqualsTheCoreFilterOnTheExportedMap) {
   options.likelihood.dof = calibration.dof();
   options.likelihood.corridor_sigma_m = calibration.corridor_sigma_m();
   options.likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction();
+  options.likelihood.turn_sigma_rad = calibration.turn_sigma_rad();
+  options.likelihood.turn_outlier_fraction = calibration.turn_outlier_fraction();
   options.likelihood.correlation_length_m = calibration.correlation_length_m();
   options.residual_ratio_near = calibration.residual_ratio_near();
   absl::StatusOr<mcl::RouteGridFilter> local = mcl::RouteGridFilter::Create(shared, options);

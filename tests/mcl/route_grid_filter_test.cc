@@ -81,6 +81,35 @@ TEST(ObservationCalibration, FitsTheCorridorMixtureOfARouteWithDetours) {
   EXPECT_LT(on_route->corridor_outlier_fraction, 1e-3);
 }
 
+TEST(ObservationCalibration, FitsTheTurnTermOfADriveWithHeadingNoise) {
+  // Headings that follow the route's smoothed tangent, plus N(0, 0.1²) per
+  // frame: consecutive frames' u has σ_θ = 0.1·√2, and no uniform share.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
+  const map::Route& route = model->map().polyline();
+  const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, 0.05, 4);
+  const int frames = static_cast<int>(drive.poses.size());
+  DescriptorMatrix rows(frames, kDim);
+  std::vector<Pose2> poses = drive.poses;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.1);
+  for (int k = 0; k < frames; ++k) {
+    rows.row(k) = drive.observations[k];
+    poses[k].theta_rad = map::NormalizeAngle(TurnTangent(route, k * 1.0) + noise(rng));
+  }
+  auto calibration = CalibrateObservations(*model, {{&poses, &rows}});
+  ASSERT_TRUE(calibration.ok()) << calibration.status();
+  EXPECT_NEAR(calibration->turn_sigma_rad, 0.1 * std::sqrt(2.0), 0.015);
+  EXPECT_LT(calibration->turn_outlier_fraction, 0.02);
+  // The likelihood's factor: 1 at no mismatch, the uniform's floor far from it.
+  LikelihoodParameters parameters = Calibrated(LikelihoodParameters(), *calibration);
+  const ObservationLikelihood likelihood(parameters, kDim);
+  EXPECT_DOUBLE_EQ(likelihood.TurnFactor(0.0), 1.0);
+  EXPECT_DOUBLE_EQ(likelihood.TurnFactor(2.0 * std::numbers::pi), 1.0);  // wrapped
+  EXPECT_LT(likelihood.TurnFactor(1.0), 0.05);
+  parameters.turn_outlier_fraction = 1.0;
+  EXPECT_EQ(parameters.Validate().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ObservationLikelihood, TheMixtureCorridorIsGaussianNearTheRouteAndFlatFarFromIt) {
   LikelihoodParameters gaussian;
   gaussian.corridor_sigma_m = 3.0;
@@ -200,6 +229,46 @@ TEST(RouteGridFilter, MotionShiftsEachDirectionExactly) {
   EXPECT_NEAR(forward_w, 0.5, 1e-9);
   EXPECT_NEAR(forward_s / forward_w, 217.5, 1e-6);
   EXPECT_NEAR(backward_s / backward_w, 182.5, 1e-6);
+}
+
+TEST(RouteGridFilter, TheTurnTermPutsTheRobotAtTheCornersThatTurnItsWay) {
+  // A robot that follows the route's smoothed tangent drives 100 m from
+  // s = 150 m, through the first corner (a left turn, at 200 m), with no
+  // descriptor observation. The route's other corner (350 m) is also a left
+  // turn driven forward; driven backward, both are right turns. With the
+  // turn term the mass ends near 250 m and 400 m, forward; without it, it is
+  // spread over the route.
+  const std::shared_ptr<const RouteObservationModel> model = MakeModel(6);
+  const map::Route& route = model->map().polyline();
+  for (const bool turns : {true, false}) {
+    SCOPED_TRACE(turns ? "with the turn term" : "without it");
+    RouteGridOptions options;
+    options.recovery_floor = 0.0;
+    options.reverse_probability = 0.0;  // no U-turns: the directions stay apart
+    if (turns) options.likelihood.turn_sigma_rad = 0.05;
+    absl::StatusOr<RouteGridFilter> filter = RouteGridFilter::Create(model, options);
+    ASSERT_TRUE(filter.ok()) << filter.status();
+    filter->InitializeGlobal();
+    for (double s = 150.0; s < 250.0 - 1e-9; s += 1.0) {
+      const double turn = map::NormalizeAngle(TurnTangent(route, s + 1.0) - TurnTangent(route, s));
+      ASSERT_TRUE(filter->Predict({1.0, 0.0, turn}).ok());
+    }
+    double near_corners = 0.0, forward = 0.0;
+    for (int i = 0; i < filter->num_cells(); ++i) {
+      const double s = filter->arc_length_m(i, 1);
+      forward += filter->probability(i, 1);
+      if (std::abs(s - 250.0) < 10.0 || std::abs(s - 400.0) < 10.0) {
+        near_corners += filter->probability(i, 1);
+      }
+    }
+    if (turns) {
+      EXPECT_GT(near_corners, 0.99);
+      EXPECT_GT(forward, 0.99);
+    } else {
+      EXPECT_LT(near_corners, 0.1);
+      EXPECT_NEAR(forward, 0.5, 0.01);
+    }
+  }
 }
 
 TEST(RouteGridFilter, LocalizesFromAGlobalStartAndRecoversFromAKidnapping) {

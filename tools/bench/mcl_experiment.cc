@@ -527,10 +527,11 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
                            mcl::CalibrateObservations(
                                *map.model, {{&calibration_traversal.poses, &calibration_adapted}}));
   config.calibration = absl::StrFormat(
-      "σ_obs %.4f, k %.1f, σ_c %.2f m, ε_c %.3g, L_c %.0f m, e near %.4f, ρ near %.3f (%d frames "
-      "of %s)",
+      "σ_obs %.4f, k %.1f, σ_c %.2f m, ε_c %.3g, σ_θ %.3f rad, ε_θ %.3g, L_c %.0f m, e near %.4f, "
+      "ρ near %.3f (%d frames of %s)",
       map.calibration.sigma_obs, map.calibration.dof, map.calibration.corridor_sigma_m,
-      map.calibration.corridor_outlier_fraction,
+      map.calibration.corridor_outlier_fraction, map.calibration.turn_sigma_rad,
+      map.calibration.turn_outlier_fraction,
       map.calibration.correlation_length_m, map.calibration.residual_sq_near,
       map.calibration.residual_ratio_near,
       map.calibration.num_frames, calibration_traversal.name);
