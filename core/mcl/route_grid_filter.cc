@@ -113,18 +113,19 @@ void RouteGridFilter::MatchTurns(int r, int shift_cells, double turn_rad) {
   const int begin = std::max(0, shift_cells);
   const int end = std::min(num_cells_, num_cells_ + shift_cells);
   if (end <= begin) return;
-  if (route_turn_.empty() || shift_cells != turn_shift_) {
-    route_turn_.assign(num_cells_, 0.0);
+  std::vector<double>& route_turn = route_turn_[r];
+  if (route_turn.empty() || shift_cells != turn_shift_[r]) {
+    route_turn.assign(num_cells_, 0.0);
     for (int i = begin; i < end; ++i) {
-      route_turn_[i] = map::NormalizeAngle(turn_tangent_[i] - turn_tangent_[i - shift_cells]);
+      route_turn[i] = map::NormalizeAngle(turn_tangent_[i] - turn_tangent_[i - shift_cells]);
     }
-    turn_shift_ = shift_cells;
+    turn_shift_[r] = shift_cells;
   }
   const double turn = map::NormalizeAngle(turn_rad);
   turn_factor_.resize(end - begin);
   for (int i = begin; i < end; ++i) {
     // Both angles in (−π, π]: one correction brings the difference there.
-    double u = turn - route_turn_[i];
+    double u = turn - route_turn[i];
     if (u > std::numbers::pi) u -= 2.0 * std::numbers::pi;
     if (u < -std::numbers::pi) u += 2.0 * std::numbers::pi;
     turn_factor_[i - begin] = u;

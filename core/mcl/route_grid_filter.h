@@ -199,10 +199,11 @@ class RouteGridFilter {
   std::vector<double> anchor_s_m_;
   std::vector<Junction> junctions_;
   std::vector<double> turn_tangent_;  // τ of each cell (with the turn term)
-  // MatchTurns: Δτ of every cell for a shift of turn_shift_ cells (kept
-  // while the shift repeats), and the factors of one step.
-  std::vector<double> route_turn_;
-  int turn_shift_ = 0;
+  // MatchTurns: per direction, Δτ of every cell for a shift of
+  // turn_shift_ cells (kept while the shift repeats), and the factors of
+  // one step.
+  std::vector<double> route_turn_[2];
+  int turn_shift_[2] = {0, 0};
   Eigen::ArrayXd turn_factor_;
   void BuildTurnTangents();
   void MatchTurns(int r, int shift_cells, double turn_rad);
