@@ -167,18 +167,19 @@ absl::StatusOr<LocalizeSetup> LocalizeSetupFromProto(const v1::LocalizeStart& st
 
 void ApplyCalibration(const mcl::ObservationCalibration& calibration, LocalizeSetup* setup) {
   if (!setup->calibrated) return;
+  // The map's calibration, then what the request set itself.
   mcl::LikelihoodParameters& likelihood = setup->options.likelihood;
-  if (!setup->sigma_obs_given) {
-    likelihood.sigma_obs = calibration.sigma_obs;
-    likelihood.dof = calibration.dof;
+  const mcl::LikelihoodParameters requested = likelihood;
+  likelihood = mcl::Calibrated(likelihood, calibration);
+  if (setup->sigma_obs_given) {
+    likelihood.sigma_obs = requested.sigma_obs;
+    likelihood.dof = requested.dof;
   }
-  if (!setup->corridor_sigma_given) likelihood.corridor_sigma_m = calibration.corridor_sigma_m;
-  if (!setup->corridor_sigma_given && !setup->corridor_outlier_given) {
-    likelihood.corridor_outlier_fraction = calibration.corridor_outlier_fraction;
+  // A corridor σ_c of the request's own comes with its ε (0 unless given).
+  if (setup->corridor_sigma_given) likelihood.corridor_sigma_m = requested.corridor_sigma_m;
+  if (setup->corridor_sigma_given || setup->corridor_outlier_given) {
+    likelihood.corridor_outlier_fraction = requested.corridor_outlier_fraction;
   }
-  likelihood.correlation_length_m = calibration.correlation_length_m;
-  likelihood.turn_sigma_rad = calibration.turn_sigma_rad;
-  likelihood.turn_outlier_fraction = calibration.turn_outlier_fraction;
   setup->options.residual_ratio_near = calibration.residual_ratio_near;
 }
 
@@ -220,15 +221,7 @@ std::optional<mcl::ObservationCalibration> CalibrationFromProto(
   out.residual_ratio_near = calibration.residual_ratio_near();
   out.num_frames = calibration.num_frames();
   // A stored calibration the filters would refuse (or none) is not used.
-  mcl::LikelihoodParameters check;
-  check.sigma_obs = out.sigma_obs;
-  check.dof = out.dof;
-  check.corridor_sigma_m = out.corridor_sigma_m;
-  check.corridor_outlier_fraction = out.corridor_outlier_fraction;
-  check.turn_sigma_rad = out.turn_sigma_rad;
-  check.turn_outlier_fraction = out.turn_outlier_fraction;
-  check.correlation_length_m = out.correlation_length_m;
-  if (out.num_frames <= 0 || !check.Validate().ok() ||
+  if (out.num_frames <= 0 || !mcl::Calibrated(mcl::LikelihoodParameters(), out).Validate().ok() ||
       !(out.residual_ratio_near >= 0.0 && out.residual_ratio_near <= 1.0)) {
     return std::nullopt;
   }

@@ -17,6 +17,10 @@ flatvpr_optional_test(NAME server_pgo_convert_test
   SOURCES pgo_convert_test.cc
   LIBS flatvpr::server_lib
   LABEL small)
+flatvpr_optional_test(NAME server_localization_convert_test
+  SOURCES localization_convert_test.cc
+  LIBS flatvpr::server_lib
+  LABEL small)
 flatvpr_optional_test(NAME server_e2e_test
   SOURCES server_e2e_test.cc
   LIBS flatvpr::server_lib
