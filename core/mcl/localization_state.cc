@@ -209,6 +209,18 @@ LocalizationEstimate EstimateFromPoints(const std::vector<Particle>& points, boo
   return estimate;
 }
 
+namespace {
+
+// The state and converged flag of `estimate` from its modes, consistency
+// and route distance.
+void Reassess(const StateOptions& options, LocalizationEstimate* estimate) {
+  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
+                                estimate->route_distance_m, options);
+  estimate->converged = estimate->state == LocalizationState::kLocalized;
+}
+
+}  // namespace
+
 void SetModesAndState(std::vector<PoseMode> modes, const ConsistencyMonitor& consistency,
                       const StateOptions& options, LocalizationEstimate* estimate) {
   estimate->num_modes = static_cast<int>(modes.size());
@@ -220,9 +232,7 @@ void SetModesAndState(std::vector<PoseMode> modes, const ConsistencyMonitor& con
   estimate->modes = std::move(modes);
   estimate->observations_consistent = consistency.consistent();
   estimate->mean_residual_ratio = consistency.average();
-  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
-                                estimate->route_distance_m, options);
-  estimate->converged = estimate->state == LocalizationState::kLocalized;
+  Reassess(options, estimate);
 }
 
 void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_along_route,
@@ -231,17 +241,13 @@ void ObserveAtEstimate(double residual_sq_at_estimate, double mean_residual_sq_a
   consistency->Observe(residual_sq_at_estimate, mean_residual_sq_along_route);
   estimate->observations_consistent = consistency->consistent();
   estimate->mean_residual_ratio = consistency->average();
-  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
-                                estimate->route_distance_m, options);
-  estimate->converged = estimate->state == LocalizationState::kLocalized;
+  Reassess(options, estimate);
 }
 
 void SetRouteDistance(double route_distance_m, const StateOptions& options,
                       LocalizationEstimate* estimate) {
   estimate->route_distance_m = route_distance_m;
-  estimate->state = AssessState(estimate->modes, estimate->observations_consistent,
-                                estimate->route_distance_m, options);
-  estimate->converged = estimate->state == LocalizationState::kLocalized;
+  Reassess(options, estimate);
 }
 
 }  // namespace flatvpr::mcl
