@@ -317,10 +317,12 @@ double RouteGridFilter::probability(int cell, int direction) const {
   return p_[direction > 0 ? 0 : 1][cell];
 }
 
-double RouteGridFilter::Shift(int r, double cells) {
+double RouteGridFilter::Shift(int r, double cells, int* whole_cells) {
   const double total = offset_[r] + cells;
   const double whole = std::floor(total);
   offset_[r] = total - whole;
+  *whole_cells = static_cast<int>(std::clamp(whole, -static_cast<double>(num_cells_),
+                                             static_cast<double>(num_cells_)));
   std::vector<double>& p = p_[r];
   if (whole == 0.0) return 0.0;
   double dropped = 0.0;
@@ -394,10 +396,8 @@ double RouteGridFilter::Move(const Pose2& odometry_increment) {
   const double variance_cells = (sigma / options_.cell_m) * (sigma / options_.cell_m);
   for (int r = 0; r < 2; ++r) {
     const double direction = r == 0 ? 1.0 : -1.0;
-    // The cells the mass moves by (Shift's whole part), for the turn term.
-    const int whole =
-        static_cast<int>(std::floor(offset_[r] + direction * distance / options_.cell_m));
-    dropped_mass += Shift(r, direction * distance / options_.cell_m);
+    int whole = 0;  // the cells the mass moved by, for the turn term
+    dropped_mass += Shift(r, direction * distance / options_.cell_m, &whole);
     MatchTurns(r, whole, odometry_increment.theta_rad);
     Blur(r, variance_cells);
   }

@@ -177,8 +177,9 @@ class RouteGridFilter {
   // Predict's motion (the increment is finite); returns the mass dropped.
   double Move(const Pose2& odometry_increment);
   // Moves direction r's grid by `cells` (signed, fractional); returns the
-  // mass dropped off the ends.
-  double Shift(int r, double cells);
+  // mass dropped off the ends, and in *whole_cells the whole cells the mass
+  // moved by (clamped to ±num_cells).
+  double Shift(int r, double cells, int* whole_cells);
   void Blur(int r, double variance_cells);
   void Normalize();
   void BuildJunctions();
