@@ -240,6 +240,7 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     // their rows and arc lengths.
     std::vector<int> rows;
     std::vector<double> frame_s;
+    std::vector<double> frame_tangent;  // τ(s) of each, for the turn term
     for (int k = 0; k < sampled; ++k) {
       const int i = static_cast<int>(static_cast<int64_t>(k) * frames / sampled);
       const Pose2& pose = (*traversal.poses)[i];
@@ -250,6 +251,7 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
       if (!terms.ok()) return terms.status();
       rows.push_back(i);
       frame_s.push_back(projection.arc_length_m);
+      frame_tangent.push_back(TurnTangent(model.map().polyline(), projection.arc_length_m));
       const double e = model.SquaredResidualAtArcLength(*terms, projection.arc_length_m);
       const double route_mean = model.MeanSquaredResidual(*terms);
       sum_e += e;
@@ -260,7 +262,6 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
     }
     const int used = static_cast<int>(rows.size());
     // The turn term's u of consecutive frames on the map.
-    const map::Route& route = model.map().polyline();
     for (int k = 1; k < used; ++k) {
       const Pose2& from = (*traversal.poses)[rows[k - 1]];
       const Pose2& to = (*traversal.poses)[rows[k]];
@@ -268,8 +269,7 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
       if (std::abs(std::abs(frame_s[k] - frame_s[k - 1]) - driven) > options.max_lateral_m) {
         continue;  // the projections jumped between passes
       }
-      const double route_turn =
-          map::NormalizeAngle(TurnTangent(route, frame_s[k]) - TurnTangent(route, frame_s[k - 1]));
+      const double route_turn = map::NormalizeAngle(frame_tangent[k] - frame_tangent[k - 1]);
       const double robot_turn = map::NormalizeAngle(to.theta_rad - from.theta_rad);
       turn_mismatch_rad.push_back(std::abs(map::NormalizeAngle(robot_turn - route_turn)));
     }
