@@ -9,6 +9,21 @@
 #include "absl/strings/str_cat.h"
 
 namespace flatvpr::mcl {
+namespace {
+
+// The point (dx, dy) from a segment's start projected onto the segment of
+// direction (ex, ey), 1/length² inv_l2: its squared distance, and in *along
+// its clamped parameter in [0, 1].
+inline double ProjectOntoSegment(double dx, double dy, double ex, double ey, double inv_l2,
+                                 double* along) {
+  const double t = std::clamp((dx * ex + dy * ey) * inv_l2, 0.0, 1.0);
+  const double rx = dx - t * ex;
+  const double ry = dy - t * ey;
+  *along = t;
+  return rx * rx + ry * ry;
+}
+
+}  // namespace
 
 absl::Status RouteObservationModelOptions::Validate() const {
   if (!std::isfinite(grid_cell_m) || grid_cell_m <= 0.0) {
@@ -146,14 +161,8 @@ void RouteObservationModel::BuildGrid(const RouteObservationModelOptions& option
 
 double RouteObservationModel::SegmentDistanceSq(int k, double x, double y, double* u) const {
   const PolylineSegment& segment = segments_[k];
-  const double dx = x - segment.x0;
-  const double dy = y - segment.y0;
-  const double along =
-      std::clamp((dx * segment.ex + dy * segment.ey) * segment.inv_length_sq, 0.0, 1.0);
-  const double rx = dx - along * segment.ex;
-  const double ry = dy - along * segment.ey;
-  *u = along;
-  return rx * rx + ry * ry;
+  return ProjectOntoSegment(x - segment.x0, y - segment.y0, segment.ex, segment.ey,
+                            segment.inv_length_sq, u);
 }
 
 template <bool kView>
@@ -164,12 +173,8 @@ void RouteObservationModel::ProjectNearest(double x, double y, double hx, double
   Nearest best, best_view;
   best.segment = 0;  // as ever, when no candidate is nearer than infinity
   const auto consider = [&](int k, double x0, double y0, double ex, double ey, double inv_l2) {
-    const double dx = x - x0;
-    const double dy = y - y0;
-    const double along = std::clamp((dx * ex + dy * ey) * inv_l2, 0.0, 1.0);
-    const double rx = dx - along * ex;
-    const double ry = dy - along * ey;
-    const double d2 = rx * rx + ry * ry;
+    double along = 0.0;
+    const double d2 = ProjectOntoSegment(x - x0, y - y0, ex, ey, inv_l2, &along);
     // Strictly smaller: ties keep the lower segment id (candidates are sorted).
     const bool closer = d2 < best.distance_sq;
     best.distance_sq = closer ? d2 : best.distance_sq;
