@@ -20,6 +20,7 @@ using testing::Drive;
 using testing::MakeDrive;
 using testing::MakeMapAlong;
 using testing::MakeThreeLegMap;
+using testing::ObservationRows;
 
 constexpr int kDim = 32;
 
@@ -39,8 +40,7 @@ TEST(ObservationCalibration, RecoversTheNoiseOfAKnownNoiseRoute) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
   const double sigma = 0.05;
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, sigma, 4);
-  DescriptorMatrix frames(static_cast<Eigen::Index>(drive.observations.size()), kDim);
-  for (size_t k = 0; k < drive.observations.size(); ++k) frames.row(k) = drive.observations[k];
+  const DescriptorMatrix frames = ObservationRows(drive);
   absl::StatusOr<ObservationCalibration> calibration =
       CalibrateObservations(*model, {{&drive.poses, &frames}});
   ASSERT_TRUE(calibration.ok()) << calibration.status();
@@ -59,14 +59,13 @@ TEST(ObservationCalibration, FitsTheCorridorMixtureOfARouteWithDetours) {
   const std::shared_ptr<const RouteObservationModel> model = MakeModel(3);
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 0.25, 0.05, 4);
   const int frames = static_cast<int>(drive.poses.size());
-  DescriptorMatrix rows(frames, kDim);
+  const DescriptorMatrix rows = ObservationRows(drive);
   std::vector<Pose2> poses = drive.poses;
   std::mt19937 rng(11);
   std::normal_distribution<double> core(0.0, 3.0);
   std::uniform_real_distribution<double> detour(-25.0, 25.0);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   for (int k = 0; k < frames; ++k) {
-    rows.row(k) = drive.observations[k];
     const double offset = unit(rng) < 0.15 ? detour(rng) : core(rng);
     poses[k].x_m -= std::sin(poses[k].theta_rad) * offset;
     poses[k].y_m += std::cos(poses[k].theta_rad) * offset;
@@ -88,12 +87,11 @@ TEST(ObservationCalibration, FitsTheTurnTermOfADriveWithHeadingNoise) {
   const map::Route& route = model->map().polyline();
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, 0.05, 4);
   const int frames = static_cast<int>(drive.poses.size());
-  DescriptorMatrix rows(frames, kDim);
+  const DescriptorMatrix rows = ObservationRows(drive);
   std::vector<Pose2> poses = drive.poses;
   std::mt19937 rng(5);
   std::normal_distribution<double> noise(0.0, 0.1);
   for (int k = 0; k < frames; ++k) {
-    rows.row(k) = drive.observations[k];
     poses[k].theta_rad = map::NormalizeAngle(TurnTangent(route, k * 1.0) + noise(rng));
   }
   auto calibration = CalibrateObservations(*model, {{&poses, &rows}});
@@ -106,6 +104,13 @@ TEST(ObservationCalibration, FitsTheTurnTermOfADriveWithHeadingNoise) {
   EXPECT_DOUBLE_EQ(likelihood.TurnFactor(0.0), 1.0);
   EXPECT_DOUBLE_EQ(likelihood.TurnFactor(2.0 * std::numbers::pi), 1.0);  // wrapped
   EXPECT_LT(likelihood.TurnFactor(1.0), 0.05);
+  // The grid's vectorised form gives the same factors.
+  Eigen::ArrayXd mismatch = Eigen::ArrayXd::LinSpaced(41, -std::numbers::pi, std::numbers::pi);
+  const Eigen::ArrayXd angles = mismatch;
+  likelihood.TurnFactorInPlace(mismatch);
+  for (Eigen::Index i = 0; i < angles.size(); ++i) {
+    EXPECT_NEAR(mismatch[i], likelihood.TurnFactor(angles[i]), 1e-12) << angles[i];
+  }
   parameters.turn_outlier_fraction = 1.0;
   EXPECT_EQ(parameters.Validate().code(), absl::StatusCode::kInvalidArgument);
 }
@@ -345,10 +350,9 @@ TEST(ObservationCalibration, FramesOffTheRouteAreNotUsed) {
   const Drive drive = MakeDrive(model->map(), 0.0, 550.0, 1.0, 0.05, 4);
   const int frames = static_cast<int>(drive.poses.size());
   const int on_route = 2 * frames / 3;
-  DescriptorMatrix all(frames, kDim);
+  const DescriptorMatrix all = ObservationRows(drive);
   std::vector<Pose2> poses = drive.poses;
   for (int k = 0; k < frames; ++k) {
-    all.row(k) = drive.observations[k];
     if (k >= on_route) poses[k].y_m += 60.0, poses[k].x_m += 60.0;
   }
   const std::vector<Pose2> kept(drive.poses.begin(), drive.poses.begin() + on_route);
@@ -395,8 +399,7 @@ TEST(MonteCarloLocalizer, DefaultsLocalizeFromAGlobalStartAlongTheRoute) {
 // per value.
 ObservationCalibration CalibrationOf(const RouteObservationModel& model) {
   const Drive drive = MakeDrive(model.map(), 0.0, 550.0, 1.0, 0.05, 99);
-  DescriptorMatrix frames(static_cast<Eigen::Index>(drive.observations.size()), kDim);
-  for (size_t k = 0; k < drive.observations.size(); ++k) frames.row(k) = drive.observations[k];
+  const DescriptorMatrix frames = ObservationRows(drive);
   absl::StatusOr<ObservationCalibration> calibration =
       CalibrateObservations(model, {{&drive.poses, &frames}});
   EXPECT_TRUE(calibration.ok()) << calibration.status();

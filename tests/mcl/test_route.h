@@ -123,6 +123,16 @@ inline Drive MakeDrive(const map::SparseMap& map, double start_m, double end_m, 
   return drive;
 }
 
+// The drive's observations as the rows of one matrix (a calibration traversal).
+inline DescriptorMatrix ObservationRows(const Drive& drive) {
+  DescriptorMatrix rows(static_cast<Eigen::Index>(drive.observations.size()),
+                        drive.observations.empty() ? 0 : drive.observations.front().size());
+  for (size_t k = 0; k < drive.observations.size(); ++k) {
+    rows.row(static_cast<Eigen::Index>(k)) = drive.observations[k].transpose();
+  }
+  return rows;
+}
+
 }  // namespace flatvpr::mcl::testing
 
 #endif  // FLATVPR_TESTS_MCL_TEST_ROUTE_H_
