@@ -7,8 +7,8 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
-#include <optional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -22,11 +22,11 @@
 #include "client/pose_graph_files.h"
 #include "client/progress_bar.h"
 #include "client/session_files.h"
-#include "core/io/text.h"
 #include "core/io/binary_file.h"
 #include "core/io/npy.h"
 #include "core/io/pose_graph_io.h"
 #include "core/io/svg_plot.h"
+#include "core/io/text.h"
 
 namespace flatvpr::client::cli {
 
@@ -475,19 +475,21 @@ absl::Status RunBuild(const GlobalOptions& global, const BuildOptions& options) 
                 map->metrics().compression_ratio());
     const v1::LocalizationCalibration& calibration = map->parameters().localization();
     if (calibration.num_frames() > 0) {
-      std::printf("localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m (%.0f %% off "
-                  "it), turns %.3f rad (%.0f %% off), on %d frames of session%s %s\n",
-                  calibration.sigma_obs(), calibration.dof(), calibration.corridor_sigma_m(),
-                  100.0 * calibration.corridor_outlier_fraction(), calibration.turn_sigma_rad(),
-                  100.0 * calibration.turn_outlier_fraction(),
-                  calibration.num_frames(), calibration.session_ids_size() == 1 ? "" : "s",
-                  absl::StrJoin(calibration.session_ids(), ", ").c_str());
+      std::printf(
+          "localization calibration: sigma_obs %.3f, k %.1f, corridor %.1f m (%.0f %% off "
+          "it), turns %.3f rad (%.0f %% off), on %d frames of session%s %s\n",
+          calibration.sigma_obs(), calibration.dof(), calibration.corridor_sigma_m(),
+          100.0 * calibration.corridor_outlier_fraction(), calibration.turn_sigma_rad(),
+          100.0 * calibration.turn_outlier_fraction(), calibration.num_frames(),
+          calibration.session_ids_size() == 1 ? "" : "s",
+          absl::StrJoin(calibration.session_ids(), ", ").c_str());
     }
     if (calibration.includes_adapter_training_frames()) {
-      std::printf("warning: the calibration includes frames adapter %lld was trained on, which it "
-                  "fits better than another traversal: localization on this map will be "
-                  "over-confident; rebuild with --calibration-session naming another traversal\n",
-                  static_cast<long long>(map->adapter_id()));
+      std::printf(
+          "warning: the calibration includes frames adapter %lld was trained on, which it "
+          "fits better than another traversal: localization on this map will be "
+          "over-confident; rebuild with --calibration-session naming another traversal\n",
+          static_cast<long long>(map->adapter_id()));
     }
     PrintEmTable(map->metrics());
   }
@@ -1304,20 +1306,21 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
       for (size_t k = 0; k < run.error_m.size(); ++k) {
         false_converged += run.converged[k] && run.error_m[k] > options.radius_m ? 1 : 0;
       }
-      out["runs"].push_back({{"mode", run.mode},
-                             {"error_m", run.error_m},
-                             {"std_m", run.std_m},
-                             {"num_particles", run.num_particles},
-                             {"converged", run.converged},
-                             {"steps_to_converge", converge},
-                             {"final_error_m", run.error_m.back()},
-                             {"final_state", LocalizationStateText(run.state.back())},
-                             {"false_converged_steps", false_converged},
-                             {"success", run.error_m.back() <= options.radius_m},
-                             {"seconds", run.seconds},
-                             {"messages", run.messages},
-                             {"observe_round_trip_ms_p50", Percentile(run.observe_sorted_ms, 0.5)},
-                             {"observe_round_trip_ms_p95", Percentile(run.observe_sorted_ms, 0.95)}});
+      out["runs"].push_back(
+          {{"mode", run.mode},
+           {"error_m", run.error_m},
+           {"std_m", run.std_m},
+           {"num_particles", run.num_particles},
+           {"converged", run.converged},
+           {"steps_to_converge", converge},
+           {"final_error_m", run.error_m.back()},
+           {"final_state", LocalizationStateText(run.state.back())},
+           {"false_converged_steps", false_converged},
+           {"success", run.error_m.back() <= options.radius_m},
+           {"seconds", run.seconds},
+           {"messages", run.messages},
+           {"observe_round_trip_ms_p50", Percentile(run.observe_sorted_ms, 0.5)},
+           {"observe_round_trip_ms_p95", Percentile(run.observe_sorted_ms, 0.95)}});
     }
     PrintJson(out);
     return LocalizeVerdict(runs, options.radius_m);
@@ -1355,15 +1358,16 @@ absl::Status RunLocalize(const GlobalOptions& global, const LocalizeOptions& opt
                 run.mode.c_str(), converge < 0 ? "never" : absl::StrCat(converge).c_str(),
                 run.error_m.back(), mean, run.error_m.back() <= options.radius_m ? "yes" : "no",
                 LocalizationStateText(run.state.back()), false_converged,
-                1e3 * run.seconds / std::max(1, run.messages), Percentile(run.observe_sorted_ms, 0.5),
-                Percentile(run.observe_sorted_ms, 0.95));
+                1e3 * run.seconds / std::max(1, run.messages),
+                Percentile(run.observe_sorted_ms, 0.5), Percentile(run.observe_sorted_ms, 0.95));
   }
-  std::printf("(steps to converge: the error stays within %.0f m from that step on; success: the "
-              "final error within it; final state: what the filter says of itself; false "
-              "converged: steps it said localized while more than %.0f m off; per message: the "
-              "stream's wall time over its messages; observe: the round trip of one observation, "
-              "its update and its answer)\n",
-              options.radius_m, options.radius_m);
+  std::printf(
+      "(steps to converge: the error stays within %.0f m from that step on; success: the "
+      "final error within it; final state: what the filter says of itself; false "
+      "converged: steps it said localized while more than %.0f m off; per message: the "
+      "stream's wall time over its messages; observe: the round trip of one observation, "
+      "its update and its answer)\n",
+      options.radius_m, options.radius_m);
   if (!options.svg_path.empty()) std::printf("error vs frame -> %s\n", options.svg_path.c_str());
   return LocalizeVerdict(runs, options.radius_m);
 }

@@ -771,7 +771,8 @@ void RunBuildMapJob(ServerState* state, storage::JobId job_id, const BuildMapJob
     if (adapter_info.ok()) {
       for (const int64_t id : build.localization().session_ids()) {
         for (const storage::SessionId trained : adapter_info->training_session_ids) {
-          if (trained.value == id) build.mutable_localization()->set_includes_adapter_training_frames(true);
+          if (trained.value == id)
+            build.mutable_localization()->set_includes_adapter_training_frames(true);
         }
       }
     }

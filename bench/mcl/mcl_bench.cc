@@ -121,7 +121,8 @@ void BM_RegularizeLocally(benchmark::State& state) {
   std::vector<double> x0(2000), y0(2000);
   for (int i = 0; i < 2000; i += 10) {
     const double px = state.range(0) == 0 ? 5.0 * rng.Normal() : rng.Uniform(0.0, 1000.0);
-    const double py = state.range(0) == 0 ? rng.Normal() : 200.0 * std::floor(rng.Uniform(0.0, 5.0));
+    const double py =
+        state.range(0) == 0 ? rng.Normal() : 200.0 * std::floor(rng.Uniform(0.0, 5.0));
     for (int c = 0; c < 10; ++c) x0[i + c] = px, y0[i + c] = py;
   }
   std::vector<double> x, y;

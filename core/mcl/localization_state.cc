@@ -103,8 +103,7 @@ std::vector<PoseMode> FindModes(const std::vector<Particle>& points, double mode
   int cell = 0;
   for (int i = 0; i < n; ++i) {
     if (i == 0 || key[i] != key[i - 1]) {
-      cell = static_cast<int>(std::lower_bound(cells.begin(), cells.end(), key[i]) -
-                              cells.begin());
+      cell = static_cast<int>(std::lower_bound(cells.begin(), cells.end(), key[i]) - cells.begin());
     }
     const int root = Find(parent, cell);
     if (index_of_root[root] < 0) index_of_root[root] = num_modes++;

@@ -236,7 +236,8 @@ absl::Status MonteCarloLocalizer::InitializeGaussian(const Pose2& mean,
     const Eigen::VectorXd delta = root * xi;
     x_m_[i] = mean.x_m + delta[0];
     y_m_[i] = mean.y_m + delta[1];
-    if (options_.estimate_heading) SetParticleHeading(i, map::NormalizeAngle(mean.theta_rad + delta[2]));
+    if (options_.estimate_heading)
+      SetParticleHeading(i, map::NormalizeAngle(mean.theta_rad + delta[2]));
   }
   heading_rad_ = map::NormalizeAngle(mean.theta_rad);
   log_w_slow_ = log_w_fast_ = kNegativeInfinity;
@@ -300,8 +301,9 @@ Eigen::Vector2d MonteCarloLocalizer::Heading(int i, const Eigen::Vector2d& share
 }
 
 Eigen::Vector2d MonteCarloLocalizer::SharedHeading() const {
-  return options_.estimate_heading ? Eigen::Vector2d::Zero()
-                                   : Eigen::Vector2d(std::cos(heading_rad_), std::sin(heading_rad_));
+  return options_.estimate_heading
+             ? Eigen::Vector2d::Zero()
+             : Eigen::Vector2d(std::cos(heading_rad_), std::sin(heading_rad_));
 }
 
 PositionResidual MonteCarloLocalizer::Evaluate(const ObservationTerms& terms,
@@ -480,8 +482,9 @@ absl::StatusOr<MclUpdateStats> MonteCarloLocalizer::Update(const Pose2& odometry
 MclEstimate MonteCarloLocalizer::Estimate() const {
   MclEstimate estimate = EstimateFromPoints(Particles(), options_.estimate_heading, consistency_,
                                             options_.state, {cos_theta_, sin_theta_});
-  SetRouteDistance(model_->Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)).distance_m,
-                   options_.state, &estimate);
+  SetRouteDistance(
+      model_->Project(Eigen::Vector2d(estimate.pose.x_m, estimate.pose.y_m)).distance_m,
+      options_.state, &estimate);
   return estimate;
 }
 

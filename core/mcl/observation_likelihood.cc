@@ -24,8 +24,7 @@ struct MixtureFit {
   double outlier_fraction = 0.0;
 };
 
-MixtureFit FitHalfNormalAndUniform(const std::vector<double>& values, double width,
-                                   double floor) {
+MixtureFit FitHalfNormalAndUniform(const std::vector<double>& values, double width, double floor) {
   constexpr int kIterations = 200;
   constexpr double kTolerance = 1e-9;
   double sum_sq = 0.0;
@@ -109,8 +108,8 @@ ObservationLikelihood::ObservationLikelihood(const LikelihoodParameters& paramet
   half_width_sq_ = parameters.corridor_half_width_m * parameters.corridor_half_width_m;
   if (parameters.corridor_sigma_m > 0.0 && parameters.corridor_outlier_fraction > 0.0) {
     const double epsilon = parameters.corridor_outlier_fraction;
-    corridor_core_ = (1.0 - epsilon) * 2.0 /
-                     (parameters.corridor_sigma_m * std::sqrt(2.0 * std::numbers::pi));
+    corridor_core_ =
+        (1.0 - epsilon) * 2.0 / (parameters.corridor_sigma_m * std::sqrt(2.0 * std::numbers::pi));
     corridor_outlier_ = epsilon / parameters.corridor_half_width_m;
     corridor_log_at_zero_ = std::log(corridor_core_ + corridor_outlier_);
   }
@@ -314,8 +313,8 @@ absl::StatusOr<ObservationCalibration> CalibrateObservations(
   calibration.corridor_sigma_m = corridor.sigma;
   calibration.corridor_outlier_fraction = corridor.outlier_fraction;
   if (turn_mismatch_rad.size() >= 8) {
-    const MixtureFit turn = FitHalfNormalAndUniform(turn_mismatch_rad, std::numbers::pi,
-                                                    options.turn_floor_rad);
+    const MixtureFit turn =
+        FitHalfNormalAndUniform(turn_mismatch_rad, std::numbers::pi, options.turn_floor_rad);
     calibration.turn_sigma_rad = turn.sigma;
     calibration.turn_outlier_fraction = turn.outlier_fraction;
   }

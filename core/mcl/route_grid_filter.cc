@@ -321,8 +321,8 @@ double RouteGridFilter::Shift(int r, double cells, int* whole_cells) {
   const double total = offset_[r] + cells;
   const double whole = std::floor(total);
   offset_[r] = total - whole;
-  *whole_cells = static_cast<int>(std::clamp(whole, -static_cast<double>(num_cells_),
-                                             static_cast<double>(num_cells_)));
+  *whole_cells = static_cast<int>(
+      std::clamp(whole, -static_cast<double>(num_cells_), static_cast<double>(num_cells_)));
   std::vector<double>& p = p_[r];
   if (whole == 0.0) return 0.0;
   double dropped = 0.0;
@@ -597,7 +597,8 @@ LocalizationEstimate RouteGridFilter::Estimate() const {
                                             : std::numbers::pi * std::numbers::pi;
     modes.push_back(mode);
   }
-  if (!junctions_.empty() && modes.size() > 1) modes = JoinAtJunctions(modes, run_of_bin, bin_cells);
+  if (!junctions_.empty() && modes.size() > 1)
+    modes = JoinAtJunctions(modes, run_of_bin, bin_cells);
   std::stable_sort(modes.begin(), modes.end(),
                    [](const PoseMode& a, const PoseMode& b) { return a.weight > b.weight; });
   SetModesAndState(std::move(modes), consistency_, options_.state, &estimate);

@@ -58,12 +58,11 @@
 // the mass, so that the thin uniform recovery mass is in no mode, as a
 // particle cloud of ~1,000 particles resolves no mass below 10⁻³) and runs
 // of them form one mode each (runs joined by a junction pair are one mode,
-// their moments combined in the plane, the heavier run's heading), whose pose is the route's at the mode's mean
-// arc length (heading the tangent, reversed when the backward direction
-// holds most of it) and whose covariance is the along-route variance in the
-// tangent's direction and the heading's circular variance (−2 ln |2f − 1|, f the forward share). The
-// state follows localization_state.h. (The two ends of a closed route are
-// separate modes.)
+// their moments combined in the plane, the heavier run's heading), whose pose is the route's at the
+// mode's mean arc length (heading the tangent, reversed when the backward direction holds most of
+// it) and whose covariance is the along-route variance in the tangent's direction and the heading's
+// circular variance (−2 ln |2f − 1|, f the forward share). The state follows localization_state.h.
+// (The two ends of a closed route are separate modes.)
 //
 // Deterministic; a value owning its grid; not thread-safe; filters sharing a
 // model may run on different threads.

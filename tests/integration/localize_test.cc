@@ -402,8 +402,7 @@ TEST_F(LocalizeTest, MalformedMessagesEndOnlyTheirOwnStream) {
   expect_start_fails(bad_sigma, absl::StatusCode::kInvalidArgument, "sigma_obs");
   v1::LocalizeStart bad_outliers = Start(v1::LOCALIZATION_MODE_DIFFUSION, 1);
   bad_outliers.set_corridor_outlier_fraction(1.0);
-  expect_start_fails(bad_outliers, absl::StatusCode::kInvalidArgument,
-                     "corridor_outlier_fraction");
+  expect_start_fails(bad_outliers, absl::StatusCode::kInvalidArgument, "corridor_outlier_fraction");
   v1::LocalizeStart short_prior = Start(v1::LOCALIZATION_MODE_CLASSICAL, 1);
   short_prior.mutable_prior()->add_covariance(1.0);
   expect_start_fails(short_prior, absl::StatusCode::kInvalidArgument, "9 values");

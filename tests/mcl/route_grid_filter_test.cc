@@ -511,9 +511,14 @@ std::shared_ptr<const RouteObservationModel> MakeRevisitModel(uint32_t seed) {
   const auto same_place_same_view = [](DescriptorMatrix* z) {
     for (int k = 25; k <= 30; ++k) z->row(k) = z->row(k - 20);
   };
-  absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(MakeMapAlong(
-      {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 50, M_PI}, {50, 50, -M_PI / 2}, {50, 0, 0}, {150, 0, 0}},
-      10.0, kDim, seed, same_place_same_view));
+  absl::StatusOr<RouteObservationModel> model =
+      RouteObservationModel::Create(MakeMapAlong({{0, 0, 0},
+                                                  {100, 0, M_PI / 2},
+                                                  {100, 50, M_PI},
+                                                  {50, 50, -M_PI / 2},
+                                                  {50, 0, 0},
+                                                  {150, 0, 0}},
+                                                 10.0, kDim, seed, same_place_same_view));
   EXPECT_TRUE(model.ok()) << model.status();
   return std::make_shared<const RouteObservationModel>(*std::move(model));
 }

@@ -229,7 +229,8 @@ TEST(RouteObservationModel, ObservationWithNanOrInfinityIsInvalid) {
 // there is nothing), the map has no view: the route's mean residual.
 TEST(RouteObservationModel, HeadingAwareEvaluateTakesTheViewOfAPassRunningTheRobotsWay) {
   absl::StatusOr<RouteObservationModel> model = RouteObservationModel::Create(testing::MakeMapAlong(
-      {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}, {0, 60, M_PI / 2}}, 10.0, 16, 8));
+      {{0, 0, 0}, {100, 0, M_PI / 2}, {100, 3, M_PI}, {0, 3, M_PI}, {0, 60, M_PI / 2}}, 10.0, 16,
+      8));
   ASSERT_TRUE(model.ok());
   const Eigen::VectorXf q = model->map().InterpolateAt(40.0);
   const ObservationTerms terms = *model->PrepareObservation(q);

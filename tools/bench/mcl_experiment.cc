@@ -341,7 +341,8 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
 // <out_dir>/<configuration>_trace.csv (MclExperimentOptions::trace).
 absl::Status WriteTrace(const std::string& dir, const MclConfiguration& config) {
   std::string csv =
-      "mode,session,step,error_m,along_error_m,truth_lateral_m,estimate_lateral_m,mode_std_m,mode_weight,"
+      "mode,session,step,error_m,along_error_m,truth_lateral_m,estimate_lateral_m,mode_std_m,mode_"
+      "weight,"
       "residual_ratio,state\n";
   for (const MclModeResult& m : config.modes) {
     for (const MclRun& r : m.runs) {
@@ -531,9 +532,8 @@ absl::StatusOr<MclConfiguration> RunConfiguration(
       "ρ near %.3f (%d frames of %s)",
       map.calibration.sigma_obs, map.calibration.dof, map.calibration.corridor_sigma_m,
       map.calibration.corridor_outlier_fraction, map.calibration.turn_sigma_rad,
-      map.calibration.turn_outlier_fraction,
-      map.calibration.correlation_length_m, map.calibration.residual_sq_near,
-      map.calibration.residual_ratio_near,
+      map.calibration.turn_outlier_fraction, map.calibration.correlation_length_m,
+      map.calibration.residual_sq_near, map.calibration.residual_ratio_near,
       map.calibration.num_frames, calibration_traversal.name);
   say(absl::StrFormat("  %s calibration: %s", config.name, config.calibration));
 
@@ -914,13 +914,13 @@ void AddMclCommand(CLI::App* app, std::function<int()>* run) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   cmd->add_flag("--grid-heading-blind-views", options->grid_heading_blind_views,
-                 "the route grid sees every cell with its own pass's view, whatever its direction");
+                "the route grid sees every cell with its own pass's view, whatever its direction");
   cmd->add_option("--grid-motion-noise-fraction", options->grid_motion_noise_fraction,
                   "the route grid's motion noise per metre driven (f)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_flag("--mcl-heading-aware-views", options->mcl_heading_aware_views,
-                 "MCL sees a particle with the view of a segment that runs its way, or none");
+                "MCL sees a particle with the view of a segment that runs its way, or none");
   cmd->add_flag("--kld", options->kld_adaptive,
                  "KLD-adaptive particle count between --min-particles and --max-particles "
                  "(--particles at the global start)");
