@@ -341,15 +341,15 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
 // <out_dir>/<configuration>_trace.csv (MclExperimentOptions::trace).
 absl::Status WriteTrace(const std::string& dir, const MclConfiguration& config) {
   std::string csv =
-      "mode,session,step,error_m,along_error_m,truth_lateral_m,estimate_lateral_m,mode_std_m,mode_"
-      "weight,"
-      "residual_ratio,state\n";
+      "mode,session,step,error_m,along_error_m,truth_lateral_m,estimate_lateral_m,truth_facing,"
+      "heading_error_rad,mode_std_m,mode_weight,residual_ratio,state\n";
   for (const MclModeResult& m : config.modes) {
     for (const MclRun& r : m.runs) {
       for (size_t k = 0; k < r.error_m.size(); ++k) {
-        absl::StrAppendFormat(&csv, "%s,%s,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.4f,%.4f,%s\n", m.mode,
-                              r.query_session, k, r.error_m[k], r.along_error_m[k],
-                              r.truth_lateral_m[k], r.estimate_lateral_m[k], r.mode_std_m[k],
+        absl::StrAppendFormat(&csv, "%s,%s,%d,%.3f,%.3f,%.3f,%.3f,%d,%.3f,%.3f,%.4f,%.4f,%s\n",
+                              m.mode, r.query_session, k, r.error_m[k], r.along_error_m[k],
+                              r.truth_lateral_m[k], r.estimate_lateral_m[k], r.truth_facing[k],
+                              r.heading_error_rad[k], r.mode_std_m[k],
                               r.mode_weight[k], r.residual_ratio[k],
                               mcl::LocalizationStateName(r.state[k]));
       }
@@ -429,6 +429,12 @@ absl::StatusOr<MclRun> RunFilter(const MapModel& map, const Traversal& query,
     run.along_error_m.push_back(at_estimate.arc_length_m - at_truth.arc_length_m);
     run.truth_lateral_m.push_back(at_truth.distance_m);
     run.estimate_lateral_m.push_back(at_estimate.distance_m);
+    const double tangent =
+        map.model->map().polyline().PoseAtArcLength(at_truth.arc_length_m).theta_rad;
+    run.truth_facing.push_back(
+        std::cos(query.poses[f].theta_rad - tangent) >= 0.0 ? 1 : -1);
+    run.heading_error_rad.push_back(
+        map::NormalizeAngle(estimate.pose.theta_rad - query.poses[f].theta_rad));
     run.residual_ratio.push_back(estimate.mean_residual_ratio);
     run.mode_std_m.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().position_std_m());
     run.mode_weight.push_back(estimate.modes.empty() ? 0.0 : estimate.modes.front().weight);

@@ -129,6 +129,10 @@ struct MclRun {
   // the route), the truth's distance to the route, the top mode's position
   // std and weight, and the state.
   std::vector<double> along_error_m, truth_lateral_m, estimate_lateral_m, mode_std_m, mode_weight;
+  // +1 when the robot faces the route's direction at its projection, −1 against it; and the
+  // estimate's heading minus the truth's, radians in (−π, π].
+  std::vector<int> truth_facing;
+  std::vector<double> heading_error_rad;
   std::vector<double> residual_ratio;  // the consistency average ρ̄
   std::vector<mcl::LocalizationState> state;
   int converged_steps = 0;        // steps it said converged
