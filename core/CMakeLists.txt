@@ -7,7 +7,7 @@ target_include_directories(flatvpr_common INTERFACE ${PROJECT_SOURCE_DIR})
 target_link_libraries(flatvpr_common INTERFACE Eigen3::Eigen absl::status absl::statusor absl::strings
   absl::str_format)
 
-foreach(module learn map query sim io pgo mcl em)
+foreach(module learn map query sim io pgo mcl em nav)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

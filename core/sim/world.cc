@@ -349,26 +349,6 @@ class SpatialGrid {
   std::vector<std::vector<int>> cells_;
 };
 
-// For each centreline sample: true when it lies within `radius_m` of a
-// sample more than `min_gap_m` of arc length earlier (a revisit).
-std::vector<uint8_t> RevisitedSamples(const RouteCentreline& route, double radius_m,
-                                      double min_gap_m) {
-  std::vector<Point2> points;
-  points.reserve(route.points.size());
-  for (const Pose2& p : route.points) points.push_back({p.x_m, p.y_m});
-  const SpatialGrid grid(points, 10.0);
-  std::vector<uint8_t> revisited(points.size(), 0);
-  for (size_t k = 0; k < points.size(); ++k) {
-    grid.ForEachNear(points[k].x, points[k].y, radius_m, [&](int other) {
-      if (route.s_m[other] < route.s_m[k] - min_gap_m &&
-          std::hypot(points[other].x - points[k].x, points[other].y - points[k].y) <= radius_m) {
-        revisited[k] = 1;
-      }
-    });
-  }
-  return revisited;
-}
-
 // ---------------------------------------------------------------------------
 // Landmarks.
 
@@ -637,6 +617,24 @@ std::string FormatDate(const CivilDate& date) {
 }
 
 }  // namespace
+
+std::vector<uint8_t> RevisitedSamples(const RouteCentreline& route, double radius_m,
+                                      double min_gap_m) {
+  std::vector<Point2> points;
+  points.reserve(route.points.size());
+  for (const Pose2& p : route.points) points.push_back({p.x_m, p.y_m});
+  const SpatialGrid grid(points, 10.0);
+  std::vector<uint8_t> revisited(points.size(), 0);
+  for (size_t k = 0; k < points.size(); ++k) {
+    grid.ForEachNear(points[k].x, points[k].y, radius_m, [&](int other) {
+      if (route.s_m[other] < route.s_m[k] - min_gap_m &&
+          std::hypot(points[other].x - points[k].x, points[other].y - points[k].y) <= radius_m) {
+        revisited[k] = 1;
+      }
+    });
+  }
+  return revisited;
+}
 
 absl::Status WorldOptions::Validate() const {
   auto fail = [](absl::string_view what) {

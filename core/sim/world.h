@@ -184,6 +184,12 @@ struct World {
   double revisited_fraction = 0.0;
 };
 
+// For each sample of `route`: 1 when it lies within `radius_m` of a sample
+// more than `min_gap_m` of arc length earlier (a revisit; GenerateWorld and
+// RenderAlongTrajectories place no landmark there, with 5 m and 50 m).
+std::vector<uint8_t> RevisitedSamples(const RouteCentreline& route, double radius_m,
+                                      double min_gap_m);
+
 // Generates the world described by `options`. Errors: InvalidArgument from
 // options.Validate(). Runs on the OpenMP threads available.
 absl::StatusOr<World> GenerateWorld(const WorldOptions& options);

@@ -6,6 +6,7 @@
 //   flatvpr-bench em    (the same) [--iterations K] [--epochs-per-iteration N]
 //                       [--curve-spacings 25,50,100,200,400]
 //   flatvpr-bench mcl   [--out-dir out/mcl] [--max-steps 1500] [--epochs 500] ...
+//   flatvpr-bench nav   [--out-dir out/nav] [--thresholds 0.3,0.4,0.5] ...
 //   flatvpr-bench frontier (the same as table) [--svg FILE]
 //                       [--pq-bytes 4,8,...] [--spacings 25,...] [--knot-spacings 2,4,8]
 //                       [--knot-bytes 16,32,64] [--coarse-spacings 0,100] [--no-faiss]
@@ -13,6 +14,7 @@
 //
 // Without --data, a synthetic world (docs/WORLD.md) of one training traversal
 // plus --seasons evaluation seasons is generated in memory.
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -22,8 +24,6 @@
 #include <string>
 #include <vector>
 
-#include <CLI/CLI.hpp>
-
 #include "absl/strings/str_format.h"
 #include "core/io/binary_file.h"
 #include "core/io/world_folder.h"
@@ -32,6 +32,7 @@
 #include "tools/bench/em_experiment.h"
 #include "tools/bench/frontier.h"
 #include "tools/bench/mcl_experiment.h"
+#include "tools/bench/nav_experiment.h"
 #include "tools/bench/season_table.h"
 
 namespace {
@@ -372,8 +373,11 @@ int main(int argc, char** argv) {
   AddSequenceFlags(frontier_cmd, &frontier_table);
   std::function<int()> run_mcl;
   flatvpr::tools::AddMclCommand(&app, &run_mcl);
+  std::function<int()> run_nav;
+  flatvpr::tools::AddNavCommand(&app, &run_nav);
   CLI11_PARSE(app, argc, argv);
   if (run_mcl) return run_mcl();
+  if (run_nav) return run_nav();
   if (table_cmd->parsed()) return RunTable(table);
   if (em_cmd->parsed()) return RunEmBench(em_table, em);
   if (frontier_cmd->parsed()) return RunFrontierBench(frontier_table, frontier);

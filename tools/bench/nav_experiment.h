@@ -1,0 +1,79 @@
+// The paper's active-navigation experiment (DESIGN.md §8, Supplementary D;
+// issue 16): the POMDP along a route (core/nav/route_env.h) with the pole
+// landmark layer (core/nav/landmark_layer.h), on
+//
+//   synthetic  the docs/WORLD.md world: its kPole landmarks, every session's
+//              poses and season;
+//   nclt       the NCLT 1 Hz routes (shared/data/nclt_1hz), poles placed
+//              along them by sim::RenderAlongTrajectories (synthetic poles on
+//              real trajectories), each session's season by its date.
+//
+// Session 0 of each dataset is the training session (the learned policies
+// pre-train on it) and is not evaluated; every other session is one episode
+// from its first frame to its last, per detection threshold (0.3, 0.4, 0.5).
+//
+// Methods so far: fixed strides (1 m, 5 m) and the oracle (baselines.h), the
+// bounds of the table. The learned policies (FlatDQN, FlatDT, FlatDM) and
+// FlatQP are to come.
+//
+// Metrics per (dataset, threshold, method), summed over the evaluated
+// sessions: recall = detected / detectable poles, steps, distance travelled,
+// the return, and the mean decision time.
+#ifndef FLATVPR_TOOLS_BENCH_NAV_EXPERIMENT_H_
+#define FLATVPR_TOOLS_BENCH_NAV_EXPERIMENT_H_
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+
+namespace CLI {
+class App;
+}  // namespace CLI
+
+namespace flatvpr::tools {
+
+struct NavExperimentOptions {
+  std::string out_dir = "out/nav";
+  std::vector<double> thresholds = {0.3, 0.4, 0.5};
+  bool skip_synthetic = false;
+  bool skip_nclt = false;
+  double synthetic_length_m = 5000.0;
+  std::string nclt_dir = "../shared/data/nclt_1hz";
+};
+
+// One method's episode on one session.
+struct NavEpisodeRow {
+  std::string dataset;
+  double threshold = 0.0;
+  std::string method;
+  std::string session;
+  int detected = 0;
+  int detectable = 0;
+  int steps = 0;
+  double distance_m = 0.0;
+  double episode_return = 0.0;
+  double decision_us = 0.0;  // mean per step
+};
+
+struct NavExperimentResult {
+  std::vector<NavEpisodeRow> rows;
+  std::vector<std::string> notes;  // poles, detectable poles, runs per dataset
+  std::vector<std::string> plots;
+};
+
+using NavProgress = std::function<void(const std::string&)>;
+
+absl::StatusOr<NavExperimentResult> RunNavExperiment(const NavExperimentOptions& options,
+                                                     const NavProgress& progress = {});
+
+// The summary tables (markdown) of a result.
+std::string NavSummary(const NavExperimentResult& result);
+
+// Registers `flatvpr-bench nav`; *run is set when the subcommand is parsed.
+void AddNavCommand(CLI::App* app, std::function<int()>* run);
+
+}  // namespace flatvpr::tools
+
+#endif  // FLATVPR_TOOLS_BENCH_NAV_EXPERIMENT_H_
