@@ -1,4 +1,4 @@
-foreach(module common learn map query sim io pgo mcl em nav tools storage server client integration deploy)
+foreach(module common learn map query sim io pgo mcl em nav policy tools storage server client integration deploy)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

@@ -4,5 +4,6 @@
 # (libtorch) will live in their own library here, so that nothing else in
 # core depends on libtorch.
 flatvpr_library(NAME nav
-  SOURCES socp.cc flat_qp.cc landmark_layer.cc route_env.cc baselines.cc
-  PUBLIC_DEPS flatvpr::mcl flatvpr::sim)
+  SOURCES socp.cc flat_qp.cc landmark_layer.cc route_env.cc baselines.cc flat_qp_policy.cc
+          observation.cc
+  PUBLIC_DEPS flatvpr::mcl flatvpr::query flatvpr::sim)

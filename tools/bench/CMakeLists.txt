@@ -7,7 +7,7 @@ add_library(flatvpr_bench_table STATIC season_table.cc em_experiment.cc mcl_expe
   nav_experiment.cc frontier.cc sequence_protocol.cc)
 add_library(flatvpr::bench_table ALIAS flatvpr_bench_table)
 target_link_libraries(flatvpr_bench_table
-  PUBLIC flatvpr::learn flatvpr::map flatvpr::query flatvpr::em flatvpr::mcl flatvpr::nav flatvpr::sim
+  PUBLIC flatvpr::learn flatvpr::map flatvpr::query flatvpr::em flatvpr::mcl flatvpr::nav flatvpr::policy flatvpr::sim
          flatvpr::io nlohmann_json::nlohmann_json CLI11::CLI11
   PRIVATE faiss flatvpr::warnings)
 

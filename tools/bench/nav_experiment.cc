@@ -7,6 +7,7 @@
 #include <iostream>
 #include <map>
 #include <memory>
+#include <optional>
 #include <utility>
 
 #include "absl/strings/numbers.h"
@@ -17,9 +18,16 @@
 #include "core/io/binary_file.h"
 #include "core/io/nclt.h"
 #include "core/io/svg_plot.h"
+#include "core/map/anchor_selection.h"
+#include "core/map/anchors.h"
+#include "core/map/route.h"
 #include "core/nav/baselines.h"
+#include "core/nav/flat_qp_policy.h"
 #include "core/nav/landmark_layer.h"
+#include "core/nav/observation.h"
 #include "core/nav/route_env.h"
+#include "core/policy/dqn.h"
+#include "core/query/place_search.h"
 #include "core/sim/world.h"
 
 namespace flatvpr::tools {
@@ -29,6 +37,7 @@ struct NavSession {
   std::string name;
   std::vector<Pose2> poses;
   nav::SeasonConditions conditions;
+  DescriptorMatrix descriptors;  // raw (the identity adapter's)
 };
 
 struct NavDataset {
@@ -45,7 +54,8 @@ absl::StatusOr<NavDataset> SyntheticDataset(const NavExperimentOptions& options)
   dataset.name = "synthetic";
   for (size_t k = 0; k < world.sessions.size(); ++k) {
     dataset.sessions.push_back({world.season_labels[k], std::move(world.sessions[k].poses),
-                                nav::ConditionsOf(world.info[k])});
+                                nav::ConditionsOf(world.info[k]),
+                                std::move(world.sessions[k].descriptors)});
   }
   FLATVPR_ASSIGN_OR_RETURN(dataset.poles, nav::PlacePoles(world.route));
   return dataset;
@@ -86,12 +96,13 @@ absl::StatusOr<NavDataset> NcltDataset(const NavExperimentOptions& options) {
         io::ReadNclt1HzCsv(absl::StrCat(options.nclt_dir, "/nclt_", name, "_1hz.csv")));
     spec.poses = track.poses;
     specs.push_back(std::move(spec));
-    dataset.sessions.push_back({name, std::move(track.poses), {}});
+    dataset.sessions.push_back({name, std::move(track.poses), {}, {}});
   }
-  FLATVPR_ASSIGN_OR_RETURN(const sim::RenderedTrajectories rendered,
+  FLATVPR_ASSIGN_OR_RETURN(sim::RenderedTrajectories rendered,
                            sim::RenderAlongTrajectories(sim::WorldOptions{}, specs));
   for (size_t k = 0; k < dataset.sessions.size(); ++k) {
     dataset.sessions[k].conditions = nav::ConditionsOf(rendered.info[k]);
+    dataset.sessions[k].descriptors = std::move(rendered.descriptors[k]);
     dataset.sessions[k].name = absl::StrCat(dataset.sessions[k].name, " ", rendered.info[k].season);
   }
   FLATVPR_ASSIGN_OR_RETURN(dataset.poles, nav::PlacePoles(rendered.route));
@@ -116,15 +127,65 @@ void RunStatistics(const nav::SessionDetections& d, double threshold, double* me
   *mean_run_frames = *runs > 0 ? static_cast<double>(frames) / *runs : 0.0;
 }
 
+// FlatQP's map: the training session's 100 m fitted float16 anchor map (the
+// service's default build), identity adapter, searched densely at 1 m by cosine.
+absl::StatusOr<query::PlaceSearcher> MapSearcher(const NavSession& map_session) {
+  const std::vector<double> arc_length_m = map::ArcLengths(map_session.poses);
+  FLATVPR_ASSIGN_OR_RETURN(const std::vector<int> anchors,
+                           map::SelectUniformAnchors(arc_length_m, 100.0));
+  FLATVPR_ASSIGN_OR_RETURN(
+      map::SparseMap sparse_map,
+      map::BuildAnchorMap(map_session.poses, map_session.descriptors, arc_length_m, anchors,
+                          /*polyline_tolerance_m=*/0.25, /*fitted=*/true, FloatStorage::kFloat16));
+  query::PlaceSearchOptions search;
+  search.mode = query::SearchMode::kDense;
+  search.metric = map::Metric::kCosine;
+  return query::PlaceSearcher::Create(std::move(sparse_map), search);
+}
+
 absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& options,
                         const NavProgress& say, NavExperimentResult* result) {
   result->notes.push_back(absl::StrFormat("%s: %d poles; training session %s (not evaluated)",
                                           dataset.name, dataset.poles.size(),
                                           dataset.sessions.front().name));
+  const NavSession& map_session = dataset.sessions.front();
+  FLATVPR_ASSIGN_OR_RETURN(const query::PlaceSearcher searcher, MapSearcher(map_session));
+  FLATVPR_ASSIGN_OR_RETURN(
+      const nav::SessionDetections map_detections,
+      nav::DetectPoles(map_session.poses, dataset.poles, map_session.conditions));
   for (const double threshold : options.thresholds) {
     nav::RouteEnvOptions env_options;
     env_options.threshold = threshold;
     int detectable = 0, runs_total = 0, oracle_missed = 0, multi_run = 0;
+    // FlatDQN, trained on the training session at this threshold.
+    std::optional<policy::DqnPolicy> dqn;
+    std::optional<nav::ObservationEncoder> encoder;
+    if (options.dqn_episodes > 0) {
+      FLATVPR_ASSIGN_OR_RETURN(encoder, nav::ObservationEncoder::Fit(map_session.descriptors));
+      FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix encoded,
+                               encoder->Encode(map_session.descriptors));
+      nav::SessionDetections training_detections = map_detections;
+      FLATVPR_ASSIGN_OR_RETURN(nav::RouteEnvironment training_env,
+                               nav::RouteEnvironment::Create(
+                                   map_session.poses, std::move(training_detections), env_options));
+      policy::DqnOptions dqn_options;
+      dqn_options.episodes = options.dqn_episodes;
+      dqn_options.seed = options.seed;
+      policy::DqnTrainingSummary summary;
+      FLATVPR_ASSIGN_OR_RETURN(
+          dqn, policy::DqnPolicy::Train(training_env, *encoder, encoded, dqn_options, &summary));
+      result->notes.push_back(absl::StrFormat(
+          "%s τ %.1f FlatDQN: trained on %s, %d episodes, %d steps, %d gradient steps in %.1f s; "
+          "last 10 %% of episodes: loss %.4f, return %.1f",
+          dataset.name, threshold, map_session.name, summary.episodes, summary.environment_steps,
+          summary.gradient_steps, summary.wall_s, summary.mean_loss_last_episodes,
+          summary.mean_return_last_episodes));
+      say(result->notes.back());
+    }
+    FLATVPR_ASSIGN_OR_RETURN(const std::vector<nav::LandmarkView> views,
+                             nav::MapLandmarkViews(map_session.poses, map_detections,
+                                                   nav::LandmarkLayerOptions().min_confidence));
+    std::vector<nav::FlatQpDecision> decisions;
     double run_frames = 0.0;
     for (size_t k = 1; k < dataset.sessions.size(); ++k) {
       const NavSession& session = dataset.sessions[k];
@@ -168,10 +229,66 @@ absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& o
       multi_run += oracle.multi_run_poles;
       row_of("oracle", oracle.episode,
              std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-      say(absl::StrFormat("  %s %s τ %.1f: %d detectable poles, oracle %d steps", dataset.name,
-                          session.name, threshold, oracle.episode.detectable,
-                          oracle.episode.steps));
+      for (const bool with_truth : {false, true}) {
+        nav::FlatQpPolicyOptions flat_qp_options;
+        flat_qp_options.localize_with_truth = with_truth;
+        nav::FlatQpPolicy flat_qp(&searcher, views, &session.descriptors, &session.poses,
+                                  flat_qp_options);
+        const auto flat_qp_start = std::chrono::steady_clock::now();
+        FLATVPR_ASSIGN_OR_RETURN(const nav::EpisodeResult episode,
+                                 nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) {
+                                   return flat_qp.Act(e);
+                                 }));
+        row_of(with_truth ? "FlatQP, true position (diagnostic)" : "FlatQP", episode,
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - flat_qp_start)
+                   .count());
+        if (!with_truth) {
+          decisions.insert(decisions.end(), flat_qp.decisions().begin(), flat_qp.decisions().end());
+        }
+      }
+      if (dqn.has_value()) {
+        FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix encoded,
+                                 encoder->Encode(session.descriptors));
+        std::vector<int> landings;
+        const auto dqn_start = std::chrono::steady_clock::now();
+        FLATVPR_ASSIGN_OR_RETURN(
+            const nav::EpisodeResult episode,
+            nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
+              if (e.steps() == 0) landings.clear();
+              landings.push_back(e.frame());
+              return dqn->Act(encoded, landings);
+            }));
+        row_of("FlatDQN", episode,
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - dqn_start).count());
+      }
+      say(absl::StrFormat("  %s %s τ %.1f: %d detectable poles, oracle %d steps, FlatQP %d / %d",
+                          dataset.name, session.name, threshold, oracle.episode.detectable,
+                          oracle.episode.steps, result->rows.rbegin()[dqn ? 2 : 1].detected,
+                          result->rows.rbegin()[dqn ? 2 : 1].steps));
     }
+    FLATVPR_ASSIGN_OR_RETURN(
+        const query::RetrievalMetrics localization,
+        nav::DecisionMetrics(decisions, nav::FlatQpPolicyOptions().num_places));
+    std::vector<double> plan_us, errors;
+    int optimal = 0;
+    for (const nav::FlatQpDecision& d : decisions) {
+      errors.push_back(d.localization_error_m);
+      if (d.plan_us > 0.0) {
+        plan_us.push_back(d.plan_us);
+        optimal += d.plan_status == nav::SocpStatus::kOptimal;
+      }
+    }
+    const auto median = [](std::vector<double> v) {
+      if (v.empty()) return 0.0;
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    result->notes.push_back(absl::StrFormat(
+        "%s τ %.1f FlatQP: localization over %d decisions R@1 %.3f, R@5 %.3f, MRR %.3f (τ 25 m), "
+        "median error %.1f m; %d plans, %d optimal, median solve %.0f µs",
+        dataset.name, threshold, localization.num_queries, localization.recall_at_1,
+        localization.recall_at_5, localization.mrr, median(errors), plan_us.size(), optimal,
+        median(plan_us)));
     result->notes.push_back(absl::StrFormat(
         "%s τ %.1f: %d detectable poles over %d sessions; confident runs %.1f frames long on "
         "average (%d runs); %d poles seen in more than one run; %d runs no path lands in",
@@ -188,6 +305,9 @@ absl::Status WriteText(const std::string& path, const std::string& text) {
 const char* MethodColour(const std::string& method) {
   if (method == "oracle") return "#2ca02c";
   if (method == "stride 1 m") return "#1f77b4";
+  if (method == "FlatQP") return "#d62728";
+  if (method == "FlatDQN") return "#8c564b";
+  if (method == "FlatQP, true position (diagnostic)") return "#9467bd";
   return "#ff7f0e";
 }
 
@@ -332,6 +452,11 @@ void AddNavCommand(CLI::App* app, std::function<int()>* run) {
       ->capture_default_str();
   cmd->add_option("--nclt-dir", options->nclt_dir, "folder of nclt_<date>_1hz.csv")
       ->capture_default_str();
+  cmd->add_option("--dqn-episodes", options->dqn_episodes,
+                  "FlatDQN training episodes per threshold (0: no FlatDQN)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--seed", options->seed, "training seed")->capture_default_str();
   cmd->add_flag("--skip-synthetic", options->skip_synthetic, "do not run the synthetic world");
   cmd->add_flag("--skip-nclt", options->skip_nclt, "do not run NCLT");
   cmd->callback([options, run]() {

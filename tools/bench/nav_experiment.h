@@ -12,9 +12,12 @@
 // pre-train on it) and is not evaluated; every other session is one episode
 // from its first frame to its last, per detection threshold (0.3, 0.4, 0.5).
 //
-// Methods so far: fixed strides (1 m, 5 m) and the oracle (baselines.h), the
-// bounds of the table. The learned policies (FlatDQN, FlatDT, FlatDM) and
-// FlatQP are to come.
+// Methods: fixed strides (1 m, 5 m) and the oracle (baselines.h), the
+// bounds of the table; FlatQP (flat_qp_policy.h) on the training session's
+// map (identity adapter), with a diagnostic variant localized by the truth;
+// FlatDQN (core/policy/dqn.h) trained on the training session per threshold,
+// observations PCA-256 of the raw descriptors stacked over 3 landings.
+// FlatDT and FlatDM are to come.
 //
 // Metrics per (dataset, threshold, method), summed over the evaluated
 // sessions: recall = detected / detectable poles, steps, distance travelled,
@@ -41,6 +44,9 @@ struct NavExperimentOptions {
   bool skip_nclt = false;
   double synthetic_length_m = 5000.0;
   std::string nclt_dir = "../shared/data/nclt_1hz";
+  // FlatDQN's training episodes on the training session (0: no FlatDQN).
+  int dqn_episodes = 500;
+  uint64_t seed = 1;
 };
 
 // One method's episode on one session.
