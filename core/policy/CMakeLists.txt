@@ -11,7 +11,7 @@
 # DQN training than the reference BLAS, docs/RESULTS.md).
 find_package(Torch REQUIRED)
 flatvpr_library(NAME policy
-  SOURCES dqn.cc
+  SOURCES dqn.cc diffusion_policy.cc
   PUBLIC_DEPS flatvpr::nav
   PRIVATE_DEPS torch)
 set(FLATVPR_OPENBLAS /usr/lib/x86_64-linux-gnu/libopenblas.so.0)

@@ -26,6 +26,7 @@
 #include "core/nav/landmark_layer.h"
 #include "core/nav/observation.h"
 #include "core/nav/route_env.h"
+#include "core/policy/diffusion_policy.h"
 #include "core/policy/dqn.h"
 #include "core/query/place_search.h"
 #include "core/sim/world.h"
@@ -157,29 +158,46 @@ absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& o
     nav::RouteEnvOptions env_options;
     env_options.threshold = threshold;
     int detectable = 0, runs_total = 0, oracle_missed = 0, multi_run = 0;
-    // FlatDQN, trained on the training session at this threshold.
+    // FlatDQN and FlatDM, trained on the training session at this threshold.
+    FLATVPR_ASSIGN_OR_RETURN(const nav::ObservationEncoder encoder,
+                             nav::ObservationEncoder::Fit(map_session.descriptors));
+    FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix training_encoded,
+                             encoder.Encode(map_session.descriptors));
+    nav::SessionDetections training_detections = map_detections;
+    FLATVPR_ASSIGN_OR_RETURN(nav::RouteEnvironment training_env,
+                             nav::RouteEnvironment::Create(
+                                 map_session.poses, std::move(training_detections), env_options));
     std::optional<policy::DqnPolicy> dqn;
-    std::optional<nav::ObservationEncoder> encoder;
     if (options.dqn_episodes > 0) {
-      FLATVPR_ASSIGN_OR_RETURN(encoder, nav::ObservationEncoder::Fit(map_session.descriptors));
-      FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix encoded,
-                               encoder->Encode(map_session.descriptors));
-      nav::SessionDetections training_detections = map_detections;
-      FLATVPR_ASSIGN_OR_RETURN(nav::RouteEnvironment training_env,
-                               nav::RouteEnvironment::Create(
-                                   map_session.poses, std::move(training_detections), env_options));
       policy::DqnOptions dqn_options;
       dqn_options.episodes = options.dqn_episodes;
       dqn_options.seed = options.seed;
       policy::DqnTrainingSummary summary;
-      FLATVPR_ASSIGN_OR_RETURN(
-          dqn, policy::DqnPolicy::Train(training_env, *encoder, encoded, dqn_options, &summary));
+      FLATVPR_ASSIGN_OR_RETURN(dqn, policy::DqnPolicy::Train(training_env, encoder,
+                                                             training_encoded, dqn_options,
+                                                             &summary));
       result->notes.push_back(absl::StrFormat(
           "%s τ %.1f FlatDQN: trained on %s, %d episodes, %d steps, %d gradient steps in %.1f s; "
           "last 10 %% of episodes: loss %.4f, return %.1f",
           dataset.name, threshold, map_session.name, summary.episodes, summary.environment_steps,
           summary.gradient_steps, summary.wall_s, summary.mean_loss_last_episodes,
           summary.mean_return_last_episodes));
+      say(result->notes.back());
+    }
+    std::optional<policy::FlatDmPolicy> dm;
+    if (options.dm_episodes > 0) {
+      policy::FlatDmOptions dm_options;
+      dm_options.episodes = options.dm_episodes;
+      dm_options.diffusion.seed = options.seed;
+      policy::DiffusionTrainingSummary summary;
+      FLATVPR_ASSIGN_OR_RETURN(dm, policy::FlatDmPolicy::Train(training_env, encoder,
+                                                               training_encoded, dm_options,
+                                                               &summary));
+      result->notes.push_back(absl::StrFormat(
+          "%s τ %.1f FlatDM: trained on %d oracle decisions of %s (%d episodes), %d gradient "
+          "steps in %.1f s; loss of the last 10 %% %.4f",
+          dataset.name, threshold, summary.examples, map_session.name, options.dm_episodes,
+          summary.gradient_steps, summary.wall_s, summary.mean_loss_last_steps));
       say(result->notes.back());
     }
     FLATVPR_ASSIGN_OR_RETURN(const std::vector<nav::LandmarkView> views,
@@ -246,9 +264,23 @@ absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& o
           decisions.insert(decisions.end(), flat_qp.decisions().begin(), flat_qp.decisions().end());
         }
       }
+      FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix session_encoded,
+                               encoder.Encode(session.descriptors));
+      if (dm.has_value()) {
+        std::vector<int> landings;
+        const auto dm_start = std::chrono::steady_clock::now();
+        FLATVPR_ASSIGN_OR_RETURN(
+            const nav::EpisodeResult episode,
+            nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
+              if (e.steps() == 0) landings.clear();
+              landings.push_back(e.frame());
+              return dm->Act(session_encoded, landings);
+            }));
+        row_of("FlatDM", episode,
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - dm_start).count());
+      }
       if (dqn.has_value()) {
-        FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix encoded,
-                                 encoder->Encode(session.descriptors));
+        const DescriptorMatrix& encoded = session_encoded;
         std::vector<int> landings;
         const auto dqn_start = std::chrono::steady_clock::now();
         FLATVPR_ASSIGN_OR_RETURN(
@@ -263,8 +295,9 @@ absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& o
       }
       say(absl::StrFormat("  %s %s τ %.1f: %d detectable poles, oracle %d steps, FlatQP %d / %d",
                           dataset.name, session.name, threshold, oracle.episode.detectable,
-                          oracle.episode.steps, result->rows.rbegin()[dqn ? 2 : 1].detected,
-                          result->rows.rbegin()[dqn ? 2 : 1].steps));
+                          oracle.episode.steps,
+                          result->rows.rbegin()[1 + (dqn ? 1 : 0) + (dm ? 1 : 0)].detected,
+                          result->rows.rbegin()[1 + (dqn ? 1 : 0) + (dm ? 1 : 0)].steps));
     }
     FLATVPR_ASSIGN_OR_RETURN(
         const query::RetrievalMetrics localization,
@@ -307,6 +340,7 @@ const char* MethodColour(const std::string& method) {
   if (method == "stride 1 m") return "#1f77b4";
   if (method == "FlatQP") return "#d62728";
   if (method == "FlatDQN") return "#8c564b";
+  if (method == "FlatDM") return "#e377c2";
   if (method == "FlatQP, true position (diagnostic)") return "#9467bd";
   return "#ff7f0e";
 }
@@ -454,6 +488,10 @@ void AddNavCommand(CLI::App* app, std::function<int()>* run) {
       ->capture_default_str();
   cmd->add_option("--dqn-episodes", options->dqn_episodes,
                   "FlatDQN training episodes per threshold (0: no FlatDQN)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--dm-episodes", options->dm_episodes,
+                  "FlatDM's logged oracle episodes per threshold (0: no FlatDM)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_option("--seed", options->seed, "training seed")->capture_default_str();

@@ -16,8 +16,9 @@
 // bounds of the table; FlatQP (flat_qp_policy.h) on the training session's
 // map (identity adapter), with a diagnostic variant localized by the truth;
 // FlatDQN (core/policy/dqn.h) trained on the training session per threshold,
-// observations PCA-256 of the raw descriptors stacked over 3 landings.
-// FlatDT and FlatDM are to come.
+// and FlatDM (core/policy/diffusion_policy.h) trained on the oracle's
+// trajectories there, both on observations PCA-256 of the raw descriptors
+// stacked over 3 landings. FlatDT is to come.
 //
 // Metrics per (dataset, threshold, method), summed over the evaluated
 // sessions: recall = detected / detectable poles, steps, distance travelled,
@@ -46,6 +47,8 @@ struct NavExperimentOptions {
   std::string nclt_dir = "../shared/data/nclt_1hz";
   // FlatDQN's training episodes on the training session (0: no FlatDQN).
   int dqn_episodes = 500;
+  // FlatDM's logged oracle episodes on the training session (0: no FlatDM).
+  int dm_episodes = 500;
   uint64_t seed = 1;
 };
 
