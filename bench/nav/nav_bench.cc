@@ -22,12 +22,10 @@ void RecordPlan(benchmark::State& state, const FlatQpPlan& plan) {
   state.counters["optimal"] = plan.status == SocpStatus::kOptimal ? 1.0 : 0.0;
 }
 
-// Arg: the target's distance, metres, along a diagonal.
-void BM_PlanFlatTrajectory(benchmark::State& state) {
+// Plans from (1, 2) at rest toward a target `distance_m` away along a diagonal.
+void PlanRepeatedly(benchmark::State& state, double distance_m, const FlatQpOptions& options) {
   const Eigen::Vector2d start(1.0, 2.0);
-  const Eigen::Vector2d target =
-      start + static_cast<double>(state.range(0)) * Eigen::Vector2d(0.6, 0.8);
-  const FlatQpOptions options;
+  const Eigen::Vector2d target = start + distance_m * Eigen::Vector2d(0.6, 0.8);
   absl::StatusOr<FlatQpPlan> plan;
   for (auto _ : state) {
     plan = PlanFlatTrajectory(start, Eigen::Vector2d::Zero(), target, options);
@@ -39,6 +37,11 @@ void BM_PlanFlatTrajectory(benchmark::State& state) {
   }
   RecordPlan(state, *plan);
 }
+
+// Arg: the target's distance, metres.
+void BM_PlanFlatTrajectory(benchmark::State& state) {
+  PlanRepeatedly(state, static_cast<double>(state.range(0)), FlatQpOptions());
+}
 BENCHMARK(BM_PlanFlatTrajectory)
     ->ArgName("target_m")
     ->Arg(3)
@@ -47,20 +50,9 @@ BENCHMARK(BM_PlanFlatTrajectory)
 
 // Arg: the horizon N; the target 30 m away.
 void BM_PlanFlatTrajectoryHorizon(benchmark::State& state) {
-  const Eigen::Vector2d start(1.0, 2.0);
-  const Eigen::Vector2d target = start + 30.0 * Eigen::Vector2d(0.6, 0.8);
   FlatQpOptions options;
   options.horizon_steps = static_cast<int>(state.range(0));
-  absl::StatusOr<FlatQpPlan> plan;
-  for (auto _ : state) {
-    plan = PlanFlatTrajectory(start, Eigen::Vector2d::Zero(), target, options);
-    benchmark::DoNotOptimize(plan);
-  }
-  if (!plan.ok()) {
-    state.SkipWithError(std::string(plan.status().message()).c_str());
-    return;
-  }
-  RecordPlan(state, *plan);
+  PlanRepeatedly(state, 30.0, options);
 }
 BENCHMARK(BM_PlanFlatTrajectoryHorizon)
     ->ArgName("steps")

@@ -80,8 +80,8 @@ absl::Status FlatDmOptions::Validate() const {
   if (absl::Status status = diffusion.Validate(); !status.ok()) return status;
   if (episodes < 1 || max_episode_steps < 1) {
     return absl::InvalidArgumentError(absl::StrCat("FlatDM options: episodes (", episodes,
-                                                   ") and max_episode_steps (",
-                                                   max_episode_steps, ") must be >= 1"));
+                                                   ") and max_episode_steps (", max_episode_steps,
+                                                   ") must be >= 1"));
   }
   return absl::OkStatus();
 }
@@ -200,8 +200,7 @@ absl::StatusOr<float> ActionDiffusion::Sample(const float* condition, int size) 
     if (next == 0) return static_cast<float>(u0);
     const double a_next = m.alpha_bar[next];
     const double eta = m.options.eta;
-    const double sigma_sq =
-        eta * eta * (1.0 - a_next) / (1.0 - a) * (1.0 - a / a_next);
+    const double sigma_sq = eta * eta * (1.0 - a_next) / (1.0 - a) * (1.0 - a / a_next);
     u = std::sqrt(a_next) * u0 + std::sqrt(std::max(0.0, 1.0 - a_next - sigma_sq)) * eps +
         std::sqrt(sigma_sq) * m.rng.Normal();
   }
@@ -292,8 +291,8 @@ absl::StatusOr<int> FlatDmPolicy::Act(const DescriptorMatrix& encoded,
     }
   }
   encoder_.Stack(encoded, landings, observation_.data());
-  FLATVPR_ASSIGN_OR_RETURN(const float u,
-                           model_.Sample(observation_.data(), static_cast<int>(observation_.size())));
+  FLATVPR_ASSIGN_OR_RETURN(
+      const float u, model_.Sample(observation_.data(), static_cast<int>(observation_.size())));
   return UnitToAction(actions_m_, u);
 }
 

@@ -7,8 +7,7 @@
 
 #include "core/mcl/random.h"
 #include "core/nav/baselines.h"
-#include "core/nav/observation.h"
-#include "core/nav/route_env.h"
+#include "tests/policy/tiny_route.h"
 
 namespace flatvpr::policy {
 namespace {
@@ -26,8 +25,8 @@ TEST(ActionDiffusion, FourDdimStepsRecoverAKnownDistribution) {
   DiffusionOptions options;
   options.hidden = 64;
   options.gradient_steps = 10000;
-  absl::StatusOr<ActionDiffusion> model =
-      ActionDiffusion::Train(0, [](int, float*) {}, actions, options);
+  absl::StatusOr<ActionDiffusion> model = ActionDiffusion::Train(
+      0, [](int, float*) {}, actions, options);
   ASSERT_TRUE(model.ok()) << model.status();
   std::vector<int> nearest(3, 0);
   int close = 0;
@@ -64,37 +63,14 @@ TEST(FlatDmPolicy, ActionsMapToTheUnitScaleAndBack) {
   EXPECT_EQ(FlatDmPolicy::UnitToAction(actions, 0.97f), 6);
 }
 
-// A 400 m route, a frame every metre, a pole seen only at every 20th frame,
-// each frame's descriptor its phase between poles (one-hot of f mod 20).
-struct TinyRoute {
-  std::vector<Pose2> poses;
-  DescriptorMatrix descriptors;
-  nav::SessionDetections detections;
-  TinyRoute() {
-    const int frames = 401;
-    descriptors = DescriptorMatrix::Zero(frames, 20);
-    detections.num_poles = 20;
-    detections.begin.push_back(0);
-    for (int f = 0; f < frames; ++f) {
-      poses.push_back({static_cast<double>(f), 0.0, 0.0});
-      descriptors(f, f % 20) = 1.0f;
-      if (f > 0 && f % 20 == 0) detections.detections.push_back({f / 20 - 1, 0.9f});
-      detections.begin.push_back(static_cast<int>(detections.detections.size()));
-    }
-  }
-};
+using testing::RunFromStart;
+using testing::TinyRoute;
 
 TEST(FlatDmPolicy, LearnsTheOraclesStridesOnATinyRoute) {
   const TinyRoute route;
-  absl::StatusOr<nav::RouteEnvironment> env =
-      nav::RouteEnvironment::Create(route.poses, route.detections);
-  ASSERT_TRUE(env.ok()) << env.status();
-  nav::ObservationOptions observation;
-  observation.pca_dim = 0;
-  absl::StatusOr<nav::ObservationEncoder> encoder =
-      nav::ObservationEncoder::Fit(route.descriptors, observation);
-  ASSERT_TRUE(encoder.ok());
-  absl::StatusOr<DescriptorMatrix> encoded = encoder->Encode(route.descriptors);
+  nav::RouteEnvironment env = route.Environment();
+  const nav::ObservationEncoder encoder = route.Encoder();
+  absl::StatusOr<DescriptorMatrix> encoded = encoder.Encode(route.descriptors);
   ASSERT_TRUE(encoded.ok());
   FlatDmOptions options;
   options.episodes = 100;
@@ -103,16 +79,11 @@ TEST(FlatDmPolicy, LearnsTheOraclesStridesOnATinyRoute) {
   options.diffusion.gradient_steps = 2000;
   DiffusionTrainingSummary summary;
   absl::StatusOr<FlatDmPolicy> policy =
-      FlatDmPolicy::Train(*env, *encoder, *encoded, options, &summary);
+      FlatDmPolicy::Train(env, encoder, *encoded, options, &summary);
   ASSERT_TRUE(policy.ok()) << policy.status();
   EXPECT_GT(summary.examples, 100);
-  std::vector<int> landings;
-  absl::StatusOr<nav::EpisodeResult> episode =
-      nav::RunEpisode(*env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
-        if (e.steps() == 0) landings.clear();
-        landings.push_back(e.frame());
-        return policy->Act(*encoded, landings);
-      });
+  absl::StatusOr<nav::EpisodeResult> episode = RunFromStart(
+      env, [&](const std::vector<int>& landings) { return policy->Act(*encoded, landings); });
   ASSERT_TRUE(episode.ok()) << episode.status();
   EXPECT_GE(episode->detected, 18) << episode->steps << " steps";
   EXPECT_LE(episode->steps, 40);
@@ -121,7 +92,10 @@ TEST(FlatDmPolicy, LearnsTheOraclesStridesOnATinyRoute) {
 TEST(FlatDmPolicy, RejectsBadInput) {
   DiffusionOptions options;
   options.sampling_steps = 30;
-  EXPECT_EQ(ActionDiffusion::Train(0, [](int, float*) {}, {0.0f}, options).status().code(),
+  EXPECT_EQ(ActionDiffusion::Train(
+                0, [](int, float*) {}, {0.0f}, options)
+                .status()
+                .code(),
             absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(ActionDiffusion::Train(0, [](int, float*) {}, {1.5f}, {}).status().code(),
             absl::StatusCode::kInvalidArgument);
