@@ -1,0 +1,82 @@
+// NextAction of the learned navigation policies at the paper's sizes
+// (issue 16: ≤ 1 ms for FlatDQN and FlatDM): the stacked PCA-256 observation
+// of 3 landings (768 values), hidden layers of 256, 7 actions. The networks
+// are barely trained (the time of a forward pass does not depend on the
+// weights); the observation is built from random encoded frames.
+#include <benchmark/benchmark.h>
+
+#include <random>
+#include <vector>
+
+#include "core/nav/observation.h"
+#include "core/nav/route_env.h"
+#include "core/policy/diffusion_policy.h"
+#include "core/policy/dqn.h"
+
+namespace flatvpr::policy {
+namespace {
+
+constexpr int kFrames = 2000;
+constexpr int kDescriptorDim = 384;
+
+struct Setup {
+  std::vector<Pose2> poses;
+  DescriptorMatrix descriptors;
+  nav::SessionDetections detections;
+  Setup() {
+    std::mt19937 rng(5);
+    std::normal_distribution<float> normal;
+    descriptors.resize(kFrames, kDescriptorDim);
+    detections.num_poles = 1;
+    detections.begin.push_back(0);
+    for (int f = 0; f < kFrames; ++f) {
+      poses.push_back({static_cast<double>(f), 0.0, 0.0});
+      for (int j = 0; j < kDescriptorDim; ++j) descriptors(f, j) = normal(rng);
+      if (f == 500) detections.detections.push_back({0, 0.9f});
+      detections.begin.push_back(static_cast<int>(detections.detections.size()));
+    }
+  }
+};
+
+void BM_FlatDqnNextAction(benchmark::State& state) {
+  const Setup setup;
+  absl::StatusOr<nav::RouteEnvironment> env =
+      nav::RouteEnvironment::Create(setup.poses, setup.detections);
+  absl::StatusOr<nav::ObservationEncoder> encoder = nav::ObservationEncoder::Fit(setup.descriptors);
+  absl::StatusOr<DescriptorMatrix> encoded = encoder->Encode(setup.descriptors);
+  DqnOptions options;
+  options.episodes = 1;
+  options.max_episode_steps = 5;
+  absl::StatusOr<DqnPolicy> policy = DqnPolicy::Train(*env, *encoder, *encoded, options);
+  if (!policy.ok()) {
+    state.SkipWithError(std::string(policy.status().message()).c_str());
+    return;
+  }
+  const std::vector<int> landings = {100, 105, 125};
+  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(*encoded, landings));
+}
+BENCHMARK(BM_FlatDqnNextAction)->Unit(benchmark::kMicrosecond);
+
+void BM_FlatDmNextAction(benchmark::State& state) {
+  const Setup setup;
+  absl::StatusOr<nav::RouteEnvironment> env =
+      nav::RouteEnvironment::Create(setup.poses, setup.detections);
+  absl::StatusOr<nav::ObservationEncoder> encoder = nav::ObservationEncoder::Fit(setup.descriptors);
+  absl::StatusOr<DescriptorMatrix> encoded = encoder->Encode(setup.descriptors);
+  FlatDmOptions options;
+  options.episodes = 2;
+  options.diffusion.gradient_steps = 1;
+  absl::StatusOr<FlatDmPolicy> policy = FlatDmPolicy::Train(*env, *encoder, *encoded, options);
+  if (!policy.ok()) {
+    state.SkipWithError(std::string(policy.status().message()).c_str());
+    return;
+  }
+  const std::vector<int> landings = {100, 105, 125};
+  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(*encoded, landings));
+}
+BENCHMARK(BM_FlatDmNextAction)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+}  // namespace flatvpr::policy
+
+BENCHMARK_MAIN();
