@@ -4,7 +4,7 @@
 # never into the server, the client or core/.
 find_package(faiss REQUIRED)
 add_library(flatvpr_bench_table STATIC season_table.cc em_experiment.cc mcl_experiment.cc
-  nav_experiment.cc frontier.cc sequence_protocol.cc)
+  nav_experiment.cc route_adapter.cc frontier.cc sequence_protocol.cc)
 add_library(flatvpr::bench_table ALIAS flatvpr_bench_table)
 target_link_libraries(flatvpr_bench_table
   PUBLIC flatvpr::learn flatvpr::map flatvpr::query flatvpr::em flatvpr::mcl flatvpr::nav flatvpr::policy flatvpr::sim

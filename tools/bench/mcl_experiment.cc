@@ -38,6 +38,7 @@
 #include "core/mcl/random.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/sim/world.h"
+#include "tools/bench/route_adapter.h"
 
 namespace flatvpr::tools {
 namespace {
@@ -313,25 +314,17 @@ absl::StatusOr<learn::Adapter> TrainMapAdapter(const Traversal& map_traversal,
                                                const MclExperimentOptions& options,
                                                const MclProgress& say,
                                                std::vector<std::string>* notes) {
-  learn::AdapterConfig config;
-  config.descriptor_dim = static_cast<int>(map_traversal.descriptors.cols());
-  FLATVPR_RETURN_IF_ERROR(config.Validate());
-  learn::Adapter adapter = learn::Adapter::Initialize(config, options.seed);
-  learn::TrainingSession train;
-  train.descriptors = map_traversal.descriptors;
-  train.arc_length_m = map::ArcLengths(map_traversal.poses);
-  train.poses = map_traversal.poses;
-  FLATVPR_ASSIGN_OR_RETURN(train.anchor_indices,
-                           map::SelectUniformAnchors(train.arc_length_m, options.anchor_spacing_m));
-  learn::TrainerOptions trainer;
-  trainer.epochs = options.adapter_epochs;
-  trainer.seed = options.seed;
-  trainer.num_threads = options.threads;
-  say(absl::StrFormat("  training the adapter on %s: %d frames, %d anchors, %d epochs",
-                      map_traversal.name, map_traversal.descriptors.rows(),
-                      train.anchor_indices.size(), trainer.epochs));
-  FLATVPR_ASSIGN_OR_RETURN(const learn::TrainingSummary summary,
-                           learn::TrainAdapter({train}, trainer, &adapter));
+  RouteAdapterOptions adapter_options;
+  adapter_options.epochs = options.adapter_epochs;
+  adapter_options.anchor_spacing_m = options.anchor_spacing_m;
+  adapter_options.seed = options.seed;
+  adapter_options.threads = options.threads;
+  say(absl::StrFormat("  training the adapter on %s: %d frames, %d epochs", map_traversal.name,
+                      map_traversal.descriptors.rows(), options.adapter_epochs));
+  learn::TrainingSummary summary;
+  FLATVPR_ASSIGN_OR_RETURN(
+      learn::Adapter adapter,
+      TrainRouteAdapter(map_traversal.poses, map_traversal.descriptors, adapter_options, &summary));
   notes->push_back(absl::StrFormat("adapter on %s: %d epochs, %.1f s wall", map_traversal.name,
                                    summary.epochs_run, summary.wall_s));
   say(absl::StrFormat("  trained in %.1f s", summary.wall_s));

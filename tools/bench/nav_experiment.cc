@@ -30,6 +30,7 @@
 #include "core/policy/dqn.h"
 #include "core/query/place_search.h"
 #include "core/sim/world.h"
+#include "tools/bench/route_adapter.h"
 
 namespace flatvpr::tools {
 namespace {
@@ -38,7 +39,7 @@ struct NavSession {
   std::string name;
   std::vector<Pose2> poses;
   nav::SeasonConditions conditions;
-  DescriptorMatrix descriptors;  // raw (the identity adapter's)
+  DescriptorMatrix descriptors;  // adapted (raw until RunDataset adapts them)
 };
 
 struct NavDataset {
@@ -129,7 +130,8 @@ void RunStatistics(const nav::SessionDetections& d, double threshold, double* me
 }
 
 // FlatQP's map: the training session's 100 m fitted float16 anchor map (the
-// service's default build), identity adapter, searched densely at 1 m by cosine.
+// service's default build) of its adapted descriptors, searched densely at 1 m
+// by cosine.
 absl::StatusOr<query::PlaceSearcher> MapSearcher(const NavSession& map_session) {
   const std::vector<double> arc_length_m = map::ArcLengths(map_session.poses);
   FLATVPR_ASSIGN_OR_RETURN(const std::vector<int> anchors,
@@ -144,8 +146,27 @@ absl::StatusOr<query::PlaceSearcher> MapSearcher(const NavSession& map_session) 
   return query::PlaceSearcher::Create(std::move(sparse_map), search);
 }
 
-absl::Status RunDataset(const NavDataset& dataset, const NavExperimentOptions& options,
+absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
                         const NavProgress& say, NavExperimentResult* result) {
+  // The FlatVPR adapter, trained on the training session, adapts every
+  // session's descriptors (epochs 0: the identity).
+  if (options.adapter_epochs > 0) {
+    RouteAdapterOptions adapter_options;
+    adapter_options.epochs = options.adapter_epochs;
+    adapter_options.seed = options.seed;
+    learn::TrainingSummary summary;
+    FLATVPR_ASSIGN_OR_RETURN(
+        const learn::Adapter adapter,
+        TrainRouteAdapter(dataset.sessions.front().poses, dataset.sessions.front().descriptors,
+                          adapter_options, &summary));
+    for (NavSession& session : dataset.sessions) {
+      session.descriptors = adapter.Forward(session.descriptors);
+    }
+    result->notes.push_back(absl::StrFormat("%s: adapter trained on %s, %d epochs, %.1f s",
+                                            dataset.name, dataset.sessions.front().name,
+                                            summary.epochs_run, summary.wall_s));
+    say(result->notes.back());
+  }
   result->notes.push_back(absl::StrFormat("%s: %d poles; training session %s (not evaluated)",
                                           dataset.name, dataset.poles.size(),
                                           dataset.sessions.front().name));
@@ -404,13 +425,13 @@ absl::StatusOr<NavExperimentResult> RunNavExperiment(const NavExperimentOptions&
   NavExperimentResult result;
   if (!options.skip_synthetic) {
     say("synthetic world: generating");
-    FLATVPR_ASSIGN_OR_RETURN(const NavDataset dataset, SyntheticDataset(options));
-    FLATVPR_RETURN_IF_ERROR(RunDataset(dataset, options, say, &result));
+    FLATVPR_ASSIGN_OR_RETURN(NavDataset dataset, SyntheticDataset(options));
+    FLATVPR_RETURN_IF_ERROR(RunDataset(std::move(dataset), options, say, &result));
   }
   if (!options.skip_nclt) {
     say("NCLT: reading and placing poles");
-    FLATVPR_ASSIGN_OR_RETURN(const NavDataset dataset, NcltDataset(options));
-    FLATVPR_RETURN_IF_ERROR(RunDataset(dataset, options, say, &result));
+    FLATVPR_ASSIGN_OR_RETURN(NavDataset dataset, NcltDataset(options));
+    FLATVPR_RETURN_IF_ERROR(RunDataset(std::move(dataset), options, say, &result));
   }
   if (!options.out_dir.empty()) {
     std::error_code error;
@@ -492,6 +513,10 @@ void AddNavCommand(CLI::App* app, std::function<int()>* run) {
       ->capture_default_str();
   cmd->add_option("--dm-episodes", options->dm_episodes,
                   "FlatDM's logged oracle episodes per threshold (0: no FlatDM)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--epochs", options->adapter_epochs,
+                  "adapter training epochs on the training session (0: the identity adapter)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_option("--seed", options->seed, "training seed")->capture_default_str();

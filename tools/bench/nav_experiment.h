@@ -14,11 +14,13 @@
 //
 // Methods: fixed strides (1 m, 5 m) and the oracle (baselines.h), the
 // bounds of the table; FlatQP (flat_qp_policy.h) on the training session's
-// map (identity adapter), with a diagnostic variant localized by the truth;
+// map, with a diagnostic variant localized by the truth;
 // FlatDQN (core/policy/dqn.h) trained on the training session per threshold,
 // and FlatDM (core/policy/diffusion_policy.h) trained on the oracle's
-// trajectories there, both on observations PCA-256 of the raw descriptors
-// stacked over 3 landings. FlatDT is to come.
+// trajectories there, both on observations PCA-256 of the descriptors
+// stacked over 3 landings. Every method sees the descriptors adapted by the
+// FlatVPR adapter trained on the training session (--epochs; 0: raw).
+// FlatDT is to come.
 //
 // Metrics per (dataset, threshold, method), summed over the evaluated
 // sessions: recall = detected / detectable poles, steps, distance travelled,
@@ -49,6 +51,9 @@ struct NavExperimentOptions {
   int dqn_episodes = 500;
   // FlatDM's logged oracle episodes on the training session (0: no FlatDM).
   int dm_episodes = 500;
+  // The FlatVPR adapter's training epochs on the training session (0: the
+  // identity adapter).
+  int adapter_epochs = 500;
   uint64_t seed = 1;
 };
 
