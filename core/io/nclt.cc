@@ -82,26 +82,31 @@ absl::StatusOr<NcltTrack> ReadNcltGroundTruthCsv(const std::string& path) {
   return ParseNcltGroundTruthCsv(text, path);
 }
 
-absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_view name) {
+absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_view name,
+                                          const Nclt1HzOptions& options) {
   const std::vector<absl::string_view> lines = internal::SplitLines(text);
   if (lines.empty()) {
     return absl::InvalidArgumentError(absl::StrCat("NCLT file '", name, "': empty"));
   }
   const std::vector<absl::string_view> header = absl::StrSplit(lines[0], ',');
-  constexpr std::array<absl::string_view, 4> kRequired = {"t_s", "gt_x_north_m", "gt_y_east_m",
-                                                          "gt_yaw_rad"};
-  std::array<size_t, 4> column_of;
-  for (size_t k = 0; k < kRequired.size(); ++k) {
+  std::vector<absl::string_view> required = {"t_s", "gt_x_north_m", "gt_y_east_m", "gt_yaw_rad"};
+  if (options.wheel_speeds) {
+    required.push_back("wheel_v_left_mps");
+    required.push_back("wheel_v_right_mps");
+  }
+  std::vector<size_t> column_of(required.size());
+  for (size_t k = 0; k < required.size(); ++k) {
     column_of[k] = header.size();
     for (size_t c = 0; c < header.size(); ++c) {
-      if (absl::StripAsciiWhitespace(header[c]) == kRequired[k]) column_of[k] = c;
+      if (absl::StripAsciiWhitespace(header[c]) == required[k]) column_of[k] = c;
     }
     if (column_of[k] == header.size()) {
       return absl::InvalidArgumentError(
-          absl::StrCat("NCLT file '", name, "' line 1: header has no column '", kRequired[k], "'"));
+          absl::StrCat("NCLT file '", name, "' line 1: header has no column '", required[k], "'"));
     }
   }
   NcltTrack track;
+  std::vector<double> values(required.size());
   for (size_t i = 1; i < lines.size(); ++i) {
     const size_t line_number = i + 1;
     if (absl::StripAsciiWhitespace(lines[i]).empty()) continue;
@@ -111,19 +116,18 @@ absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_v
                                                      ": expected ", header.size(),
                                                      " columns, found ", fields.size()));
     }
-    std::array<double, 4> values;
     bool has_nan = false;
-    for (size_t k = 0; k < kRequired.size(); ++k) {
+    for (size_t k = 0; k < required.size(); ++k) {
       const absl::string_view field = fields[column_of[k]];
       if (!internal::ParseDouble(field, &values[k])) {
         return absl::InvalidArgumentError(absl::StrCat("NCLT file '", name, "' line ", line_number,
-                                                       " column '", kRequired[k], "': '", field,
+                                                       " column '", required[k], "': '", field,
                                                        "' is not a number"));
       }
       if (std::isnan(values[k])) has_nan = true;
       if (std::isinf(values[k])) {
         return absl::InvalidArgumentError(absl::StrCat("NCLT file '", name, "' line ", line_number,
-                                                       " column '", kRequired[k],
+                                                       " column '", required[k],
                                                        "': infinite value"));
       }
     }
@@ -133,14 +137,18 @@ absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_v
     }
     FLATVPR_RETURN_IF_ERROR(
         AppendRow(values[0], Pose2{values[1], values[2], values[3]}, name, line_number, &track));
+    if (options.wheel_speeds) {
+      track.wheel_left_mps.push_back(values[4]);
+      track.wheel_right_mps.push_back(values[5]);
+    }
   }
   FLATVPR_RETURN_IF_ERROR(CheckNotEmpty(track, name));
   return track;
 }
 
-absl::StatusOr<NcltTrack> ReadNclt1HzCsv(const std::string& path) {
+absl::StatusOr<NcltTrack> ReadNclt1HzCsv(const std::string& path, const Nclt1HzOptions& options) {
   FLATVPR_ASSIGN_OR_RETURN(const std::string text, ReadFileBytes(path));
-  return ParseNclt1HzCsv(text, path);
+  return ParseNclt1HzCsv(text, path, options);
 }
 
 }  // namespace flatvpr::io

@@ -29,7 +29,18 @@ namespace flatvpr::io {
 struct NcltTrack {
   std::vector<double> timestamps_s;  // seconds (utime * 1e-6, or t_s)
   std::vector<Pose2> poses;          // (x, y, yaw)
-  int skipped_nan_rows = 0;          // rows dropped because a used field was NaN
+  // The 1 Hz files' wheel_v_left_mps / wheel_v_right_mps, one per pose, when
+  // Nclt1HzOptions::wheel_speeds asked for them (else empty).
+  std::vector<double> wheel_left_mps;
+  std::vector<double> wheel_right_mps;
+  int skipped_nan_rows = 0;  // rows dropped because a used field was NaN
+};
+
+// What a 1 Hz file gives besides t_s and the ground-truth pose.
+struct Nclt1HzOptions {
+  // Also the wheel speeds (columns wheel_v_left_mps, wheel_v_right_mps), which
+  // then count as used fields.
+  bool wheel_speeds = false;
 };
 
 // Parses the text of an official NCLT ground-truth CSV (7 columns, optional
@@ -44,15 +55,18 @@ absl::StatusOr<NcltTrack> ParseNcltGroundTruthCsv(absl::string_view text, absl::
 absl::StatusOr<NcltTrack> ReadNcltGroundTruthCsv(const std::string& path);
 
 // Parses the text of a shared/data/nclt_1hz CSV. Rows with a NaN in one of
-// the four used columns are skipped and counted (other columns may be NaN).
+// the used columns (the four, and the wheel speeds when asked for) are
+// skipped and counted (other columns may be NaN).
 // Errors: InvalidArgument naming the file and line: a missing required
 // column, wrong column count, non-numeric or infinite used field, a
 // timestamp not after the previous kept row's; no data row at all.
-absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_view name);
+absl::StatusOr<NcltTrack> ParseNclt1HzCsv(absl::string_view text, absl::string_view name,
+                                          const Nclt1HzOptions& options = {});
 
 // Reads a shared/data/nclt_1hz CSV. Errors: NotFound and those of
 // ParseNclt1HzCsv.
-absl::StatusOr<NcltTrack> ReadNclt1HzCsv(const std::string& path);
+absl::StatusOr<NcltTrack> ReadNclt1HzCsv(const std::string& path,
+                                         const Nclt1HzOptions& options = {});
 
 }  // namespace flatvpr::io
 

@@ -74,6 +74,32 @@ TEST(Nclt1Hz, FindsColumnsByNameAndSkipsRowsWithNaNPoses) {
   EXPECT_EQ(track->poses[1].theta_rad, 0.7);
 }
 
+TEST(Nclt1Hz, WheelSpeedsOnRequestCountAsUsedFields) {
+  const std::string text =
+      "t_s,wheel_v_left_mps,gt_x_north_m,gt_y_east_m,gt_yaw_rad,wheel_v_right_mps\n"
+      "1,0.5,10,20,0.1,0.6\n"
+      "2,nan,11,21,0.2,0.7\n"
+      "3,0.8,12,22,0.3,0.9\n";
+  // Without the option the NaN wheel speed is not a used field: three rows.
+  absl::StatusOr<NcltTrack> poses_only = ParseNclt1HzCsv(text, "1hz.csv");
+  ASSERT_TRUE(poses_only.ok()) << poses_only.status();
+  EXPECT_EQ(poses_only->poses.size(), 3u);
+  EXPECT_TRUE(poses_only->wheel_left_mps.empty());
+  absl::StatusOr<NcltTrack> track =
+      ParseNclt1HzCsv(text, "1hz.csv", Nclt1HzOptions{.wheel_speeds = true});
+  ASSERT_TRUE(track.ok()) << track.status();
+  EXPECT_EQ(track->skipped_nan_rows, 1);
+  ASSERT_EQ(track->poses.size(), 2u);
+  EXPECT_EQ(track->wheel_left_mps, (std::vector<double>{0.5, 0.8}));
+  EXPECT_EQ(track->wheel_right_mps, (std::vector<double>{0.6, 0.9}));
+  EXPECT_EQ(track->poses[1].x_m, 12.0);
+  const absl::Status missing = ParseNclt1HzCsv("t_s,gt_x_north_m,gt_y_east_m,gt_yaw_rad\n1,2,3,4\n",
+                                               "1hz.csv", Nclt1HzOptions{.wheel_speeds = true})
+                                   .status();
+  EXPECT_EQ(missing.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(missing.message().find("wheel_v_left_mps"), absl::string_view::npos) << missing;
+}
+
 TEST(Nclt1Hz, MissingColumnIsInvalidArgument) {
   const absl::Status status =
       ParseNclt1HzCsv("t_s,gt_x_north_m,gt_y_east_m\n1,2,3\n", "1hz.csv").status();

@@ -24,18 +24,19 @@
 #include "core/common/status_macros.h"
 #include "core/common/types.h"
 #include "core/io/binary_file.h"
+#include "core/io/nclt.h"
 #include "core/io/svg_plot.h"
+#include "core/io/world_folder.h"
 #include "core/learn/adapter.h"
 #include "core/learn/trainer.h"
+#include "core/map/anchor_selection.h"
 #include "core/map/anchors.h"
 #include "core/map/route.h"
 #include "core/map/sparse_map.h"
-#include "core/io/world_folder.h"
-#include "core/map/anchor_selection.h"
 #include "core/mcl/monte_carlo_localizer.h"
 #include "core/mcl/observation_likelihood.h"
-#include "core/mcl/route_grid_filter.h"
 #include "core/mcl/random.h"
+#include "core/mcl/route_grid_filter.h"
 #include "core/mcl/route_observation_model.h"
 #include "core/sim/world.h"
 #include "tools/bench/route_adapter.h"
@@ -68,8 +69,6 @@ struct NcltSession {
 };
 
 absl::StatusOr<NcltSession> ReadNcltSession(const std::string& dir, const std::string& name) {
-  const std::string path = absl::StrCat(dir, "/nclt_", name, "_1hz.csv");
-  FLATVPR_ASSIGN_OR_RETURN(const std::string text, io::ReadFileBytes(path));
   NcltSession session;
   session.name = name;
   const std::vector<std::string> date = absl::StrSplit(name, '-');
@@ -78,44 +77,15 @@ absl::StatusOr<NcltSession> ReadNcltSession(const std::string& dir, const std::s
     return absl::InvalidArgumentError(
         absl::StrCat("NCLT session name '", name, "' is not a date YYYY-MM-DD"));
   }
-  std::vector<absl::string_view> lines = absl::StrSplit(text, '\n', absl::SkipWhitespace());
-  if (lines.empty()) return absl::InvalidArgumentError(absl::StrCat(path, ": empty"));
-  const std::vector<absl::string_view> header = absl::StrSplit(lines[0], ',');
-  const std::vector<std::string> wanted = {"gt_x_north_m", "gt_y_east_m", "gt_yaw_rad",
-                                           "wheel_v_left_mps", "wheel_v_right_mps"};
-  std::vector<int> column(wanted.size(), -1);
-  for (size_t c = 0; c < header.size(); ++c) {
-    for (size_t w = 0; w < wanted.size(); ++w) {
-      if (absl::StripAsciiWhitespace(header[c]) == wanted[w]) column[w] = static_cast<int>(c);
-    }
-  }
-  for (size_t w = 0; w < wanted.size(); ++w) {
-    if (column[w] < 0) {
-      return absl::InvalidArgumentError(absl::StrCat(path, ": no column ", wanted[w]));
-    }
-  }
-  for (size_t i = 1; i < lines.size(); ++i) {
-    const std::vector<absl::string_view> fields = absl::StrSplit(lines[i], ',');
-    if (fields.size() != header.size()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(path, ":", i + 1, ": ", fields.size(), " fields, expected ", header.size()));
-    }
-    double v[5];
-    bool finite = true;
-    for (int w = 0; w < 5; ++w) {
-      if (!absl::SimpleAtod(absl::StripAsciiWhitespace(fields[column[w]]), &v[w])) {
-        return absl::InvalidArgumentError(absl::StrCat(path, ":", i + 1, ": bad number"));
-      }
-      finite = finite && std::isfinite(v[w]);
-    }
-    if (!finite) continue;  // a NaN row: skipped
-    session.poses.push_back({v[0], v[1], v[2]});
-    session.wheel_left_mps.push_back(v[3]);
-    session.wheel_right_mps.push_back(v[4]);
-  }
-  if (session.poses.size() < 2) {
+  const std::string path = absl::StrCat(dir, "/nclt_", name, "_1hz.csv");
+  FLATVPR_ASSIGN_OR_RETURN(io::NcltTrack track,
+                           io::ReadNclt1HzCsv(path, io::Nclt1HzOptions{.wheel_speeds = true}));
+  if (track.poses.size() < 2) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": fewer than 2 usable rows"));
   }
+  session.poses = std::move(track.poses);
+  session.wheel_left_mps = std::move(track.wheel_left_mps);
+  session.wheel_right_mps = std::move(track.wheel_right_mps);
   return session;
 }
 
