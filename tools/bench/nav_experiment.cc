@@ -180,8 +180,10 @@ absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
     env_options.threshold = threshold;
     int detectable = 0, runs_total = 0, oracle_missed = 0, multi_run = 0;
     // FlatDQN and FlatDM, trained on the training session at this threshold.
+    nav::ObservationOptions observation;
+    observation.pca_dim = options.pca_dim;
     FLATVPR_ASSIGN_OR_RETURN(const nav::ObservationEncoder encoder,
-                             nav::ObservationEncoder::Fit(map_session.descriptors));
+                             nav::ObservationEncoder::Fit(map_session.descriptors, observation));
     FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix training_encoded,
                              encoder.Encode(map_session.descriptors));
     nav::SessionDetections training_detections = map_detections;
@@ -194,9 +196,9 @@ absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
       dqn_options.episodes = options.dqn_episodes;
       dqn_options.seed = options.seed;
       policy::DqnTrainingSummary summary;
-      FLATVPR_ASSIGN_OR_RETURN(dqn, policy::DqnPolicy::Train(training_env, encoder,
-                                                             training_encoded, dqn_options,
-                                                             &summary));
+      FLATVPR_ASSIGN_OR_RETURN(
+          dqn,
+          policy::DqnPolicy::Train(training_env, encoder, training_encoded, dqn_options, &summary));
       result->notes.push_back(absl::StrFormat(
           "%s τ %.1f FlatDQN: trained on %s, %d episodes, %d steps, %d gradient steps in %.1f s; "
           "last 10 %% of episodes: loss %.4f, return %.1f",
@@ -211,9 +213,9 @@ absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
       dm_options.episodes = options.dm_episodes;
       dm_options.diffusion.seed = options.seed;
       policy::DiffusionTrainingSummary summary;
-      FLATVPR_ASSIGN_OR_RETURN(dm, policy::FlatDmPolicy::Train(training_env, encoder,
-                                                               training_encoded, dm_options,
-                                                               &summary));
+      FLATVPR_ASSIGN_OR_RETURN(
+          dm, policy::FlatDmPolicy::Train(training_env, encoder, training_encoded, dm_options,
+                                          &summary));
       result->notes.push_back(absl::StrFormat(
           "%s τ %.1f FlatDM: trained on %d oracle decisions of %s (%d episodes), %d gradient "
           "steps in %.1f s; loss of the last 10 %% %.4f",
@@ -517,6 +519,10 @@ void AddNavCommand(CLI::App* app, std::function<int()>* run) {
       ->capture_default_str();
   cmd->add_option("--epochs", options->adapter_epochs,
                   "adapter training epochs on the training session (0: the identity adapter)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--pca-dim", options->pca_dim,
+                  "the policies' PCA of the descriptors, fitted on the training session (0: none)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_option("--seed", options->seed, "training seed")->capture_default_str();

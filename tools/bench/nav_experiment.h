@@ -33,6 +33,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/nav/observation.h"
 
 namespace CLI {
 class App;
@@ -54,6 +55,9 @@ struct NavExperimentOptions {
   // The FlatVPR adapter's training epochs on the training session (0: the
   // identity adapter).
   int adapter_epochs = 500;
+  // The learned policies' PCA of the adapted descriptors, fitted on the
+  // training session (0: none, the whole descriptor).
+  int pca_dim = nav::ObservationOptions().pca_dim;
   uint64_t seed = 1;
 };
 
