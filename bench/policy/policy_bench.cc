@@ -5,6 +5,7 @@
 // weights); the observation is built from random encoded frames.
 #include <benchmark/benchmark.h>
 
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -19,10 +20,14 @@ namespace {
 constexpr int kFrames = 2000;
 constexpr int kDescriptorDim = 384;
 
+// A random route of kFrames frames, its environment and encoded frames.
 struct Setup {
   std::vector<Pose2> poses;
   DescriptorMatrix descriptors;
   nav::SessionDetections detections;
+  std::optional<nav::RouteEnvironment> env;
+  std::optional<nav::ObservationEncoder> encoder;
+  DescriptorMatrix encoded;
   Setup() {
     std::mt19937 rng(5);
     std::normal_distribution<float> normal;
@@ -35,44 +40,41 @@ struct Setup {
       if (f == 500) detections.detections.push_back({0, 0.9f});
       detections.begin.push_back(static_cast<int>(detections.detections.size()));
     }
+    env = *nav::RouteEnvironment::Create(poses, detections);
+    encoder = *nav::ObservationEncoder::Fit(descriptors);
+    encoded = *encoder->Encode(descriptors);
   }
 };
 
 void BM_FlatDqnNextAction(benchmark::State& state) {
-  const Setup setup;
-  absl::StatusOr<nav::RouteEnvironment> env =
-      nav::RouteEnvironment::Create(setup.poses, setup.detections);
-  absl::StatusOr<nav::ObservationEncoder> encoder = nav::ObservationEncoder::Fit(setup.descriptors);
-  absl::StatusOr<DescriptorMatrix> encoded = encoder->Encode(setup.descriptors);
+  Setup setup;
   DqnOptions options;
   options.episodes = 1;
   options.max_episode_steps = 5;
-  absl::StatusOr<DqnPolicy> policy = DqnPolicy::Train(*env, *encoder, *encoded, options);
+  absl::StatusOr<DqnPolicy> policy =
+      DqnPolicy::Train(*setup.env, *setup.encoder, setup.encoded, options);
   if (!policy.ok()) {
     state.SkipWithError(std::string(policy.status().message()).c_str());
     return;
   }
   const std::vector<int> landings = {100, 105, 125};
-  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(*encoded, landings));
+  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(setup.encoded, landings));
 }
 BENCHMARK(BM_FlatDqnNextAction)->Unit(benchmark::kMicrosecond);
 
 void BM_FlatDmNextAction(benchmark::State& state) {
-  const Setup setup;
-  absl::StatusOr<nav::RouteEnvironment> env =
-      nav::RouteEnvironment::Create(setup.poses, setup.detections);
-  absl::StatusOr<nav::ObservationEncoder> encoder = nav::ObservationEncoder::Fit(setup.descriptors);
-  absl::StatusOr<DescriptorMatrix> encoded = encoder->Encode(setup.descriptors);
+  Setup setup;
   FlatDmOptions options;
   options.episodes = 2;
   options.diffusion.gradient_steps = 1;
-  absl::StatusOr<FlatDmPolicy> policy = FlatDmPolicy::Train(*env, *encoder, *encoded, options);
+  absl::StatusOr<FlatDmPolicy> policy =
+      FlatDmPolicy::Train(*setup.env, *setup.encoder, setup.encoded, options);
   if (!policy.ok()) {
     state.SkipWithError(std::string(policy.status().message()).c_str());
     return;
   }
   const std::vector<int> landings = {100, 105, 125};
-  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(*encoded, landings));
+  for (auto _ : state) benchmark::DoNotOptimize(policy->Act(setup.encoded, landings));
 }
 BENCHMARK(BM_FlatDmNextAction)->Unit(benchmark::kMicrosecond);
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -26,6 +27,15 @@ absl::StatusOr<EpisodeResult> RunEpisode(RouteEnvironment& env, int start_frame,
   result.distance_m = env.distance_m();
   result.episode_return = env.episode_return();
   return result;
+}
+
+Policy WithLandings(LandingsPolicy act) {
+  auto landings = std::make_shared<std::vector<int>>();
+  return [act = std::move(act), landings](const RouteEnvironment& env) -> absl::StatusOr<int> {
+    if (env.steps() == 0) landings->clear();
+    landings->push_back(env.frame());
+    return act(*landings);
+  };
 }
 
 Policy FixedStridePolicy(const RouteEnvOptions& options, double stride_m) {

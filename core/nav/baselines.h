@@ -47,6 +47,12 @@ using Policy = std::function<absl::StatusOr<int>(const RouteEnvironment&)>;
 absl::StatusOr<EpisodeResult> RunEpisode(RouteEnvironment& env, int start_frame,
                                          const Policy& policy);
 
+// A policy of the episode's landing frames so far (the start first, the
+// current one last), as the learned policies take them: the history is
+// kept by the returned Policy and restarts with each episode.
+using LandingsPolicy = std::function<absl::StatusOr<int>(const std::vector<int>& landings)>;
+Policy WithLandings(LandingsPolicy act);
+
 // Always the action of `stride_m` (the action whose a_k is nearest to it).
 Policy FixedStridePolicy(const RouteEnvOptions& options, double stride_m);
 

@@ -63,7 +63,6 @@ TEST(FlatDmPolicy, ActionsMapToTheUnitScaleAndBack) {
   EXPECT_EQ(FlatDmPolicy::UnitToAction(actions, 0.97f), 6);
 }
 
-using testing::RunFromStart;
 using testing::TinyRoute;
 
 TEST(FlatDmPolicy, LearnsTheOraclesStridesOnATinyRoute) {
@@ -82,8 +81,10 @@ TEST(FlatDmPolicy, LearnsTheOraclesStridesOnATinyRoute) {
       FlatDmPolicy::Train(env, encoder, *encoded, options, &summary);
   ASSERT_TRUE(policy.ok()) << policy.status();
   EXPECT_GT(summary.examples, 100);
-  absl::StatusOr<nav::EpisodeResult> episode = RunFromStart(
-      env, [&](const std::vector<int>& landings) { return policy->Act(*encoded, landings); });
+  absl::StatusOr<nav::EpisodeResult> episode =
+      nav::RunEpisode(env, 0, nav::WithLandings([&](const std::vector<int>& landings) {
+                        return policy->Act(*encoded, landings);
+                      }));
   ASSERT_TRUE(episode.ok()) << episode.status();
   EXPECT_GE(episode->detected, 18) << episode->steps << " steps";
   EXPECT_LE(episode->steps, 40);

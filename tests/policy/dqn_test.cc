@@ -10,7 +10,6 @@
 namespace flatvpr::policy {
 namespace {
 
-using testing::RunFromStart;
 using testing::TinyRoute;
 
 TEST(DqnPolicy, LearnsToStrideFromPoleToPole) {
@@ -32,8 +31,10 @@ TEST(DqnPolicy, LearnsToStrideFromPoleToPole) {
   EXPECT_EQ(summary.episodes, 300);
   EXPECT_GT(summary.gradient_steps, 0);
   // Greedy from the start: the oracle lands on all 20 poles in 20 steps.
-  absl::StatusOr<nav::EpisodeResult> episode = RunFromStart(
-      env, [&](const std::vector<int>& landings) { return policy->Act(*encoded, landings); });
+  absl::StatusOr<nav::EpisodeResult> episode =
+      nav::RunEpisode(env, 0, nav::WithLandings([&](const std::vector<int>& landings) {
+                        return policy->Act(*encoded, landings);
+                      }));
   ASSERT_TRUE(episode.ok()) << episode.status();
   EXPECT_GE(episode->detected, 18) << episode->steps << " steps";
   EXPECT_LE(episode->steps, 40);

@@ -50,17 +50,6 @@ struct TinyRoute {
   }
 };
 
-// One episode from frame 0 with `act`(encoded frames, this episode's landings).
-template <typename Act>
-absl::StatusOr<nav::EpisodeResult> RunFromStart(nav::RouteEnvironment& env, Act act) {
-  std::vector<int> landings;
-  return nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
-    if (e.steps() == 0) landings.clear();
-    landings.push_back(e.frame());
-    return act(landings);
-  });
-}
-
 }  // namespace flatvpr::policy::testing
 
 #endif  // FLATVPR_TESTS_POLICY_TINY_ROUTE_H_

@@ -179,13 +179,13 @@ absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
     nav::RouteEnvOptions env_options;
     env_options.threshold = threshold;
     int detectable = 0, runs_total = 0, oracle_missed = 0, multi_run = 0;
-    // FlatDQN and FlatDM, trained on the training session at this threshold.
     nav::ObservationOptions observation;
     observation.pca_dim = options.pca_dim;
     FLATVPR_ASSIGN_OR_RETURN(const nav::ObservationEncoder encoder,
                              nav::ObservationEncoder::Fit(map_session.descriptors, observation));
     FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix training_encoded,
                              encoder.Encode(map_session.descriptors));
+    // FlatDQN and FlatDM, trained on the training session at this threshold.
     nav::SessionDetections training_detections = map_detections;
     FLATVPR_ASSIGN_OR_RETURN(nav::RouteEnvironment training_env,
                              nav::RouteEnvironment::Create(
@@ -255,72 +255,59 @@ absl::Status RunDataset(NavDataset dataset, const NavExperimentOptions& options,
         row.episode_return = episode.episode_return;
         row.decision_us = episode.steps > 0 ? 1e6 * seconds / episode.steps : 0.0;
         result->rows.push_back(row);
+        return row;
+      };
+      const auto seconds_since = [](std::chrono::steady_clock::time_point start) {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      };
+      // One method's episode from the first frame, timed, as a row.
+      const auto run = [&](const std::string& method,
+                           const nav::Policy& policy) -> absl::StatusOr<NavEpisodeRow> {
+        const auto start = std::chrono::steady_clock::now();
+        FLATVPR_ASSIGN_OR_RETURN(const nav::EpisodeResult episode, nav::RunEpisode(env, 0, policy));
+        return row_of(method, episode, seconds_since(start));
       };
       for (const double stride_m : {1.0, 5.0}) {
-        const auto start = std::chrono::steady_clock::now();
-        FLATVPR_ASSIGN_OR_RETURN(
-            const nav::EpisodeResult episode,
-            nav::RunEpisode(env, 0, nav::FixedStridePolicy(env_options, stride_m)));
-        row_of(absl::StrFormat("stride %.0f m", stride_m), episode,
-               std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+        FLATVPR_RETURN_IF_ERROR(run(absl::StrFormat("stride %.0f m", stride_m),
+                                    nav::FixedStridePolicy(env_options, stride_m))
+                                    .status());
       }
-      const auto start = std::chrono::steady_clock::now();
+      const auto oracle_start = std::chrono::steady_clock::now();
       FLATVPR_ASSIGN_OR_RETURN(const nav::OracleResult oracle, nav::RunOracle(env, 0));
       oracle_missed += oracle.missed_runs;
       multi_run += oracle.multi_run_poles;
-      row_of("oracle", oracle.episode,
-             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+      row_of("oracle", oracle.episode, seconds_since(oracle_start));
+      NavEpisodeRow flat_qp_row;
       for (const bool with_truth : {false, true}) {
         nav::FlatQpPolicyOptions flat_qp_options;
         flat_qp_options.localize_with_truth = with_truth;
         nav::FlatQpPolicy flat_qp(&searcher, views, &session.descriptors, &session.poses,
                                   flat_qp_options);
-        const auto flat_qp_start = std::chrono::steady_clock::now();
-        FLATVPR_ASSIGN_OR_RETURN(const nav::EpisodeResult episode,
-                                 nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) {
-                                   return flat_qp.Act(e);
-                                 }));
-        row_of(with_truth ? "FlatQP, true position (diagnostic)" : "FlatQP", episode,
-               std::chrono::duration<double>(std::chrono::steady_clock::now() - flat_qp_start)
-                   .count());
+        FLATVPR_ASSIGN_OR_RETURN(
+            const NavEpisodeRow row,
+            run(with_truth ? "FlatQP, true position (diagnostic)" : "FlatQP",
+                [&](const nav::RouteEnvironment& e) { return flat_qp.Act(e); }));
         if (!with_truth) {
+          flat_qp_row = row;
           decisions.insert(decisions.end(), flat_qp.decisions().begin(), flat_qp.decisions().end());
         }
       }
-      FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix session_encoded,
-                               encoder.Encode(session.descriptors));
+      FLATVPR_ASSIGN_OR_RETURN(const DescriptorMatrix encoded, encoder.Encode(session.descriptors));
       if (dm.has_value()) {
-        std::vector<int> landings;
-        const auto dm_start = std::chrono::steady_clock::now();
-        FLATVPR_ASSIGN_OR_RETURN(
-            const nav::EpisodeResult episode,
-            nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
-              if (e.steps() == 0) landings.clear();
-              landings.push_back(e.frame());
-              return dm->Act(session_encoded, landings);
-            }));
-        row_of("FlatDM", episode,
-               std::chrono::duration<double>(std::chrono::steady_clock::now() - dm_start).count());
+        FLATVPR_RETURN_IF_ERROR(run("FlatDM", nav::WithLandings([&](const std::vector<int>& l) {
+                                      return dm->Act(encoded, l);
+                                    }))
+                                    .status());
       }
       if (dqn.has_value()) {
-        const DescriptorMatrix& encoded = session_encoded;
-        std::vector<int> landings;
-        const auto dqn_start = std::chrono::steady_clock::now();
-        FLATVPR_ASSIGN_OR_RETURN(
-            const nav::EpisodeResult episode,
-            nav::RunEpisode(env, 0, [&](const nav::RouteEnvironment& e) -> absl::StatusOr<int> {
-              if (e.steps() == 0) landings.clear();
-              landings.push_back(e.frame());
-              return dqn->Act(encoded, landings);
-            }));
-        row_of("FlatDQN", episode,
-               std::chrono::duration<double>(std::chrono::steady_clock::now() - dqn_start).count());
+        FLATVPR_RETURN_IF_ERROR(run("FlatDQN", nav::WithLandings([&](const std::vector<int>& l) {
+                                      return dqn->Act(encoded, l);
+                                    }))
+                                    .status());
       }
       say(absl::StrFormat("  %s %s τ %.1f: %d detectable poles, oracle %d steps, FlatQP %d / %d",
                           dataset.name, session.name, threshold, oracle.episode.detectable,
-                          oracle.episode.steps,
-                          result->rows.rbegin()[1 + (dqn ? 1 : 0) + (dm ? 1 : 0)].detected,
-                          result->rows.rbegin()[1 + (dqn ? 1 : 0) + (dm ? 1 : 0)].steps));
+                          oracle.episode.steps, flat_qp_row.detected, flat_qp_row.steps));
     }
     FLATVPR_ASSIGN_OR_RETURN(
         const query::RetrievalMetrics localization,
